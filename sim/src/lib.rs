@@ -1,0 +1,1 @@
+//! The Robotouille world model.
