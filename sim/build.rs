@@ -9,11 +9,18 @@ fn main() {
     let mut files = Vec::new();
     collect(&root, &root, &mut files);
     files.sort();
-    let mut out = String::from("/// Embedded Robotouille files: (path relative to data/robotouille, contents).\n");
+    let mut out = String::from(
+        "/// Embedded Robotouille files: (path relative to data/robotouille, contents).\n",
+    );
     out.push_str("pub(crate) static FILES: &[(&str, &str)] = &[\n");
     for rel in &files {
         let abs = root.join(rel);
-        writeln!(out, "    ({rel:?}, include_str!({:?})),", abs.display().to_string()).unwrap();
+        writeln!(
+            out,
+            "    ({rel:?}, include_str!({:?})),",
+            abs.display().to_string()
+        )
+        .unwrap();
     }
     out.push_str("];\n");
     let dest = Path::new(&std::env::var("OUT_DIR").unwrap()).join("embedded.rs");
@@ -27,7 +34,12 @@ fn collect(root: &Path, dir: &Path, files: &mut Vec<String>) {
         if path.is_dir() {
             collect(root, &path, files);
         } else if path.extension().is_some_and(|e| e == "json") {
-            files.push(path.strip_prefix(root).unwrap().to_string_lossy().into_owned());
+            files.push(
+                path.strip_prefix(root)
+                    .unwrap()
+                    .to_string_lossy()
+                    .into_owned(),
+            );
         }
     }
 }

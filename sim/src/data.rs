@@ -35,15 +35,20 @@ fn embedded(path: &str) -> Option<&'static str> {
 fn index() -> &'static IndexJson {
     static INDEX: OnceLock<IndexJson> = OnceLock::new();
     INDEX.get_or_init(|| {
-        crate::json::parse("instances/index.json", embedded("instances/index.json").unwrap_or(""))
-            .expect("the embedded instance index parses (checked by tests)")
+        crate::json::parse(
+            "instances/index.json",
+            embedded("instances/index.json").unwrap_or(""),
+        )
+        .expect("the embedded instance index parses (checked by tests)")
     })
 }
 
 /// The embedded domain, compiled once.
 pub fn robotouille_domain() -> Arc<Domain> {
     static DOMAIN: OnceLock<Arc<Domain>> = OnceLock::new();
-    DOMAIN.get_or_init(|| Arc::new(Domain::robotouille())).clone()
+    DOMAIN
+        .get_or_init(|| Arc::new(Domain::robotouille()))
+        .clone()
 }
 
 /// The benchmark tasks in index order (synchronous 0..9, then asynchronous 0..9).

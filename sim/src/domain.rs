@@ -40,10 +40,7 @@ pub(crate) enum Piece {
 
 impl Template {
     /// Parses `{name}` placeholders, resolving each name with `resolve`.
-    fn parse(
-        text: &str,
-        mut resolve: impl FnMut(&str) -> Option<usize>,
-    ) -> Result<Self, String> {
+    fn parse(text: &str, mut resolve: impl FnMut(&str) -> Option<usize>) -> Result<Self, String> {
         let mut pieces = Vec::new();
         let mut rest = text;
         while let Some(open) = rest.find('{') {
@@ -66,7 +63,11 @@ impl Template {
         Ok(Self { pieces })
     }
 
-    pub fn render_with<W: core::fmt::Write>(&self, out: &mut W, mut arg: impl FnMut(&mut W, usize)) {
+    pub fn render_with<W: core::fmt::Write>(
+        &self,
+        out: &mut W,
+        mut arg: impl FnMut(&mut W, usize),
+    ) {
         for piece in &self.pieces {
             match piece {
                 Piece::Text(text) => {
@@ -159,7 +160,9 @@ pub(crate) struct EffectTree {
 }
 
 /// What kind of physical activity an action is, for the actuator's time model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ActionCategory {
     /// The robot travels between stations.
@@ -229,7 +232,10 @@ impl Domain {
     }
 
     pub(crate) fn type_index(&self, name: &str) -> Option<TypeIdx> {
-        self.types.iter().position(|t| t == name).map(|i| i as TypeIdx)
+        self.types
+            .iter()
+            .position(|t| t == name)
+            .map(|i| i as TypeIdx)
     }
 }
 
@@ -278,10 +284,15 @@ impl Compiler<'_> {
             let mut descriptors = vec![None; params.len()];
             for (key, text) in &p.language_descriptors {
                 let pos: usize = key.parse().map_err(|_| {
-                    self.invalid(&where_, format!("language descriptor key `{key}` is not a number"))
+                    self.invalid(
+                        &where_,
+                        format!("language descriptor key `{key}` is not a number"),
+                    )
                 })?;
                 if pos >= params.len() {
-                    return Err(self.invalid(&where_, format!("language descriptor `{key}` out of range")));
+                    return Err(
+                        self.invalid(&where_, format!("language descriptor `{key}` out of range"))
+                    );
                 }
                 let template = Template::parse(text, |name| {
                     name.parse::<usize>().ok().filter(|i| *i < params.len())
@@ -414,49 +425,56 @@ impl Compiler<'_> {
         let mut types_of_params = Vec::new();
         for n in &names {
             let ty = *param_type.get(n).ok_or_else(|| {
-                self.invalid(&base, format!("parameter `{n}` never appears in a predicate, so it has no type"))
+                self.invalid(
+                    &base,
+                    format!("parameter `{n}` never appears in a predicate, so it has no type"),
+                )
             })?;
             types_of_params.push(ty);
         }
 
-        let lit = |l: &LiteralJson, where_: String, created: Option<&str>| -> Result<Lit, LoadError> {
-            let pi = pred_by_name[&l.predicate];
-            let pdef = &predicates[pi as usize];
-            let mut args = [0u8; MAX_ARITY];
-            for (slot, pname) in l.params.iter().enumerate() {
-                let idx = if created == Some(pname.as_str()) {
-                    CREATED_SLOT
-                } else {
-                    names.iter().position(|n| n == pname).ok_or_else(|| {
-                        self.invalid(&where_, format!("`{pname}` is not a parameter of the action"))
-                    })?
-                };
-                let ty = if idx == CREATED_SLOT {
-                    param_type[pname]
-                } else {
-                    types_of_params[idx]
-                };
-                if ty != pdef.params[slot] {
-                    return Err(self.invalid(
-                        &where_,
-                        format!(
-                            "`{pname}` is a {} but argument {slot} of `{}` is a {}",
-                            types[ty as usize], l.predicate, types[pdef.params[slot] as usize]
-                        ),
-                    ));
+        let lit =
+            |l: &LiteralJson, where_: String, created: Option<&str>| -> Result<Lit, LoadError> {
+                let pi = pred_by_name[&l.predicate];
+                let pdef = &predicates[pi as usize];
+                let mut args = [0u8; MAX_ARITY];
+                for (slot, pname) in l.params.iter().enumerate() {
+                    let idx = if created == Some(pname.as_str()) {
+                        CREATED_SLOT
+                    } else {
+                        names.iter().position(|n| n == pname).ok_or_else(|| {
+                            self.invalid(
+                                &where_,
+                                format!("`{pname}` is not a parameter of the action"),
+                            )
+                        })?
+                    };
+                    let ty = if idx == CREATED_SLOT {
+                        param_type[pname]
+                    } else {
+                        types_of_params[idx]
+                    };
+                    if ty != pdef.params[slot] {
+                        return Err(self.invalid(
+                            &where_,
+                            format!(
+                                "`{pname}` is a {} but argument {slot} of `{}` is a {}",
+                                types[ty as usize], l.predicate, types[pdef.params[slot] as usize]
+                            ),
+                        ));
+                    }
+                    args[slot] = idx as u8;
                 }
-                args[slot] = idx as u8;
-            }
-            let n = l.params.len();
-            let degenerate = (0..n).any(|i| (i + 1..n).any(|j| l.params[i] == l.params[j]));
-            Ok(Lit {
-                pred: pi,
-                arity: n as u8,
-                args,
-                value: l.is_true,
-                degenerate,
-            })
-        };
+                let n = l.params.len();
+                let degenerate = (0..n).any(|i| (i + 1..n).any(|j| l.params[i] == l.params[j]));
+                Ok(Lit {
+                    pred: pi,
+                    arity: n as u8,
+                    args,
+                    value: l.is_true,
+                    degenerate,
+                })
+            };
 
         let precons = a
             .precons
@@ -518,7 +536,8 @@ impl Compiler<'_> {
                         }
                     }
                 }
-                if n.param_slot as usize != CREATED_SLOT && !identity_slots.contains(&n.param_slot) {
+                if n.param_slot as usize != CREATED_SLOT && !identity_slots.contains(&n.param_slot)
+                {
                     identity_slots.push(n.param_slot);
                 }
             }
@@ -565,9 +584,10 @@ impl Compiler<'_> {
             "delayed" => EffectKind::Delayed,
             "repetitive" => EffectKind::Repetitive,
             "creation" => {
-                let obj = s.created_obj.as_ref().ok_or_else(|| {
-                    self.invalid(where_, "a creation effect needs `created_obj`")
-                })?;
+                let obj = s
+                    .created_obj
+                    .as_ref()
+                    .ok_or_else(|| self.invalid(where_, "a creation effect needs `created_obj`"))?;
                 let ty = types.iter().position(|t| *t == obj.ty).ok_or_else(|| {
                     LoadError::UnknownObjectType {
                         file: self.file.to_owned(),
@@ -583,7 +603,9 @@ impl Compiler<'_> {
                     }
                 };
                 if creation_bases[base].1 != ty {
-                    return Err(self.invalid(where_, format!("`{}` is created with two types", obj.name)));
+                    return Err(
+                        self.invalid(where_, format!("`{}` is created with two types", obj.name))
+                    );
                 }
                 created = Some(obj.param.as_str());
                 EffectKind::Creation {
@@ -605,25 +627,28 @@ impl Compiler<'_> {
                 });
             }
         };
-        let param_slot = if created == Some(s.param.as_str()) && !matches!(kind, EffectKind::Creation { .. }) {
-            CREATED_SLOT
-        } else {
-            names.iter().position(|n| *n == s.param).ok_or_else(|| {
-                self.invalid(where_, format!("`{}` is not a parameter of the action", s.param))
-            })?
-        } as u8;
+        let param_slot =
+            if created == Some(s.param.as_str()) && !matches!(kind, EffectKind::Creation { .. }) {
+                CREATED_SLOT
+            } else {
+                names.iter().position(|n| *n == s.param).ok_or_else(|| {
+                    self.invalid(
+                        where_,
+                        format!("`{}` is not a parameter of the action", s.param),
+                    )
+                })?
+            } as u8;
         let conditions = s
             .conditions
             .iter()
             .enumerate()
             .map(|(i, l)| lit(l, format!("{where_}.conditions[{i}]"), created))
             .collect::<Result<Vec<_>, _>>()?;
-        let fx = s
-            .fx
-            .iter()
-            .enumerate()
-            .map(|(i, l)| lit(l, format!("{where_}.fx[{i}]"), created))
-            .collect::<Result<Vec<_>, _>>()?;
+        let fx =
+            s.fx.iter()
+                .enumerate()
+                .map(|(i, l)| lit(l, format!("{where_}.fx[{i}]"), created))
+                .collect::<Result<Vec<_>, _>>()?;
         let me = nodes.len() as u8;
         nodes.push(EffectNode {
             kind,
@@ -662,9 +687,9 @@ fn derive_category(
     if precons.is_empty() && immediate.is_empty() && effects.is_empty() {
         return ActionCategory::Noop;
     }
-    let moves_player = immediate.iter().any(|l| {
-        l.value && predicates[l.pred as usize].name == "loc"
-    });
+    let moves_player = immediate
+        .iter()
+        .any(|l| l.value && predicates[l.pred as usize].name == "loc");
     if moves_player {
         return ActionCategory::Move;
     }

@@ -89,7 +89,9 @@ pub enum ObservationParseError {
 pub enum PlanError {
     #[error("no plan exists: the reachable state space was exhausted after {expanded} states")]
     NoPlan { expanded: u64 },
-    #[error("state limit hit: {limit} states stored ({expanded} expanded) without reaching the goal")]
+    #[error(
+        "state limit hit: {limit} states stored ({expanded} expanded) without reaching the goal"
+    )]
     StateLimit { limit: usize, expanded: u64 },
     #[error("time limit hit after {millis} ms ({expanded} expanded) without reaching the goal")]
     TimeLimit { millis: u64, expanded: u64 },

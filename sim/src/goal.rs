@@ -99,7 +99,8 @@ impl Goal {
                         used_in: where_,
                         message: format!(
                             "goal id {id} is used as a {} and as a {}",
-                            domain.types[var_types[v] as usize], domain.types[pdef.params[slot] as usize]
+                            domain.types[var_types[v] as usize],
+                            domain.types[pdef.params[slot] as usize]
                         ),
                     });
                 }
@@ -189,7 +190,13 @@ impl Goal {
         })
     }
 
-    pub(crate) fn lit_true(&self, problem: &Problem, state: &State, li: usize, bind: &[ObjId]) -> bool {
+    pub(crate) fn lit_true(
+        &self,
+        problem: &Problem,
+        state: &State,
+        li: usize,
+        bind: &[ObjId],
+    ) -> bool {
         let l = &self.lits[li];
         let mut args = [0 as ObjId; 3];
         for (i, &v) in l.vars.iter().enumerate() {

@@ -132,7 +132,11 @@ pub(crate) fn parse<T: DeserializeOwned>(file: &str, text: &str) -> Result<T, Lo
             file: file.to_owned(),
             line: inner.line(),
             column: inner.column(),
-            field: if field == "." { "<root>".to_owned() } else { field },
+            field: if field == "." {
+                "<root>".to_owned()
+            } else {
+                field
+            },
             message: inner.to_string(),
         }
     })

@@ -117,8 +117,10 @@ impl State {
     /// Reserves room so that stepping this state in place never allocates: the effect
     /// list can hold `effects` entries and the created list `created` entries.
     pub fn reserve(&mut self, effects: usize, created: usize) {
-        self.effects.reserve(effects.saturating_sub(self.effects.len()));
-        self.created.reserve(created.saturating_sub(self.created.len()));
+        self.effects
+            .reserve(effects.saturating_sub(self.effects.len()));
+        self.created
+            .reserve(created.saturating_sub(self.created.len()));
     }
 
     /// Whether the true predicates and created objects equal `other`'s, ignoring timers.
@@ -209,11 +211,13 @@ impl Problem {
             message,
         };
         let ty = |name: &str| {
-            domain.type_index(name).ok_or_else(|| LoadError::UnknownObjectType {
-                file: file.to_owned(),
-                name: name.to_owned(),
-                used_in: "the environment".to_owned(),
-            })
+            domain
+                .type_index(name)
+                .ok_or_else(|| LoadError::UnknownObjectType {
+                    file: file.to_owned(),
+                    name: name.to_owned(),
+                    used_in: "the environment".to_owned(),
+                })
         };
         struct Ent {
             kind: String,
@@ -331,7 +335,10 @@ impl Problem {
         if objects.len() > MAX_OBJECTS {
             return Err(invalid(
                 "the environment".into(),
-                format!("{} object slots exceed the limit of {MAX_OBJECTS}", objects.len()),
+                format!(
+                    "{} object slots exceed the limit of {MAX_OBJECTS}",
+                    objects.len()
+                ),
             ));
         }
 
@@ -407,7 +414,10 @@ impl Problem {
                 for extra in &e.preds {
                     let p = pred(extra, &format!("the predicates of {used_in}"))?;
                     if domain.predicates[p as usize].params.len() != 1 {
-                        return Err(invalid(used_in.clone(), format!("`{extra}` is not a unary predicate")));
+                        return Err(invalid(
+                            used_in.clone(),
+                            format!("`{extra}` is not a unary predicate"),
+                        ));
                     }
                     set(&mut state, p, &[id]);
                 }
@@ -472,7 +482,11 @@ impl Problem {
                 set(&mut state, p_item_on, &[field_ids[it][bottom], sid]);
             }
             for pair in stack.windows(2) {
-                set(&mut state, p_atop, &[field_ids[it][pair[1]], field_ids[it][pair[0]]]);
+                set(
+                    &mut state,
+                    p_atop,
+                    &[field_ids[it][pair[1]], field_ids[it][pair[0]]],
+                );
             }
             if let Some(&top) = stack.last() {
                 set(&mut state, p_clear, &[field_ids[it][top]]);
@@ -548,7 +562,8 @@ impl Problem {
 
     /// Maps action names to categories, overriding the ones derived from the definitions.
     pub fn set_category_override(&mut self, action_name: &str, category: ActionCategory) {
-        self.category_override.insert(action_name.to_owned(), category);
+        self.category_override
+            .insert(action_name.to_owned(), category);
     }
 
     /// The action's category for the actuator's time model.
@@ -697,7 +712,10 @@ impl Problem {
         let n = def.param_types.len();
         if k == n {
             let bind = Self::binding(action);
-            if def.check_after[n].iter().all(|l| self.lit_holds(state, l, &bind)) {
+            if def.check_after[n]
+                .iter()
+                .all(|l| self.lit_holds(state, l, &bind))
+            {
                 f(*action);
             }
             return;
@@ -712,7 +730,10 @@ impl Problem {
             }
             action.args[k] = obj;
             let bind = Self::binding(action);
-            if def.check_after[k].iter().all(|l| self.lit_holds(state, l, &bind)) {
+            if def.check_after[k]
+                .iter()
+                .all(|l| self.lit_holds(state, l, &bind))
+            {
                 self.ground(state, def, k + 1, action, player, f);
             }
         }
@@ -1011,7 +1032,11 @@ impl Problem {
         let n = &tree.nodes[node];
         match n.kind {
             EffectKind::Conditional => {
-                if !n.conditions.iter().all(|c| self.lit_holds(state, c, &eff.bind)) {
+                if !n
+                    .conditions
+                    .iter()
+                    .all(|c| self.lit_holds(state, c, &eff.bind))
+                {
                     for l in &n.fx {
                         self.apply_lit(state, l, &eff.bind, !l.value);
                     }

@@ -93,23 +93,35 @@ impl Problem {
                 continue;
             }
             if current.is_none() {
-                let header = line.strip_suffix(':').ok_or_else(|| ObservationParseError::Line {
-                    line: line_no,
-                    message: format!("expected an object header like `Station table1:`, got `{line}`"),
-                })?;
-                let (ty, name) = header.split_once(' ').ok_or_else(|| ObservationParseError::Line {
-                    line: line_no,
-                    message: format!("malformed object header `{line}`"),
-                })?;
-                let obj = self.object_by_name(name).ok_or_else(|| ObservationParseError::Line {
-                    line: line_no,
-                    message: format!("unknown object `{name}`"),
-                })?;
+                let header = line
+                    .strip_suffix(':')
+                    .ok_or_else(|| ObservationParseError::Line {
+                        line: line_no,
+                        message: format!(
+                            "expected an object header like `Station table1:`, got `{line}`"
+                        ),
+                    })?;
+                let (ty, name) =
+                    header
+                        .split_once(' ')
+                        .ok_or_else(|| ObservationParseError::Line {
+                            line: line_no,
+                            message: format!("malformed object header `{line}`"),
+                        })?;
+                let obj = self
+                    .object_by_name(name)
+                    .ok_or_else(|| ObservationParseError::Line {
+                        line: line_no,
+                        message: format!("unknown object `{name}`"),
+                    })?;
                 let info = &self.objects[obj as usize];
                 if !self.domain.types[info.ty as usize].eq_ignore_ascii_case(ty) {
                     return Err(ObservationParseError::Line {
                         line: line_no,
-                        message: format!("`{name}` is a {}, not a {ty}", self.domain.types[info.ty as usize]),
+                        message: format!(
+                            "`{name}` is a {}, not a {ty}",
+                            self.domain.types[info.ty as usize]
+                        ),
                     });
                 }
                 if info.creation_base.is_some() && !state.created.contains(&obj) {
@@ -119,10 +131,15 @@ impl Problem {
                 continue;
             }
             let obj = current.unwrap_or(ObjId::MAX);
-            let (p, args) = self.match_line(obj, line).ok_or_else(|| ObservationParseError::Line {
-                line: line_no,
-                message: format!("`{line}` is not a sentence of any predicate about `{}`", self.object_name(obj)),
-            })?;
+            let (p, args) =
+                self.match_line(obj, line)
+                    .ok_or_else(|| ObservationParseError::Line {
+                        line: line_no,
+                        message: format!(
+                            "`{line}` is not a sentence of any predicate about `{}`",
+                            self.object_name(obj)
+                        ),
+                    })?;
             let bit = self.atom(p, &args);
             state.bits[bit / 64] |= 1u64 << (bit % 64);
         }
@@ -137,7 +154,9 @@ impl Problem {
             if used.iter().zip(slots).any(|(a, b)| a != b) {
                 return Err(ObservationParseError::Structure(format!(
                     "created objects {:?} are not the first ones of their kind",
-                    used.iter().map(|&o| self.object_name(o)).collect::<Vec<_>>()
+                    used.iter()
+                        .map(|&o| self.object_name(o))
+                        .collect::<Vec<_>>()
                 )));
             }
         }
@@ -167,7 +186,9 @@ impl Problem {
         let mut args = vec![ObjId::MAX; types.len()];
         for (slot, name) in slots {
             let o = self.object_by_name(name)?;
-            if self.objects[o as usize].ty != types[slot] || (args[slot] != ObjId::MAX && args[slot] != o) {
+            if self.objects[o as usize].ty != types[slot]
+                || (args[slot] != ObjId::MAX && args[slot] != o)
+            {
                 return None;
             }
             args[slot] = o;

@@ -5,13 +5,19 @@ use pace_sim::Problem;
 use serde_json::Value;
 
 fn fixtures() -> Vec<(String, Value)> {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/traces/synchronous");
+    let dir = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/traces/synchronous"
+    );
     let mut out = Vec::new();
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "json") {
             let text = std::fs::read_to_string(&path).unwrap();
-            out.push((path.display().to_string(), serde_json::from_str(&text).unwrap()));
+            out.push((
+                path.display().to_string(),
+                serde_json::from_str(&text).unwrap(),
+            ));
         }
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
@@ -38,7 +44,13 @@ fn golden_traces_replay_identically() {
         );
         let mut state = problem.initial_state();
         let initial = serde_json::to_value(problem.trace_record(&state, 0, None)).unwrap();
-        for field in ["observation", "valid_actions", "true_predicates", "special_effects", "done"] {
+        for field in [
+            "observation",
+            "valid_actions",
+            "true_predicates",
+            "special_effects",
+            "done",
+        ] {
             compare(&file, 0, field, &initial[field], &trace["initial"][field]);
         }
         let mut prev_valid = problem.valid_action_texts(&state);
@@ -46,12 +58,18 @@ fn golden_traces_replay_identically() {
             let t = step["t"].as_u64().unwrap();
             let text = step["action"].as_str().unwrap();
             let index = prev_valid.iter().position(|a| a == text).unwrap();
-            assert_eq!(Some(index as u64), step["action_index"].as_u64(), "{file}: step {t}");
+            assert_eq!(
+                Some(index as u64),
+                step["action_index"].as_u64(),
+                "{file}: step {t}"
+            );
             let action = problem.parse_action(&state, text).unwrap();
             let outcome = problem.step(&mut state, &action).unwrap();
-            let ours = serde_json::to_value(
-                problem.trace_record(&state, t as u32, Some((text.to_owned(), index))),
-            )
+            let ours = serde_json::to_value(problem.trace_record(
+                &state,
+                t as u32,
+                Some((text.to_owned(), index)),
+            ))
             .unwrap();
             for field in [
                 "action",
@@ -67,6 +85,9 @@ fn golden_traces_replay_identically() {
             assert_eq!(outcome.done, step["done"].as_bool().unwrap());
             prev_valid = problem.valid_action_texts(&state);
         }
-        assert!(problem.is_goal(&state), "{file}: plan does not reach the goal");
+        assert!(
+            problem.is_goal(&state),
+            "{file}: plan does not reach the goal"
+        );
     }
 }

@@ -1,0 +1,132 @@
+//! Bad input gets a clear error that says where: file, line, column, field.
+
+use std::sync::Arc;
+
+use pace_sim::{Domain, LoadError, Problem, robotouille_domain};
+
+const GOOD_ENV: &str = include_str!("../data/robotouille/base/synchronous/0_cheese_sandwich.json");
+const GOOD_DOMAIN: &str = include_str!("../data/robotouille/domain/robotouille.json");
+
+#[test]
+fn malformed_json_names_file_line_column_and_field() {
+    let broken = GOOD_ENV.replacen("\"x\": 0", "\"x\": \"zero\"", 1);
+    let err = Problem::from_env_json(robotouille_domain(), "kitchen.json", &broken).unwrap_err();
+    match &err {
+        LoadError::Json {
+            file,
+            line,
+            column,
+            field,
+            ..
+        } => {
+            assert_eq!(file, "kitchen.json");
+            assert!(*line > 1 && *column > 0);
+            assert!(
+                field.starts_with("stations[") && field.ends_with(".x"),
+                "{field}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(text.starts_with("kitchen.json:"), "{text}");
+
+    let truncated = &GOOD_ENV[..GOOD_ENV.len() / 2];
+    let err = Problem::from_env_json(robotouille_domain(), "half.json", truncated).unwrap_err();
+    assert!(matches!(err, LoadError::Json { .. }), "{err}");
+
+    let missing = GOOD_ENV.replacen("\"goal_description\"", "\"goal_text\"", 1);
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &missing).unwrap_err();
+    assert!(err.to_string().contains("goal_description"), "{err}");
+}
+
+#[test]
+fn unknown_predicate_in_domain_is_named_with_its_place() {
+    let broken = GOOD_DOMAIN.replacen("\"predicate\": \"vacant\"", "\"predicate\": \"vacantt\"", 1);
+    let err = Domain::from_json("d.json", &broken).unwrap_err();
+    match err {
+        LoadError::UnknownPredicate { name, used_in, .. } => {
+            assert_eq!(name, "vacantt");
+            assert!(
+                used_in.contains("`move`") && used_in.contains("precons"),
+                "{used_in}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+}
+
+#[test]
+fn unknown_object_type_and_effect_type_are_named() {
+    let broken = GOOD_DOMAIN.replacen(
+        "\"param_types\": [\"station\"]",
+        "\"param_types\": [\"statoin\"]",
+        1,
+    );
+    let err = Domain::from_json("d.json", &broken).unwrap_err();
+    assert!(
+        matches!(&err, LoadError::UnknownObjectType { name, .. } if name == "statoin"),
+        "{err}"
+    );
+
+    let broken = GOOD_DOMAIN.replacen("\"type\": \"delayed\"", "\"type\": \"eventually\"", 1);
+    let err = Domain::from_json("d.json", &broken).unwrap_err();
+    assert!(
+        matches!(&err, LoadError::UnknownEffectType { name, .. } if name == "eventually"),
+        "{err}"
+    );
+}
+
+#[test]
+fn unknown_predicate_in_environment_is_named() {
+    let broken = GOOD_ENV.replacen(
+        "\"goal\": [",
+        "\"goal\": [{\"predicate\": \"is_tasty\", \"args\": [\"bread\"], \"ids\": [1]},",
+        1,
+    );
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &broken).unwrap_err();
+    assert!(
+        matches!(&err, LoadError::UnknownPredicate { name, used_in, .. } if name == "is_tasty" && used_in == "goal[0]"),
+        "{err}"
+    );
+
+    let unknown_kind = GOOD_ENV.replacen("\"name\": \"cheese\"", "\"name\": \"chese\"", 1);
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &unknown_kind).unwrap_err();
+    assert!(
+        matches!(&err, LoadError::UnknownPredicate { name, .. } if name == "ischese"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_goal_that_can_never_be_bound_is_reported_at_load() {
+    // Ask for three different breads in a kitchen with two.
+    let broken = GOOD_ENV.replacen(
+        "\"goal\": [",
+        "\"goal\": [{\"predicate\": \"clear\", \"args\": [\"bread\"], \"ids\": [97]}, {\"predicate\": \"clear\", \"args\": [\"bread\"], \"ids\": [98]}, {\"predicate\": \"clear\", \"args\": [\"bread\"], \"ids\": [99]},",
+        1,
+    );
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &broken).unwrap_err();
+    assert!(matches!(err, LoadError::UnsatisfiableGoal { .. }), "{err}");
+
+    // A kind that neither exists nor can be created.
+    let broken = GOOD_ENV.replacen(
+        "\"goal\": [",
+        "\"goal\": [{\"predicate\": \"iscooked\", \"args\": [\"chicken\"], \"ids\": [50]},",
+        1,
+    );
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &broken).unwrap_err();
+    assert!(err.to_string().contains("chicken"), "{err}");
+}
+
+#[test]
+fn files_that_do_not_exist_are_io_errors() {
+    let err = Problem::load_env_file(
+        Some(Arc::new(Domain::robotouille())),
+        std::path::Path::new("/nonexistent/k.json"),
+    )
+    .unwrap_err();
+    assert!(matches!(err, LoadError::Io { .. }), "{err}");
+    let err = Problem::load_instance("synchronous/42_pizza", Some(42)).unwrap_err();
+    assert!(matches!(err, LoadError::UnknownInstance { .. }), "{err}");
+}
