@@ -239,6 +239,9 @@ impl Domain {
     }
 }
 
+/// Compiles one literal of an action: (literal, where it is, created-object name).
+type LitCompiler<'a> = dyn Fn(&LiteralJson, String, Option<&str>) -> Result<Lit, LoadError> + 'a;
+
 struct Compiler<'f> {
     file: &'f str,
 }
@@ -573,7 +576,7 @@ impl Compiler<'_> {
         where_: &str,
         created: Option<&str>,
         names: &[String],
-        lit: &dyn Fn(&LiteralJson, String, Option<&str>) -> Result<Lit, LoadError>,
+        lit: &LitCompiler<'_>,
         nodes: &mut Vec<EffectNode>,
         types: &[String],
         creation_bases: &mut Vec<(String, TypeIdx)>,

@@ -6,6 +6,9 @@ use crate::error::LoadError;
 use crate::json::GoalLiteralJson;
 use crate::problem::{ObjId, Problem, State};
 
+/// Most distinct goal ids a goal may use (Robotouille's largest uses 12).
+pub const MAX_GOAL_VARS: usize = 64;
+
 #[derive(Debug, Clone)]
 pub(crate) struct GoalVar {
     /// The goal id as written in the file.
@@ -112,6 +115,16 @@ impl Goal {
             });
         }
 
+        if vars.len() > MAX_GOAL_VARS {
+            return Err(LoadError::Invalid {
+                file: file.to_owned(),
+                used_in: "goal".to_owned(),
+                message: format!(
+                    "{} goal ids; at most {MAX_GOAL_VARS} are supported",
+                    vars.len()
+                ),
+            });
+        }
         // Candidates per kind, computed once from the initial objects.
         let initial = problem.initial_state();
         let candidates_of = |kind: &str, ty: u8, n_ids: usize| -> Vec<ObjId> {
@@ -215,8 +228,9 @@ impl Goal {
                 .iter()
                 .all(|&li| self.lit_true(problem, state, li, &[]));
         }
-        let mut bind = vec![ObjId::MAX; self.vars.len()];
-        self.search(problem, state, 0, &mut bind)
+        // A fixed array: the goal test runs inside `step`, which must not allocate.
+        let mut bind = [ObjId::MAX; MAX_GOAL_VARS];
+        self.search(problem, state, 0, &mut bind[..self.vars.len()])
     }
 
     fn search(&self, problem: &Problem, state: &State, k: usize, bind: &mut [ObjId]) -> bool {

@@ -119,15 +119,14 @@ fn check_limits(
             expanded,
         });
     }
-    if expanded % 1024 == 0 {
-        if let Some(t) = limits.time {
-            if start.elapsed() > t {
-                return Err(PlanError::TimeLimit {
-                    millis: start.elapsed().as_millis() as u64,
-                    expanded,
-                });
-            }
-        }
+    if expanded.is_multiple_of(1024)
+        && let Some(t) = limits.time
+        && start.elapsed() > t
+    {
+        return Err(PlanError::TimeLimit {
+            millis: start.elapsed().as_millis() as u64,
+            expanded,
+        });
     }
     Ok(())
 }
@@ -176,13 +175,14 @@ pub fn bfs(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, Pl
         problem.for_each_valid_action(&state, |a| actions.push(a));
         for a in &actions {
             let mut next = state.clone();
-            let outcome = problem.step(&mut next, a)?;
+            problem.apply_valid_fast(&mut next, a)?;
             let h = v.hash(&next);
             if v.find(h, &next).is_some() {
                 continue;
             }
+            let done = problem.is_goal(&next);
             let nid = v.insert(h, next, (id, *a), g + 1);
-            if outcome.done {
+            if done {
                 return Ok(Plan {
                     actions: v.path(nid),
                     optimal: true,
@@ -205,18 +205,73 @@ pub fn astar(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, 
 
 /// A fast, usually near-optimal plan: weighted A* (f = g + 3h). Not guaranteed optimal.
 pub fn fast_plan(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, PlanError> {
-    weighted(problem, start, limits, 3, 1, false)
+    weighted(problem, start, limits, 3, 2, false)
 }
 
 /// The first action of a fast plan from `state`, or `None` when the goal already holds.
+/// A one-off query; [`FastPlanner`] remembers plans across queries.
 pub fn next_action(problem: &Problem, state: &State) -> Result<Option<Action>, PlanError> {
-    let limits = Limits {
-        max_states: 400_000,
-        time: Some(Duration::from_secs(5)),
-        max_depth: 400,
-    };
-    let plan = fast_plan(problem, state, &limits)?;
-    Ok(plan.actions.first().copied())
+    FastPlanner::new(problem).next_action(state)
+}
+
+/// Answers "what next?" from any reachable state, quickly: it first tries A* with a small
+/// budget (optimal, and usually enough with this heuristic), then weighted A* (f = g +
+/// 1.5h), then greedy best-first search (h first, g breaks ties); every plan found is remembered state by
+/// state, so following it costs a lookup per step.
+#[derive(Debug)]
+pub struct FastPlanner<'p> {
+    problem: &'p Problem,
+    memo: std::collections::HashMap<State, Action, FxBuildHasher>,
+    /// The stages: (weight numerator, denominator, stored-state budget).
+    stages: Vec<(u32, u32, usize)>,
+}
+
+impl<'p> FastPlanner<'p> {
+    pub fn new(problem: &'p Problem) -> Self {
+        Self {
+            problem,
+            memo: std::collections::HashMap::default(),
+            stages: vec![(1, 1, 20_000), (3, 2, 60_000), (1000, 1, 400_000)],
+        }
+    }
+
+    /// The next action towards the goal, `None` at the goal.
+    pub fn next_action(&mut self, state: &State) -> Result<Option<Action>, PlanError> {
+        if self.problem.is_goal(state) {
+            return Ok(None);
+        }
+        if let Some(a) = self.memo.get(state) {
+            return Ok(Some(*a));
+        }
+        let mut last_err = None;
+        for &(num, den, budget) in &self.stages {
+            let limits = Limits {
+                max_states: budget,
+                time: Some(Duration::from_secs(10)),
+                max_depth: 400,
+            };
+            match weighted(self.problem, state, &limits, num, den, num == den) {
+                Ok(plan) => {
+                    let mut s = state.clone();
+                    for a in &plan.actions {
+                        self.memo.insert(s.clone(), *a);
+                        self.problem.step(&mut s, a)?;
+                    }
+                    return Ok(plan.actions.first().copied());
+                }
+                Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
+                    last_err = Some(e)
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last_err.unwrap_or(PlanError::NoPlan { expanded: 0 }))
+    }
+
+    /// Forgets remembered plans (for a new episode on the same problem).
+    pub fn clear(&mut self) {
+        self.memo.clear();
+    }
 }
 
 fn weighted(
@@ -274,7 +329,7 @@ fn weighted(
         problem.for_each_valid_action(&state, |a| actions.push(a));
         for a in &actions {
             let mut next = state.clone();
-            problem.step(&mut next, a)?;
+            problem.apply_valid_fast(&mut next, a)?;
             let hash = v.hash(&next);
             let ng = g + 1;
             let nid = match v.find(hash, &next) {
@@ -324,6 +379,19 @@ struct Preds {
     has_container: u16,
 }
 
+/// One candidate object for a role, with its precomputed costs.
+#[derive(Debug, Clone, Copy)]
+struct RoleOption {
+    obj: ObjId,
+    /// Cost when the role's station literal holds for the bound station.
+    at: u32,
+    /// Cost when it does not.
+    away: u32,
+    /// The station the object sits on (for the role's literal), or `ObjId::MAX`.
+    station: ObjId,
+    chain: u32,
+}
+
 /// What the goal asks of one item variable.
 #[derive(Debug, Clone, Default)]
 struct ItemRole {
@@ -341,6 +409,20 @@ struct ItemRole {
     cut: bool,
     cooked: bool,
     fried: bool,
+    /// `clear(v)`: the top of its stack.
+    top: bool,
+}
+
+/// What binding a station variable to one station implies for the roles on it.
+#[derive(Debug, Clone, Default)]
+struct StationFacts {
+    station: ObjId,
+    /// The item directly on the station may be the stack's bottom (or no bottom is asked).
+    well_founded: bool,
+    /// Some role on this station still has to bring an item there.
+    needs_arrival: bool,
+    /// Items at the station that sit above an item which has to leave.
+    blocked: Vec<ObjId>,
 }
 
 /// An admissible lower bound on the steps to the goal for Robotouille kitchens.
@@ -365,6 +447,8 @@ pub struct Heuristic {
     stations: Vec<ObjId>,
     /// Station variables that item roles refer to.
     station_vars: Vec<usize>,
+    /// Role indices per goal-variable kind group (bound injectively).
+    role_groups: Vec<Vec<usize>>,
     item_ty: u8,
     has_containers: bool,
     fallback_goal: Goal,
@@ -425,6 +509,7 @@ impl Heuristic {
                     Some(r) if lit.pred == pr.iscut => r.cut = true,
                     Some(r) if lit.pred == pr.iscooked => r.cooked = true,
                     Some(r) if lit.pred == pr.isfried => r.fried = true,
+                    Some(r) if lit.pred == pr.clear => r.top = true,
                     Some(_) => {}
                     None => other.push((lit.pred, lit.vars.clone())),
                 }
@@ -433,12 +518,23 @@ impl Heuristic {
         let mut station_vars = Vec::new();
         for r in &mut roles {
             r.station_var = r.on.or_else(|| r.at.first().copied());
-            if let Some(sv) = r.station_var {
-                if !station_vars.contains(&sv) {
-                    station_vars.push(sv);
-                }
+            if let Some(sv) = r.station_var
+                && !station_vars.contains(&sv)
+            {
+                station_vars.push(sv);
             }
         }
+        let role_groups = {
+            let mut g: Vec<(usize, Vec<usize>)> = Vec::new();
+            for (ri, r) in roles.iter().enumerate() {
+                let group = goal.vars[r.var].group;
+                match g.iter_mut().find(|(k, _)| *k == group) {
+                    Some((_, v)) => v.push(ri),
+                    None => g.push((group, vec![ri])),
+                }
+            }
+            g.into_iter().map(|(_, v)| v).collect()
+        };
         let init = problem.initial_state();
         let station_ty = d.type_index("station").unwrap_or(u8::MAX);
         Self {
@@ -448,6 +544,7 @@ impl Heuristic {
             cands: goal.vars.iter().map(|v| v.candidates.clone()).collect(),
             items: problem.objects_of_type(&init, item_ty).collect(),
             stations: problem.objects_of_type(&init, station_ty).collect(),
+            role_groups,
             station_vars,
             item_ty,
             has_containers: problem
@@ -594,12 +691,17 @@ impl Heuristic {
             if held {
                 let compatible = match (first_stop_kind, robot_at) {
                     (Some(kind), Some(r)) => get(kind, &[r]),
-                    (None, Some(r)) => {
-                        role.added.is_none()
-                            && role
-                                .station_var
-                                .is_none_or(|sv| self.cands[sv].contains(&r))
+                    (None, Some(r)) if role.added.is_some() => {
+                        // Adding happens where a pot stands.
+                        problem.domain().type_index("container").is_some_and(|t| {
+                            problem
+                                .objects_of_type(state, t)
+                                .any(|c| get(pr.container_at, &[c, r]))
+                        })
                     }
+                    (None, Some(r)) => role
+                        .station_var
+                        .is_none_or(|sv| self.cands[sv].contains(&r)),
                     _ => false,
                 };
                 if compatible {
@@ -616,65 +718,134 @@ impl Heuristic {
                 station_of[o as usize]
             }
         };
-        let mut total: u32 = 0;
-        let mut chain_max: u32 = 0;
-        // Roles without a station variable: each takes its cheapest candidate.
-        for role in self.roles.iter().filter(|r| r.station_var.is_none()) {
-            let mut best: Option<(u32, u32)> = None;
+        // Per role and candidate: cost when its station literal holds for the bound
+        // station, cost when it does not, the station that would make it hold, the chain.
+        let mut opts: Vec<Vec<RoleOption>> = Vec::with_capacity(self.roles.len());
+        for role in &self.roles {
+            let mut v = Vec::new();
             for &o in &self.cands[role.var] {
                 if problem.objects[o as usize].ty != self.item_ty || !problem.exists(state, o) {
                     continue;
                 }
-                if let Some((c, ch)) = cost_of(role, o, true) {
-                    if best.is_none_or(|(b, _)| c < b) {
-                        best = Some((c, ch));
+                let Some((at, chain)) = cost_of(role, o, true) else {
+                    continue;
+                };
+                let (away, station) = if role.station_var.is_some() {
+                    let (c, _) = cost_of(role, o, false).unwrap_or((at, chain));
+                    (c, match_station(role, o))
+                } else {
+                    (at, ObjId::MAX)
+                };
+                v.push(RoleOption {
+                    obj: o,
+                    at,
+                    away,
+                    station,
+                    chain,
+                });
+            }
+            if v.is_empty() {
+                return u32::MAX;
+            }
+            opts.push(v);
+        }
+        // Station variables: only stations where some candidate already sits can make a
+        // difference; every other station is one representative `ObjId::MAX`.
+        let mut sv_choices: Vec<Vec<ObjId>> = Vec::with_capacity(self.station_vars.len());
+        for &sv in &self.station_vars {
+            let mut c: Vec<ObjId> = Vec::new();
+            for (ri, role) in self.roles.iter().enumerate() {
+                if role.station_var == Some(sv) {
+                    for o in &opts[ri] {
+                        if o.station != ObjId::MAX
+                            && self.cands[sv].contains(&o.station)
+                            && !c.contains(&o.station)
+                        {
+                            c.push(o.station);
+                        }
                     }
                 }
             }
-            let Some((c, ch)) = best else { return u32::MAX };
-            total += c;
-            chain_max = chain_max.max(ch);
+            if self.cands[sv].len() > c.len() {
+                c.push(ObjId::MAX);
+            }
+            sv_choices.push(c);
         }
-        // Roles sharing a station variable (the items of one stack): bind the station,
-        // then each role takes its cheapest candidate given that station.
-        for &sv in &self.station_vars {
-            let mut best_t: Option<(u32, u32)> = None;
-            for &t in &self.cands[sv] {
-                let mut sum = 0u32;
-                let mut ch_max = 0u32;
-                let mut feasible = true;
-                for role in self.roles.iter().filter(|r| r.station_var == Some(sv)) {
-                    let mut best: Option<(u32, u32)> = None;
-                    for &o in &self.cands[role.var] {
-                        if problem.objects[o as usize].ty != self.item_ty
-                            || !problem.exists(state, o)
-                        {
+        // What each possible binding of each station variable implies.
+        let mut facts: Vec<Vec<StationFacts>> = Vec::with_capacity(sv_choices.len());
+        for (k, &sv) in self.station_vars.iter().enumerate() {
+            let mut per = Vec::new();
+            for &t in &sv_choices[k] {
+                let mut f = StationFacts {
+                    station: t,
+                    well_founded: true,
+                    ..Default::default()
+                };
+                if t != ObjId::MAX {
+                    let on_roles: Vec<usize> = (0..self.roles.len())
+                        .filter(|&ri| self.roles[ri].station_var == Some(sv))
+                        .collect();
+                    let bottom = self
+                        .items
+                        .iter()
+                        .copied()
+                        .find(|&i| bottom_on[i as usize] == t);
+                    if let Some(bi) = on_roles.iter().find(|&&ri| self.roles[ri].on == Some(sv)) {
+                        f.well_founded =
+                            bottom.is_none_or(|b| opts[*bi].iter().any(|o| o.obj == b));
+                    }
+                    // An item must leave t when every binding uses it (its kind has no
+                    // spare candidates) and no role can leave it at t as it is.
+                    let settled = |x: ObjId| {
+                        let must_be_used = self.role_groups.iter().any(|g| {
+                            opts[g[0]].iter().any(|o| o.obj == x) && opts[g[0]].len() <= g.len()
+                        });
+                        if !must_be_used {
+                            return true;
+                        }
+                        on_roles.iter().any(|&ri| {
+                            opts[ri]
+                                .iter()
+                                .any(|o| o.obj == x && o.station == t && o.at == 0)
+                        })
+                    };
+                    for &i in &self.items {
+                        if station_of[i as usize] != t {
                             continue;
                         }
-                        if let Some((c, ch)) = cost_of(role, o, match_station(role, o) == t) {
-                            if best.is_none_or(|(b, _)| c < b) {
-                                best = Some((c, ch));
+                        let mut x = below[i as usize];
+                        while x != ObjId::MAX {
+                            if !settled(x) {
+                                f.blocked.push(i);
+                                break;
                             }
+                            x = below[x as usize];
                         }
                     }
-                    match best {
-                        Some((c, ch)) => {
-                            sum += c;
-                            ch_max = ch_max.max(ch);
-                        }
-                        None => feasible = false,
-                    }
+                    f.needs_arrival = on_roles.iter().any(|&ri| {
+                        !self.roles[ri].top && !opts[ri].iter().any(|o| o.station == t && o.at == 0)
+                    });
                 }
-                if feasible && best_t.is_none_or(|(b, _)| sum < b) {
-                    best_t = Some((sum, ch_max));
-                }
+                per.push(f);
             }
-            let Some((c, ch)) = best_t else {
-                return u32::MAX;
-            };
-            total += c;
-            chain_max = chain_max.max(ch);
+            facts.push(per);
         }
+        let mut binding = vec![usize::MAX; self.station_vars.len()];
+        let mut best_total = u32::MAX;
+        let mut best_chain = 0;
+        self.search_stations(
+            &opts,
+            &facts,
+            0,
+            &mut binding,
+            &mut best_total,
+            &mut best_chain,
+        );
+        if best_total == u32::MAX {
+            return u32::MAX;
+        }
+        let mut total = best_total;
+        let chain_max = best_chain;
         if total > 0 {
             total -= 1;
             // The first interval starts with a pick at the robot's station, or a move.
@@ -688,19 +859,300 @@ impl Heuristic {
             }
         }
         // Containers and meals (soups).
+        match self.soup_cost(problem, state, pr, robot_at) {
+            None => u32::MAX,
+            Some(c) => (total + c).max(chain_max),
+        }
+    }
+
+    /// Lower bound for the pot and bowl work of a soup goal (`in(water, bowl)`,
+    /// `isboiling(water)`, `container_at(bowl, table)`); `None` when the soup can no
+    /// longer be made (poured before boiling, or before every ingredient was added).
+    fn soup_cost(
+        &self,
+        problem: &Problem,
+        state: &State,
+        pr: Preds,
+        robot_at: Option<ObjId>,
+    ) -> Option<u32> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let mut cost = 0u32;
+        let mut poured = None;
+        let mut bowl_vars = Vec::new();
+        let mut water_vars = Vec::new();
+        let mut wants_boiling = false;
         for (pred, vars) in &self.other {
-            let sat = self.lit_satisfiable_now(problem, state, *pred, vars);
-            if sat {
-                continue;
-            }
-            if *pred == pr.in_ || *pred == pr.isboiling {
-                total += 1; // a pour into the bowl, a boil
-            } else if *pred == pr.container_at {
-                total += 3; // pick, move, place the bowl
+            if *pred == pr.in_ && vars.len() == 2 {
+                water_vars.push(vars[0]);
+                bowl_vars.push(vars[1]);
+                poured = Some(self.lit_satisfiable_now(problem, state, *pred, vars));
+            } else if *pred == pr.isboiling {
+                wants_boiling = true;
             }
         }
-        let _ = pr.has_container;
-        total.max(chain_max)
+        let boiling = self.other.iter().any(|(pred, vars)| {
+            *pred == pr.isboiling && self.lit_satisfiable_now(problem, state, *pred, vars)
+        });
+        let player = problem.objects_of_type(state, 2).next();
+        let containers: Vec<ObjId> = problem
+            .domain()
+            .type_index("container")
+            .map(|t| problem.objects_of_type(state, t).collect())
+            .unwrap_or_default();
+        let held_container = player.and_then(|pl| {
+            containers
+                .iter()
+                .copied()
+                .find(|&c| get(pr.has_container, &[pl, c]))
+        });
+        if let Some(poured) = poured {
+            let unadded = self
+                .roles
+                .iter()
+                .any(|r| r.added.is_some() && !self.role_done_added(problem, state, pr, r));
+            if poured && ((wants_boiling && !boiling) || unadded) {
+                return None;
+            }
+            if !poured {
+                let meals: Vec<ObjId> = water_vars
+                    .iter()
+                    .flat_map(|&v| self.cands[v].iter().copied())
+                    .filter(|&m| problem.exists(state, m))
+                    .collect();
+                let pots: Vec<ObjId> = containers
+                    .iter()
+                    .copied()
+                    .filter(|&c| {
+                        problem
+                            .domain()
+                            .pred_by_name
+                            .get("ispot")
+                            .is_some_and(|&p| get(p, &[c]))
+                    })
+                    .collect();
+                let station_of = |c: ObjId| {
+                    self.stations
+                        .iter()
+                        .copied()
+                        .find(|&s| get(pr.container_at, &[c, s]))
+                };
+                let filling = |c: ObjId| {
+                    state.effects.iter().any(|e| {
+                        let tree =
+                            &problem.domain.actions[e.action as usize].effects[e.tree as usize];
+                        tree.nodes
+                            .iter()
+                            .any(|n| matches!(n.kind, EffectKind::Creation { .. }))
+                            && e.bind[tree.nodes[0].param_slot as usize] == c
+                    })
+                };
+                let sink = problem.domain().pred_by_name.get("issink").copied();
+                // A boil already under way needs no second boil action, only time.
+                let boiling_started = state.effects.iter().any(|e| {
+                    let tree = &problem.domain.actions[e.action as usize].effects[e.tree as usize];
+                    tree.nodes
+                        .iter()
+                        .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
+                });
+                let mut best = u32::MAX;
+                for &p in &pots {
+                    let held = held_container == Some(p);
+                    let at = station_of(p);
+                    let on =
+                        |kind: Option<u16>| at.is_some_and(|s| kind.is_some_and(|k| get(k, &[s])));
+                    let relocate = if held { 2 } else { 3 };
+                    let has_water = meals.iter().any(|&m| get(pr.in_, &[m, p]));
+                    let mut c = 0u32;
+                    let mut moved = false;
+                    if !has_water {
+                        if !filling(p) {
+                            c += 1;
+                            if !on(sink) {
+                                c += relocate;
+                                moved = true;
+                            }
+                        }
+                        if wants_boiling {
+                            // From the sink to a stove, then boil.
+                            c += 3 + 1;
+                            moved = true;
+                        }
+                    } else if wants_boiling && !boiling {
+                        if !boiling_started {
+                            c += 1;
+                        }
+                        if !on(Some(pr.isstove)) {
+                            c += relocate;
+                            moved = true;
+                        }
+                    }
+                    // The pour: hold the pot at the bowl's station.
+                    c += 1;
+                    if !held || moved {
+                        c += 1; // pick the pot up
+                    }
+                    let bowl_here = robot_at.is_some_and(|r| {
+                        bowl_vars
+                            .iter()
+                            .flat_map(|&v| self.cands[v].iter())
+                            .any(|&b| get(pr.container_at, &[b, r]))
+                    });
+                    if moved || !bowl_here {
+                        c += 1; // move to the bowl
+                    }
+                    best = best.min(c);
+                }
+                if best == u32::MAX {
+                    return None;
+                }
+                cost += best;
+            }
+        }
+        for (pred, vars) in &self.other {
+            if *pred == pr.container_at && !self.lit_satisfiable_now(problem, state, *pred, vars) {
+                let bowl_held = held_container.is_some_and(|c| self.cands[vars[0]].contains(&c));
+                if bowl_held {
+                    // Place it, after a move unless already at a possible station.
+                    let here = robot_at.is_some_and(|r| self.cands[vars[1]].contains(&r));
+                    cost += 1 + u32::from(!here);
+                } else {
+                    // Pick, move, place the bowl; first put down a pot in hand.
+                    cost += 3 + u32::from(held_container.is_some() && poured == Some(true));
+                }
+            }
+        }
+        Some(cost)
+    }
+
+    fn role_done_added(
+        &self,
+        problem: &Problem,
+        state: &State,
+        pr: Preds,
+        role: &ItemRole,
+    ) -> bool {
+        let Some(m) = role.added else { return true };
+        self.cands[role.var].iter().any(|&o| {
+            self.cands[m]
+                .iter()
+                .any(|&w| problem.exists(state, w) && state.get(problem.atom(pr.addedto, &[o, w])))
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn search_stations(
+        &self,
+        opts: &[Vec<RoleOption>],
+        facts: &[Vec<StationFacts>],
+        k: usize,
+        binding: &mut [usize],
+        best_sum: &mut u32,
+        best_chain: &mut u32,
+    ) {
+        if k == facts.len() {
+            let mut sum = 0u32;
+            let mut chain = 0u32;
+            for group in &self.role_groups {
+                let mut used: Vec<ObjId> = Vec::with_capacity(group.len());
+                let mut g_sum = u32::MAX;
+                let mut g_chain = u32::MAX;
+                self.assign(
+                    opts,
+                    facts,
+                    group,
+                    0,
+                    binding,
+                    &mut used,
+                    0,
+                    0,
+                    &mut g_sum,
+                    &mut g_chain,
+                );
+                if g_sum == u32::MAX {
+                    return;
+                }
+                sum += g_sum;
+                chain = chain.max(g_chain);
+            }
+            if *best_sum == u32::MAX {
+                *best_chain = chain;
+            } else {
+                *best_chain = (*best_chain).min(chain);
+            }
+            *best_sum = (*best_sum).min(sum);
+            return;
+        }
+        for (ci, f) in facts[k].iter().enumerate() {
+            let taken = (0..k).any(|j| facts[j][binding[j]].station == f.station);
+            if f.station != ObjId::MAX && taken {
+                continue;
+            }
+            binding[k] = ci;
+            self.search_stations(opts, facts, k + 1, binding, best_sum, best_chain);
+        }
+        binding[k] = usize::MAX;
+    }
+
+    /// Cheapest injective assignment of the group's roles to objects (and, separately, the
+    /// smallest timing chain over assignments).
+    #[allow(clippy::too_many_arguments)]
+    fn assign(
+        &self,
+        opts: &[Vec<RoleOption>],
+        facts: &[Vec<StationFacts>],
+        group: &[usize],
+        k: usize,
+        binding: &[usize],
+        used: &mut Vec<ObjId>,
+        sum: u32,
+        chain: u32,
+        best_sum: &mut u32,
+        best_chain: &mut u32,
+    ) {
+        if k == group.len() {
+            *best_sum = (*best_sum).min(sum);
+            *best_chain = (*best_chain).min(chain);
+            return;
+        }
+        let ri = group[k];
+        let role = &self.roles[ri];
+        let bound = role
+            .station_var
+            .and_then(|sv| self.station_vars.iter().position(|&x| x == sv))
+            .map(|i| &facts[i][binding[i]]);
+        for o in &opts[ri] {
+            if used.contains(&o.obj) {
+                continue;
+            }
+            let at_target = match bound {
+                None => true,
+                Some(f) => {
+                    f.station != ObjId::MAX
+                        && o.station == f.station
+                        && (f.well_founded || role.on.is_some())
+                        && !(role.top && f.needs_arrival)
+                        && !f.blocked.contains(&o.obj)
+                }
+            };
+            let cost = if at_target { o.at } else { o.away };
+            if sum + cost >= *best_sum && chain.max(o.chain) >= *best_chain {
+                continue;
+            }
+            used.push(o.obj);
+            self.assign(
+                opts,
+                facts,
+                group,
+                k + 1,
+                binding,
+                used,
+                sum + cost,
+                chain.max(o.chain),
+                best_sum,
+                best_chain,
+            );
+            used.pop();
+        }
     }
 
     fn lit_satisfiable_now(

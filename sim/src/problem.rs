@@ -24,8 +24,6 @@ pub const MAX_OBJECTS: usize = 1024;
 pub(crate) struct ObjectInfo {
     pub name: String,
     pub ty: TypeIdx,
-    /// Entity name without number (`table`, `bread`, `robot`, `water`).
-    pub kind: String,
     /// Index among the slots of its type.
     pub local: u16,
     /// Index into [`Domain::creation_bases`] for a creation slot; `None` for initial objects.
@@ -167,7 +165,6 @@ pub struct Problem {
     pub(crate) creation_slots: Vec<Vec<ObjId>>,
     pub(crate) pred_offset: Vec<u32>,
     pub(crate) pred_stride: Vec<[u32; MAX_ARITY]>,
-    pub(crate) nbits: usize,
     pub(crate) initial: State,
     pub(crate) goal: Goal,
     pub(crate) name_to_obj: HashMap<String, ObjId>,
@@ -301,7 +298,6 @@ impl Problem {
                 objects.push(ObjectInfo {
                     name: format!("{}{}", e.kind, n),
                     ty: ti as TypeIdx,
-                    kind: e.kind.clone(),
                     local: (objects.len() - start as usize) as u16,
                     creation_base: None,
                 });
@@ -323,7 +319,6 @@ impl Problem {
                     objects.push(ObjectInfo {
                         name: format!("{base}{}", max_suffix as usize + 1 + k),
                         ty: ti as TypeIdx,
-                        kind: base.clone(),
                         local: (objects.len() - start as usize) as u16,
                         creation_base: Some(bi as u8),
                     });
@@ -376,7 +371,6 @@ impl Problem {
             creation_slots,
             pred_offset,
             pred_stride,
-            nbits,
             initial: State {
                 bits: vec![0u64; nwords].into_boxed_slice(),
                 effects: Vec::new(),
@@ -511,6 +505,12 @@ impl Problem {
     }
 
     /// The bit of the ground predicate `p(args)`. Arguments must have the right types.
+    /// Size of Robotouille's goal disjunction: injective assignments per kind, product
+    /// over kinds (shadowed kinds ignored).
+    pub fn goal_conjunctions(&self) -> u128 {
+        self.goal.conjunction_count()
+    }
+
     pub(crate) fn atom(&self, p: u16, args: &[ObjId]) -> usize {
         let stride = &self.pred_stride[p as usize];
         let mut bit = self.pred_offset[p as usize] as usize;
@@ -919,11 +919,30 @@ impl Problem {
         if self.might_run_out_of_slots(state, action) {
             // Rare: do the step on a copy so a failed creation leaves the state untouched.
             let mut copy = state.clone();
-            let outcome = self.step_unchecked(&mut copy, action)?;
+            self.apply_valid(&mut copy, action)?;
             *state = copy;
-            return Ok(outcome);
+        } else {
+            self.apply_valid(state, action)?;
         }
-        self.step_unchecked(state, action)
+        Ok(StepOutcome {
+            done: self.is_goal(state),
+        })
+    }
+
+    /// Applies an action already known to be valid, without the goal test. Planners use
+    /// this on actions they just enumerated.
+    pub(crate) fn apply_valid_fast(
+        &self,
+        state: &mut State,
+        action: &Action,
+    ) -> Result<(), StepError> {
+        if self.might_run_out_of_slots(state, action) {
+            let mut copy = state.clone();
+            self.apply_valid(&mut copy, action)?;
+            *state = copy;
+            return Ok(());
+        }
+        self.apply_valid(state, action)
     }
 
     fn action_text_lossy(&self, action: &Action) -> String {
@@ -971,7 +990,7 @@ impl Problem {
             .count()
     }
 
-    fn step_unchecked(&self, state: &mut State, action: &Action) -> Result<StepOutcome, StepError> {
+    fn apply_valid(&self, state: &mut State, action: &Action) -> Result<(), StepError> {
         let def = &self.domain.actions[action.def as usize];
         let bind = Self::binding(action);
         for lit in &def.immediate {
@@ -1011,14 +1030,13 @@ impl Problem {
             }
             i += 1;
         }
-        let done = self.is_goal(state);
-        if !done {
-            let players = self.type_initial.get(2).copied().unwrap_or(0);
-            if players > 1 {
-                state.turn = ((state.turn as u16 + 1) % players) as u8;
-            }
+        // The turn passes on unless the episode is over (Robotouille checks the goal
+        // first); single-player kitchens skip the goal test here.
+        let players = self.type_initial.get(2).copied().unwrap_or(0);
+        if players > 1 && !self.is_goal(state) {
+            state.turn = ((state.turn as u16 + 1) % players) as u8;
         }
-        Ok(StepOutcome { done })
+        Ok(())
     }
 
     fn update(

@@ -171,10 +171,10 @@ impl Problem {
                 if p.params[pos] != ty {
                     continue;
                 }
-                if let Some(args) = self.match_template(t, &p.params, line) {
-                    if args[pos] == obj {
-                        return Some((pi as u16, args));
-                    }
+                if let Some(args) = self.match_template(t, &p.params, line)
+                    && args[pos] == obj
+                {
+                    return Some((pi as u16, args));
                 }
             }
         }

@@ -3,6 +3,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod actuator;
+pub mod bridge;
 pub mod sim;
 
 /// PACE: a real-time executive that lets a reasoning LLM plan a robot's next action while
@@ -19,11 +21,23 @@ pub enum Command {
     /// The Robotouille world model: list, solve, trace and play instances.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Serve the iceoryx2 actuator protocol backed by the simulated actuator (an external
+    /// robot process; the template for wrapping a real robot driver).
+    Actuator(pace_drivers::serve::ActuatorArgs),
+    /// One budgeted thought against an OpenAI-compatible server (vLLM, llama.cpp, SGLang,
+    /// generic); `--json` prints the outcome as one JSON object.
+    Think(bridge::ThinkArgs),
+    /// Serve the synthetic reasoning model over HTTP. Oracle here: the prompt-list oracle
+    /// (no planner): the first action of the prompt's `Valid Actions:` block is "right".
+    ServeSynthetic(bridge::ServeSyntheticArgs),
 }
 
 /// Runs the parsed command; returns the process exit code.
 pub fn run(cli: Cli) -> std::process::ExitCode {
     match cli.command {
         Command::Sim(cmd) => sim::run(cmd),
+        Command::Actuator(args) => actuator::run(args),
+        Command::Think(args) => bridge::think(args),
+        Command::ServeSynthetic(args) => bridge::serve_synthetic(args),
     }
 }

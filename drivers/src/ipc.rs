@@ -1,0 +1,744 @@
+//! The iceoryx2 actuator transport: [`Iceoryx2Actuator`] (the executive's side) and
+//! [`ActuatorServer`] (the robot side, serving any [`Actuator`] — the simulated one in
+//! `pace actuator`, a real robot driver in a copy of it). Wire format: [`crate::protocol`]
+//! and `drivers/PROTOCOL.md`.
+//!
+//! Liveness: the server publishes its state at least once per heartbeat period (default
+//! 10 ms); the client reports [`ActuatorStatus::Lost`] when it has heard nothing for the
+//! liveness timeout (default 50 ms), so a killed actuator process is detected within
+//! timeout + one poll period. Both sides remove the stale resources of dead iceoryx2 nodes
+//! (a crashed earlier run) when they start. Every service lives under a per-run prefix, so
+//! runs with different prefixes never see each other's messages.
+
+use core::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{NodeName, ServiceName, ipc_threadsafe};
+use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
+
+use crate::api::{
+    Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, PollError, Step, SubmitError,
+    TransportFailure,
+};
+use crate::protocol::{
+    CMD_CANCEL, CMD_EXECUTE, COMMAND_SERVICE, CommandMsg, STATE_SERVICE, StateMsg, service_name,
+};
+use crate::time::{Clock, MonoTime, MonotonicClock, Nanos};
+
+/// The iceoryx2 service flavour used on both sides (ports are `Send`, so an actuator can be
+/// built on one thread and moved to the execution thread).
+pub type Svc = ipc_threadsafe::Service;
+
+type CommandService = ps_factory::PortFactory<Svc, CommandMsg, ()>;
+type StateService = ps_factory::PortFactory<Svc, StateMsg, ()>;
+type EventService = event_factory::PortFactory<Svc>;
+
+/// Why a node, a service or a port could not be set up.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SetupError {
+    /// The prefix does not make a valid iceoryx2 service name.
+    #[error("invalid service name {0:?}")]
+    InvalidName(String),
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create the iceoryx2 node: {0}")]
+    Node(String),
+    /// A service could not be opened or created (e.g. incompatible settings or payload).
+    #[error("cannot open or create service {name}: {reason}")]
+    Service {
+        /// The service.
+        name: String,
+        /// iceoryx2's error.
+        reason: String,
+    },
+    /// A port could not be created.
+    #[error("cannot create a port on {name}: {reason}")]
+    Port {
+        /// The service.
+        name: String,
+        /// iceoryx2's error.
+        reason: String,
+    },
+}
+
+/// Why [`Iceoryx2Actuator::connect`] failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConnectError {
+    /// Setting up the iceoryx2 side failed.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// No actuator published its state within the connect timeout.
+    #[error("no actuator answered under prefix {prefix:?} within {timeout}")]
+    NoActuator {
+        /// The prefix.
+        prefix: String,
+        /// The timeout.
+        timeout: Nanos,
+    },
+    /// Receiving failed.
+    #[error("transport failure: {0}")]
+    Transport(TransportFailure),
+}
+
+/// Why [`ActuatorServer::new`] failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ServeSetupError {
+    /// Setting up the iceoryx2 side failed.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+}
+
+/// Why [`ActuatorServer::run`] stopped with an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ServeError {
+    /// A port operation failed.
+    #[error("transport failure: {0}")]
+    Transport(TransportFailure),
+    /// The served actuator failed to poll.
+    #[error("actuator poll failed: {0}")]
+    Poll(PollError),
+}
+
+struct Endpoints {
+    node: Node<Svc>,
+    command: CommandService,
+    command_event: EventService,
+    state: StateService,
+    state_event: EventService,
+}
+
+fn sname(prefix: &str, suffix: &str) -> Result<(String, ServiceName), SetupError> {
+    let full = service_name(prefix, suffix);
+    let name = ServiceName::new(&full).map_err(|_| SetupError::InvalidName(full.clone()))?;
+    Ok((full, name))
+}
+
+fn open_endpoints(prefix: &str, node_name: &str) -> Result<Endpoints, SetupError> {
+    let name =
+        NodeName::new(node_name).map_err(|_| SetupError::InvalidName(node_name.to_owned()))?;
+    let node = NodeBuilder::new()
+        .name(&name)
+        .create::<Svc>()
+        .map_err(|e| SetupError::Node(format!("{e:?}")))?;
+    // Stale resources of a crashed earlier run (any prefix) are removed before we open.
+    let cleanup = node.try_cleanup_dead_nodes();
+    if cleanup.cleanups > 0 || cleanup.failed_cleanups > 0 {
+        tracing::info!(
+            "iceoryx2 dead-node cleanup: {} removed, {} failed",
+            cleanup.cleanups,
+            cleanup.failed_cleanups
+        );
+    }
+    let svc_err = |full: &str, e: &dyn core::fmt::Debug| SetupError::Service {
+        name: full.to_owned(),
+        reason: format!("{e:?}"),
+    };
+
+    let (full, cmd_name) = sname(prefix, COMMAND_SERVICE)?;
+    let command = node
+        .service_builder(&cmd_name)
+        .publish_subscribe::<CommandMsg>()
+        .max_publishers(4)
+        .max_subscribers(4)
+        .history_size(0)
+        .subscriber_max_buffer_size(16)
+        .open_or_create()
+        .map_err(|e| svc_err(&full, &e))?;
+    let command_event = node
+        .service_builder(&cmd_name)
+        .event()
+        .open_or_create()
+        .map_err(|e| svc_err(&full, &e))?;
+
+    let (full, state_name) = sname(prefix, STATE_SERVICE)?;
+    let state = node
+        .service_builder(&state_name)
+        .publish_subscribe::<StateMsg>()
+        .max_publishers(2)
+        .max_subscribers(16)
+        .history_size(1)
+        .subscriber_max_buffer_size(64)
+        .open_or_create()
+        .map_err(|e| svc_err(&full, &e))?;
+    let state_event = node
+        .service_builder(&state_name)
+        .event()
+        .open_or_create()
+        .map_err(|e| svc_err(&full, &e))?;
+    Ok(Endpoints {
+        node,
+        command,
+        command_event,
+        state,
+        state_event,
+    })
+}
+
+fn port_err(name: &str, e: &dyn core::fmt::Debug) -> SetupError {
+    SetupError::Port {
+        name: name.to_owned(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// Settings of the executive's side.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClientConfig {
+    /// The per-run service prefix.
+    pub prefix: String,
+    /// How long `submit` / `cancel` wait for the acknowledgement.
+    pub ack_timeout: Nanos,
+    /// Silence after which the actuator is reported [`ActuatorStatus::Lost`].
+    pub liveness_timeout: Nanos,
+    /// How long [`Iceoryx2Actuator::connect`] waits for the first state message.
+    pub connect_timeout: Nanos,
+}
+
+impl ClientConfig {
+    /// Defaults (ack 50 ms, liveness 50 ms, connect 5 s) under `prefix`.
+    pub fn new(prefix: &str) -> Self {
+        ClientConfig {
+            prefix: prefix.to_owned(),
+            ack_timeout: Nanos::from_millis(50),
+            liveness_timeout: Nanos::from_millis(50),
+            connect_timeout: Nanos::from_secs(5),
+        }
+    }
+}
+
+/// The executive's side of the protocol: an [`Actuator`] backed by an external process.
+///
+/// `submit` and `cancel` publish the command, wake the actuator and wait (bounded by the
+/// ack timeout) for the state message that acknowledges it, so their results mean the same
+/// as for the in-process actuator. `poll` never blocks.
+pub struct Iceoryx2Actuator<C: Clock = MonotonicClock> {
+    clock: C,
+    cfg: ClientConfig,
+    command_pub: Publisher<Svc, CommandMsg, ()>,
+    command_notifier: Notifier<Svc>,
+    state_sub: Subscriber<Svc, StateMsg, ()>,
+    state_listener: Listener<Svc>,
+    // Dropped last: the ports above belong to it.
+    _node: Node<Svc>,
+    seq: u64,
+    last: Option<StateMsg>,
+    last_heard: MonoTime,
+    status: ActuatorStatus,
+    lost_since: Option<MonoTime>,
+    /// A command sent with `*_nowait` whose acknowledgement has not been read: (seq, step).
+    pending: Option<(u64, Step)>,
+}
+
+impl<C: Clock> core::fmt::Debug for Iceoryx2Actuator<C> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Iceoryx2Actuator")
+            .field("prefix", &self.cfg.prefix)
+            .field("seq", &self.seq)
+            .field("status", &self.status)
+            .finish()
+    }
+}
+
+impl Iceoryx2Actuator<MonotonicClock> {
+    /// Connects on the real clock: waits for the actuator's first state message.
+    pub fn connect(cfg: ClientConfig) -> Result<Self, ConnectError> {
+        Self::connect_with_clock(cfg, MonotonicClock)
+    }
+}
+
+impl<C: Clock> Iceoryx2Actuator<C> {
+    /// Connects with an injected clock (used for the liveness timeout). The connect
+    /// timeout itself is measured on the real clock.
+    pub fn connect_with_clock(cfg: ClientConfig, clock: C) -> Result<Self, ConnectError> {
+        let ep = open_endpoints(&cfg.prefix, "pace-executive-actuator")?;
+        let full = service_name(&cfg.prefix, COMMAND_SERVICE);
+        let command_pub = ep
+            .command
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let command_notifier = ep
+            .command_event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let full = service_name(&cfg.prefix, STATE_SERVICE);
+        let state_sub = ep
+            .state
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let state_listener = ep
+            .state_event
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let now = clock.now();
+        let mut me = Iceoryx2Actuator {
+            clock,
+            cfg,
+            command_pub,
+            command_notifier,
+            state_sub,
+            state_listener,
+            _node: ep.node,
+            seq: 0,
+            last: None,
+            last_heard: now,
+            status: ActuatorStatus::Idle,
+            lost_since: None,
+            pending: None,
+        };
+        let real = MonotonicClock;
+        let until = real.now() + me.cfg.connect_timeout;
+        loop {
+            me.drain().map_err(ConnectError::Transport)?;
+            if let Some(last) = me.last {
+                // Commands are numbered after whatever the actuator acknowledged before (a
+                // reconnecting executive must not reuse a sequence number).
+                me.seq = last.ack_seq;
+                me.status = last.to_status().map_err(ConnectError::Transport)?;
+                return Ok(me);
+            }
+            if real.now() >= until {
+                return Err(ConnectError::NoActuator {
+                    prefix: me.cfg.prefix.clone(),
+                    timeout: me.cfg.connect_timeout,
+                });
+            }
+            let _ = me
+                .state_listener
+                .timed_wait(|_| {}, Duration::from_millis(5));
+        }
+    }
+
+    /// Sends `cmd` without waiting for the acknowledgement (for a cycle that must not block
+    /// for a round trip); returns its sequence number. Read the result with
+    /// [`Iceoryx2Actuator::submit_result`] in a later cycle. Refused as busy while the actuator
+    /// runs or while an earlier `*_nowait` command is unacknowledged.
+    pub fn submit_nowait(&mut self, cmd: &ActionCommand) -> Result<u64, SubmitError> {
+        match self.refresh().map_err(SubmitError::Transport)? {
+            ActuatorStatus::Lost { .. } => return Err(SubmitError::Lost),
+            ActuatorStatus::Running { step, .. } => {
+                return Err(SubmitError::Busy { running: step });
+            }
+            _ => {}
+        }
+        if let Some((seq, step)) = self.pending
+            && self.last.is_none_or(|m| m.ack_seq < seq)
+        {
+            return Err(SubmitError::Busy { running: step });
+        }
+        self.seq += 1;
+        let seq = self.seq;
+        self.send(CommandMsg::execute(seq, cmd))
+            .map_err(SubmitError::Transport)?;
+        self.pending = Some((seq, cmd.step));
+        Ok(seq)
+    }
+
+    /// The result of the command `seq` sent with [`Iceoryx2Actuator::submit_nowait`]:
+    /// `None` while unacknowledged (the caller applies its own deadline), `Some(Err(Lost))`
+    /// if the actuator was lost meanwhile. Never blocks.
+    pub fn submit_result(&mut self, seq: u64) -> Option<Result<Accepted, SubmitError>> {
+        match self.refresh() {
+            Err(t) => return Some(Err(SubmitError::Transport(t))),
+            Ok(ActuatorStatus::Lost { .. }) => return Some(Err(SubmitError::Lost)),
+            Ok(_) => {}
+        }
+        let last = self.last?;
+        if last.ack_seq != seq {
+            return None;
+        }
+        if self.pending.is_some_and(|(p, _)| p == seq) {
+            self.pending = None;
+        }
+        Some(last.submit_result().map(|()| Accepted {
+            step: last.step,
+            start: MonoTime(last.start_ns),
+            expected_end: MonoTime(last.expected_end_ns),
+        }))
+    }
+
+    /// The process id the actuator reports.
+    pub fn actuator_pid(&self) -> Option<u32> {
+        self.last.map(|m| m.pid)
+    }
+
+    /// The last raw state message.
+    pub fn last_message(&self) -> Option<&StateMsg> {
+        self.last.as_ref()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ClientConfig {
+        &self.cfg
+    }
+
+    /// Reads every pending state message; keeps the newest.
+    fn drain(&mut self) -> Result<(), TransportFailure> {
+        // Consume the wake-up notifications so they do not pile up.
+        let _ = self.state_listener.try_wait(|_| {});
+        loop {
+            match self.state_sub.receive() {
+                Ok(Some(sample)) => {
+                    let msg = *sample;
+                    if msg.version == crate::protocol::PROTOCOL_VERSION {
+                        self.last = Some(msg);
+                        self.last_heard = self.clock.now();
+                    }
+                }
+                Ok(None) => return Ok(()),
+                Err(_) => return Err(TransportFailure::Receive),
+            }
+        }
+    }
+
+    fn refresh(&mut self) -> Result<ActuatorStatus, TransportFailure> {
+        if let Some(since) = self.lost_since {
+            self.status = ActuatorStatus::Lost { since };
+            return Ok(self.status);
+        }
+        self.drain()?;
+        let now = self.clock.now();
+        if now.saturating_since(self.last_heard) > self.cfg.liveness_timeout {
+            self.lost_since = Some(now);
+            self.status = ActuatorStatus::Lost { since: now };
+            tracing::warn!(
+                "actuator under prefix {:?} lost: no state for {}",
+                self.cfg.prefix,
+                now.saturating_since(self.last_heard)
+            );
+            return Ok(self.status);
+        }
+        if let Some(last) = &self.last {
+            self.status = last.to_status()?;
+        }
+        Ok(self.status)
+    }
+
+    fn send(&mut self, msg: CommandMsg) -> Result<(), TransportFailure> {
+        self.command_pub
+            .send_copy(msg)
+            .map_err(|_| TransportFailure::Send)?;
+        self.command_notifier
+            .notify()
+            .map_err(|_| TransportFailure::Event)?;
+        Ok(())
+    }
+
+    /// Waits for the state message acknowledging `seq`.
+    fn wait_ack(&mut self, seq: u64) -> Result<StateMsg, AckWait> {
+        let until = self.clock.now() + self.cfg.ack_timeout;
+        loop {
+            let status = self.refresh().map_err(AckWait::Transport)?;
+            if let ActuatorStatus::Lost { .. } = status {
+                return Err(AckWait::Lost);
+            }
+            if let Some(last) = self.last
+                && last.ack_seq == seq
+            {
+                return Ok(last);
+            }
+            let now = self.clock.now();
+            if now >= until {
+                return Err(AckWait::Timeout);
+            }
+            let wait = until.saturating_since(now).min(Nanos::from_millis(1));
+            let _ = self.state_listener.timed_wait(|_| {}, wait.to_std());
+        }
+    }
+}
+
+enum AckWait {
+    Lost,
+    Timeout,
+    Transport(TransportFailure),
+}
+
+impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
+    fn submit(&mut self, cmd: &ActionCommand) -> Result<Accepted, SubmitError> {
+        match self.refresh().map_err(SubmitError::Transport)? {
+            ActuatorStatus::Lost { .. } => return Err(SubmitError::Lost),
+            ActuatorStatus::Running { step, .. } => {
+                return Err(SubmitError::Busy { running: step });
+            }
+            _ => {}
+        }
+        self.seq += 1;
+        let seq = self.seq;
+        self.send(CommandMsg::execute(seq, cmd))
+            .map_err(SubmitError::Transport)?;
+        let ack = self.wait_ack(seq).map_err(|e| match e {
+            AckWait::Lost => SubmitError::Lost,
+            AckWait::Timeout => SubmitError::Timeout,
+            AckWait::Transport(t) => SubmitError::Transport(t),
+        })?;
+        ack.submit_result()?;
+        Ok(Accepted {
+            step: cmd.step,
+            start: MonoTime(ack.start_ns),
+            expected_end: MonoTime(ack.expected_end_ns),
+        })
+    }
+
+    fn cancel(&mut self, step: Step) -> Result<(), CancelError> {
+        if let ActuatorStatus::Lost { .. } = self.refresh().map_err(CancelError::Transport)? {
+            return Err(CancelError::Lost);
+        }
+        self.seq += 1;
+        let seq = self.seq;
+        self.send(CommandMsg::cancel(seq, step))
+            .map_err(CancelError::Transport)?;
+        let ack = self.wait_ack(seq).map_err(|e| match e {
+            AckWait::Lost => CancelError::Lost,
+            AckWait::Timeout => CancelError::Timeout,
+            AckWait::Transport(t) => CancelError::Transport(t),
+        })?;
+        ack.cancel_result()
+    }
+
+    fn poll(&mut self) -> Result<ActuatorStatus, PollError> {
+        self.refresh().map_err(PollError::Transport)
+    }
+
+    fn status(&self) -> ActuatorStatus {
+        self.status
+    }
+}
+
+/// Settings of the robot side.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServerConfig {
+    /// The per-run service prefix.
+    pub prefix: String,
+    /// The state is published at least this often.
+    pub heartbeat: Nanos,
+}
+
+impl ServerConfig {
+    /// Defaults (heartbeat 10 ms) under `prefix`.
+    pub fn new(prefix: &str) -> Self {
+        ServerConfig {
+            prefix: prefix.to_owned(),
+            heartbeat: Nanos::from_millis(10),
+        }
+    }
+}
+
+/// Counters of a server run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServeStats {
+    /// Commands handled.
+    pub commands: u64,
+    /// State messages published.
+    pub published: u64,
+    /// Malformed commands dropped.
+    pub malformed: u64,
+}
+
+/// Serves the protocol for any [`Actuator`]: waits for commands (woken by the command
+/// event, or at the next timeline event or heartbeat), hands them to the actuator, polls
+/// it and publishes its state on every change and every heartbeat.
+pub struct ActuatorServer<A: Actuator> {
+    actuator: A,
+    cfg: ServerConfig,
+    clock: MonotonicClock,
+    command_sub: Subscriber<Svc, CommandMsg, ()>,
+    command_listener: Listener<Svc>,
+    state_pub: Publisher<Svc, StateMsg, ()>,
+    state_notifier: Notifier<Svc>,
+    node: Node<Svc>,
+    msg: StateMsg,
+    last_published: MonoTime,
+    stats: ServeStats,
+}
+
+impl<A: Actuator> core::fmt::Debug for ActuatorServer<A> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ActuatorServer")
+            .field("prefix", &self.cfg.prefix)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl<A: Actuator> ActuatorServer<A> {
+    /// Opens the services under `cfg.prefix` and publishes the first (idle) state.
+    pub fn new(actuator: A, cfg: ServerConfig) -> Result<Self, ServeSetupError> {
+        let ep = open_endpoints(&cfg.prefix, "pace-actuator")?;
+        let full = service_name(&cfg.prefix, COMMAND_SERVICE);
+        let command_sub = ep
+            .command
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let command_listener = ep
+            .command_event
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let full = service_name(&cfg.prefix, STATE_SERVICE);
+        let state_pub = ep
+            .state
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let state_notifier = ep
+            .state_event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(&full, &e))?;
+        let mut msg = StateMsg::idle(std::process::id(), cfg.heartbeat);
+        msg.set_status(&actuator.status());
+        let mut me = ActuatorServer {
+            actuator,
+            cfg,
+            clock: MonotonicClock,
+            command_sub,
+            command_listener,
+            state_pub,
+            state_notifier,
+            node: ep.node,
+            msg,
+            last_published: MonoTime::ZERO,
+            stats: ServeStats::default(),
+        };
+        // Publish right away so a waiting client connects without a heartbeat delay.
+        me.publish().map_err(|_| {
+            ServeSetupError::Setup(SetupError::Port {
+                name: service_name(&me.cfg.prefix, STATE_SERVICE),
+                reason: "first publication failed".into(),
+            })
+        })?;
+        Ok(me)
+    }
+
+    /// The served actuator.
+    pub fn actuator(&self) -> &A {
+        &self.actuator
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ServeStats {
+        self.stats
+    }
+
+    fn publish(&mut self) -> Result<(), TransportFailure> {
+        self.msg.seq += 1;
+        let now = self.clock.now();
+        self.msg.sent_ns = now.0;
+        self.state_pub
+            .send_copy(self.msg)
+            .map_err(|_| TransportFailure::Send)?;
+        // A missing listener is not an error: monitors may only subscribe.
+        let _ = self.state_notifier.notify();
+        self.last_published = now;
+        self.stats.published += 1;
+        Ok(())
+    }
+
+    fn handle(&mut self, cmd: CommandMsg) {
+        self.stats.commands += 1;
+        match cmd.kind {
+            CMD_EXECUTE => match cmd.to_command() {
+                Ok(c) => {
+                    let r = self.actuator.submit(&c).map(|_| ());
+                    self.msg.set_submit_ack(cmd.seq, &r);
+                }
+                Err(_) => {
+                    self.stats.malformed += 1;
+                    self.msg.set_malformed_ack(cmd.seq);
+                }
+            },
+            CMD_CANCEL if cmd.version == crate::protocol::PROTOCOL_VERSION => {
+                let r = self.actuator.cancel(cmd.step);
+                self.msg.set_cancel_ack(cmd.seq, &r);
+            }
+            _ => {
+                self.stats.malformed += 1;
+                self.msg.set_malformed_ack(cmd.seq);
+            }
+        }
+    }
+
+    /// One iteration: waits up to `max_wait` (less if an action ends or a heartbeat is due
+    /// sooner), handles every pending command, polls the actuator, publishes if anything
+    /// changed or the heartbeat is due.
+    pub fn run_once(&mut self, max_wait: Nanos) -> Result<(), ServeError> {
+        let now = self.clock.now();
+        let heartbeat_due = self.last_published + self.cfg.heartbeat;
+        let mut wake = heartbeat_due.min(now + max_wait);
+        if let ActuatorStatus::Running { expected_end, .. } = self.actuator.status() {
+            wake = wake.min(expected_end);
+        }
+        let wait = wake.saturating_since(now);
+        if wait > Nanos::ZERO {
+            let _ = self.command_listener.timed_wait(|_| {}, wait.to_std());
+        } else {
+            let _ = self.command_listener.try_wait(|_| {});
+        }
+        let before = (self.msg.ack_seq, self.actuator.status());
+        loop {
+            match self.command_sub.receive() {
+                Ok(Some(sample)) => {
+                    let cmd = *sample;
+                    drop(sample);
+                    self.handle(cmd);
+                }
+                Ok(None) => break,
+                Err(_) => return Err(ServeError::Transport(TransportFailure::Receive)),
+            }
+        }
+        let status = self.actuator.poll().map_err(ServeError::Poll)?;
+        self.msg.set_status(&status);
+        let changed = before != (self.msg.ack_seq, status);
+        if changed || self.clock.now() >= self.last_published + self.cfg.heartbeat {
+            self.publish().map_err(ServeError::Transport)?;
+        }
+        Ok(())
+    }
+
+    /// Serves until `stop` is set or the process receives SIGINT / SIGTERM.
+    pub fn run(&mut self, stop: &AtomicBool) -> Result<ServeStats, ServeError> {
+        while !stop.load(Ordering::Relaxed) {
+            if self.node.wait(Duration::ZERO).is_err() {
+                break;
+            }
+            self.run_once(self.cfg.heartbeat)?;
+        }
+        Ok(self.stats)
+    }
+}
+
+/// Sets iceoryx2's own log level from `IOX2_LOG_LEVEL`, or to errors only (it otherwise
+/// warns on every start that no config file exists). Call once at process start.
+pub fn quiet_iceoryx2_logs() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send<T: Send>() {}
+
+    #[test]
+    fn both_actuators_can_move_to_the_execution_thread() {
+        assert_send::<Iceoryx2Actuator>();
+        assert_send::<crate::sim::SimActuator<crate::world::SimWorld, MonotonicClock>>();
+    }
+
+    #[test]
+    fn invalid_prefixes_are_reported() {
+        let cfg = ClientConfig::new("iox2://reserved");
+        assert!(matches!(
+            Iceoryx2Actuator::connect(cfg),
+            Err(ConnectError::Setup(SetupError::InvalidName(_)))
+        ));
+    }
+}

@@ -1,0 +1,139 @@
+//! The iceoryx2 transport between two threads of one process: the conformance suite, and
+//! the liveness timeout driven by a mock clock (deterministic, no sleeping on the
+//! executive's side).
+
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use pace_drivers::api::{Actuator, ActuatorStatus};
+use pace_drivers::ipc::{ActuatorServer, ClientConfig, Iceoryx2Actuator, ServerConfig};
+use pace_drivers::sim::SimActuator;
+use pace_drivers::time::{MockClock, MonotonicClock, Nanos};
+use pace_drivers::timeline::{FaultPlan, TimeModel, TimelineConfig};
+
+fn spawn_server(prefix: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
+    let prefix = prefix.to_owned();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let h = std::thread::spawn(move || {
+        let w = common::world();
+        let initial = w.initial_state();
+        let sim = SimActuator::new(
+            w,
+            initial,
+            MonotonicClock,
+            TimelineConfig {
+                model: TimeModel::scaled(common::TIME_SCALE),
+                faults: FaultPlan::fail_steps(&[common::FAIL_STEP]).unwrap(),
+                ..TimelineConfig::default()
+            },
+        );
+        let mut server = ActuatorServer::new(sim, ServerConfig::new(&prefix)).unwrap();
+        tx.send(()).unwrap();
+        server.run(&stop).unwrap().commands
+    });
+    rx.recv().unwrap();
+    h
+}
+
+#[test]
+fn iceoryx2_actuator_between_threads_conforms() {
+    let prefix = common::unique_prefix("threads");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = spawn_server(&prefix, stop.clone());
+    let mut a =
+        Iceoryx2Actuator::connect(pace_drivers::conformance::relaxed_client_config(&prefix))
+            .unwrap();
+    common::conformance(&mut a);
+    stop.store(true, Ordering::Relaxed);
+    let commands = server.join().unwrap();
+    // Submits and cancels that reached the server (local Busy checks never do).
+    assert!(commands >= 7, "{commands}");
+}
+
+#[test]
+fn silence_longer_than_the_liveness_timeout_is_lost() {
+    let prefix = common::unique_prefix("liveness");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = spawn_server(&prefix, stop.clone());
+    let (clock, handle) = MockClock::mock();
+    let mut cfg = ClientConfig::new(&prefix);
+    cfg.liveness_timeout = Nanos::from_millis(50);
+    let mut a = Iceoryx2Actuator::connect_with_clock(cfg, clock).unwrap();
+    assert_eq!(a.poll().unwrap(), ActuatorStatus::Idle);
+    // Stop the actuator; nothing is heard after this.
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap();
+    a.poll().unwrap(); // drains whatever was still queued, at mock time t
+    handle.advance(Nanos::from_millis(50));
+    assert_eq!(
+        a.poll().unwrap(),
+        ActuatorStatus::Idle,
+        "exactly the timeout: alive"
+    );
+    handle.advance(Nanos(1));
+    let now = handle.now();
+    assert_eq!(a.poll().unwrap(), ActuatorStatus::Lost { since: now });
+    handle.advance(Nanos::from_secs(1));
+    assert_eq!(
+        a.poll().unwrap(),
+        ActuatorStatus::Lost { since: now },
+        "sticky"
+    );
+}
+
+#[test]
+fn nowait_submission_is_acknowledged_in_a_later_poll() {
+    use pace_drivers::api::SubmitError;
+    use pace_drivers::timeline::TimeModel;
+    use pace_drivers::world::command_for;
+    let prefix = common::unique_prefix("nowait");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = spawn_server(&prefix, stop.clone());
+    let mut a =
+        Iceoryx2Actuator::connect(pace_drivers::conformance::relaxed_client_config(&prefix))
+            .unwrap();
+    let w = common::world();
+    let p = w.problem().clone();
+    let s = w.initial_state();
+    let acts = p.valid_actions(&s);
+    let model = TimeModel::scaled(common::TIME_SCALE);
+    let seq = a
+        .submit_nowait(&command_for(&p, 0, &acts[0], &model))
+        .unwrap();
+    // A second one before the first is acknowledged is refused without a round trip.
+    assert_eq!(
+        a.submit_nowait(&command_for(&p, 1, &acts[0], &model)),
+        Err(SubmitError::Busy { running: 0 })
+    );
+    let guard = std::time::Instant::now();
+    let acc = loop {
+        if let Some(r) = a.submit_result(seq) {
+            break r.unwrap();
+        }
+        assert!(guard.elapsed().as_secs() < 10, "never acknowledged");
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    };
+    assert_eq!(acc.step, 0);
+    assert_eq!(acc.expected_end - acc.start, Nanos::from_millis(30));
+    assert!(matches!(
+        a.poll().unwrap(),
+        ActuatorStatus::Running { step: 0, .. }
+    ));
+    // An invalid action is acknowledged as such.
+    let done = common::wait_done(&mut a, 0);
+    assert!(matches!(done, ActuatorStatus::Done { .. }));
+    let seq = a
+        .submit_nowait(&command_for(&p, 1, &acts[0], &model))
+        .unwrap();
+    let r = loop {
+        if let Some(r) = a.submit_result(seq) {
+            break r;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    };
+    assert_eq!(r, Err(SubmitError::InvalidAction));
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap();
+}

@@ -1,0 +1,296 @@
+//! `pace think` (one budgeted thought against any server, by hand) and
+//! `pace serve-synthetic` (the synthetic reasoning server on a port).
+
+use clap::Args;
+use pace_llm_bridge::synthetic::{PromptListOracle, SyntheticConfig, SyntheticServer};
+use pace_llm_bridge::{
+    Delimiters, Dialect, EventKind, ServerConfig, Session, Template, ThinkEnd, ThinkOutcome,
+    ThinkRequest,
+};
+use std::io::Write;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// One budgeted thought against an OpenAI-compatible server.
+#[derive(Debug, Args)]
+pub struct ThinkArgs {
+    /// Base URL of the server, e.g. http://127.0.0.1:8000 (without /v1).
+    #[arg(long)]
+    pub server: String,
+    /// Server dialect: vllm, llamacpp, llamacpp-native, sglang or openai.
+    #[arg(long, default_value = "openai")]
+    pub dialect: String,
+    /// Chat template applied to the prompt file: chatml (Qwen3, thinking opened),
+    /// deepseek (R1 style, thinking opened) or plain (no thinking).
+    #[arg(long, default_value = "chatml")]
+    pub template: String,
+    /// File holding the user message.
+    #[arg(long)]
+    pub prompt_file: std::path::PathBuf,
+    /// Optional file holding a system message.
+    #[arg(long)]
+    pub system_file: Option<std::path::PathBuf>,
+    /// Hard budget in thinking tokens.
+    #[arg(long)]
+    pub hard_budget: u32,
+    /// Cut the thought this many milliseconds after the start.
+    #[arg(long)]
+    pub deadline_ms: Option<u64>,
+    /// Answer reserve (max_tokens of the answer).
+    #[arg(long, default_value_t = 30)]
+    pub c_output: u32,
+    /// How the thought is ended: portable, server-budget (vLLM thinking_token_budget,
+    /// llama.cpp reasoning_budget_tokens) or live-control (llama.cpp reasoning_end).
+    #[arg(long, default_value = "portable")]
+    pub think_end: String,
+    /// Stop sequence of the answer (repeatable), e.g. --answer-stop '\n'.
+    #[arg(long)]
+    pub answer_stop: Vec<String>,
+    /// `model` field of the requests.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Environment variable holding an API key (sent as a Bearer token, never printed).
+    #[arg(long)]
+    pub api_key_env: Option<String>,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 0.6)]
+    pub temperature: f32,
+    /// Sampling seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print the outcome as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Echo the streamed text to stderr as it arrives.
+    #[arg(long)]
+    pub stream: bool,
+}
+
+/// Runs `pace think`.
+pub fn think(a: ThinkArgs) -> ExitCode {
+    match think_inner(a) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("pace think: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn think_inner(a: ThinkArgs) -> Result<ExitCode, String> {
+    let dialect =
+        Dialect::parse(&a.dialect).ok_or_else(|| format!("unknown dialect {}", a.dialect))?;
+    let template =
+        Template::parse(&a.template).ok_or_else(|| format!("unknown template {}", a.template))?;
+    let think_end = match a.think_end.as_str() {
+        "portable" => ThinkEnd::Portable,
+        "server-budget" | "server_budget" => ThinkEnd::ServerBudget,
+        "live-control" | "live_control" => ThinkEnd::LiveControl,
+        other => return Err(format!("unknown --think-end {other}")),
+    };
+    let user = std::fs::read_to_string(&a.prompt_file)
+        .map_err(|e| format!("cannot read {}: {e}", a.prompt_file.display()))?;
+    let system = match &a.system_file {
+        Some(p) => Some(
+            std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?,
+        ),
+        None => None,
+    };
+    let mut cfg = ServerConfig::new(a.server.clone(), dialect);
+    cfg.think_end = think_end;
+    cfg.model = a.model.clone();
+    cfg.api_key_env = a.api_key_env.clone();
+    let mut session = Session::new(cfg).map_err(|e| e.to_string())?;
+    let delims = Delimiters::default();
+    let prompt = template.apply(system.as_deref(), user.trim_end(), &delims);
+    let mut req = ThinkRequest::new(prompt, a.hard_budget);
+    req.thinking = template.thinks();
+    req.c_output = a.c_output;
+    req.answer_stop = a.answer_stop.iter().map(|s| unescape(s)).collect();
+    req.sampling.temperature = a.temperature;
+    req.sampling.seed = a.seed;
+    req.deadline = a
+        .deadline_ms
+        .map(|d| Instant::now() + Duration::from_millis(d));
+    let stream = a.stream;
+    let mut last_kind = None;
+    let result = session.think_with(&req, &mut |ev| {
+        if stream {
+            let mut e = std::io::stderr().lock();
+            if last_kind != Some(ev.kind) {
+                let _ = write!(
+                    e,
+                    "{}",
+                    if ev.kind == EventKind::Thinking {
+                        "\n[thinking] "
+                    } else {
+                        "\n[answer] "
+                    }
+                );
+                last_kind = Some(ev.kind);
+            }
+            let _ = write!(e, "{}", ev.text);
+            let _ = e.flush();
+        }
+    });
+    if stream {
+        eprintln!();
+    }
+    match result {
+        Ok(out) => {
+            if a.json {
+                println!("{}", outcome_json(&out, dialect, template));
+            } else {
+                println!(
+                    "stop reason:     {:?} (ended by {:?})",
+                    out.stop_reason, out.ended_by
+                );
+                println!(
+                    "thinking tokens: {} ({:?})",
+                    out.thinking_tokens, out.token_source
+                );
+                println!("answer:          {}", out.answer.trim());
+                let t = &out.timings;
+                println!(
+                    "timings:         ttft {:?} ms, thinking {:.1} ms, cut latency {:?} us, cut->answer {:?} ms, answer {:.1} ms, total {:.1} ms",
+                    t.ttft_ms,
+                    t.thinking_ms,
+                    t.cut_latency_us,
+                    t.cut_to_first_answer_token_ms,
+                    t.answer_ms,
+                    t.total_ms
+                );
+                if let Some(tps) = out.tokens_per_s {
+                    println!("decode rate:     {tps:.1} tokens/s");
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::json!({"ok": false, "error": e.to_string(), "error_debug": format!("{e:?}")})
+                );
+                Ok(ExitCode::FAILURE)
+            } else {
+                Err(e.to_string())
+            }
+        }
+    }
+}
+
+/// The `--json` object: the outcome plus `ok`, `dialect` and `template`.
+fn outcome_json(out: &ThinkOutcome, dialect: Dialect, template: Template) -> serde_json::Value {
+    let mut v = serde_json::to_value(out).unwrap_or_default();
+    if let Some(o) = v.as_object_mut() {
+        o.insert("ok".into(), true.into());
+        o.insert(
+            "dialect".into(),
+            serde_json::to_value(dialect).unwrap_or_default(),
+        );
+        o.insert(
+            "template".into(),
+            serde_json::to_value(template).unwrap_or_default(),
+        );
+    }
+    v
+}
+
+fn unescape(s: &str) -> String {
+    s.replace("\\n", "\n").replace("\\t", "\t")
+}
+
+/// The synthetic reasoning server. With this command its oracle is the **prompt-list
+/// oracle (no planner)**: the first action listed in the prompt's `Valid Actions:` block is
+/// taken as the right one. The executive plugs the Robotouille planner in instead.
+#[derive(Debug, Args)]
+pub struct ServeSyntheticArgs {
+    /// Port to listen on (0: any free port, printed at start).
+    #[arg(long, default_value_t = 8000)]
+    pub port: u16,
+    /// Address to bind (loopback by default).
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Seed of every draw.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Decode rate in tokens/s (0: as fast as possible).
+    #[arg(long, default_value_t = 150.0)]
+    pub tokens_per_s: f64,
+    /// Fixed time to first token in ms.
+    #[arg(long, default_value_t = 60)]
+    pub ttft_ms: u64,
+    /// Median wanted thinking length in tokens.
+    #[arg(long)]
+    pub think_median: Option<f64>,
+}
+
+/// Runs `pace serve-synthetic` until killed.
+pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
+    let mut cfg = SyntheticConfig {
+        addr: format!("{}:{}", a.host, a.port),
+        seed: a.seed,
+        tokens_per_s: a.tokens_per_s,
+        ttft_base: Duration::from_millis(a.ttft_ms),
+        ..SyntheticConfig::default()
+    };
+    if let Some(m) = a.think_median {
+        cfg.think_median_tokens = m;
+    }
+    match SyntheticServer::start(cfg.clone(), Arc::new(PromptListOracle)) {
+        Ok(server) => {
+            eprintln!(
+                "pace serve-synthetic: listening on {} (model {}, {} tok/s, seed {}; oracle: prompt-list oracle (no planner))",
+                server.url(),
+                cfg.model_name,
+                cfg.tokens_per_s,
+                cfg.seed
+            );
+            server.wait();
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("pace serve-synthetic: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_outcome_has_the_documented_fields() {
+        let cfg = SyntheticConfig {
+            tokens_per_s: 0.0,
+            ..SyntheticConfig::default()
+        };
+        let server = SyntheticServer::start(cfg, Arc::new(PromptListOracle)).expect("server");
+        let mut session =
+            Session::new(ServerConfig::new(server.url(), Dialect::Vllm)).expect("session");
+        let user = "Valid Actions:\nmove(robot1, table1)\npick(robot1, lettuce1)\n\nAnswer.";
+        let prompt = Template::ChatMl.apply(None, user, &Delimiters::default());
+        let out = session
+            .think(&ThinkRequest::new(prompt, 12))
+            .expect("think");
+        let v = outcome_json(&out, Dialect::Vllm, Template::ChatMl);
+        assert_eq!(v["ok"], true);
+        assert_eq!(v["stop_reason"], "hard_budget");
+        assert_eq!(v["thinking_tokens"], 12);
+        assert_eq!(v["token_source"], "usage");
+        assert_eq!(v["dialect"], "vllm");
+        assert_eq!(v["template"], "chatml");
+        assert!(
+            v["answer"]
+                .as_str()
+                .is_some_and(|a| a.starts_with("Action: "))
+        );
+        for t in ["ttft_ms", "thinking_ms", "answer_ms", "total_ms"] {
+            assert!(v["timings"][t].is_number(), "{t}: {v}");
+        }
+        assert_eq!(unescape("a\\nb"), "a\nb");
+    }
+}

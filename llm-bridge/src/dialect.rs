@@ -1,0 +1,414 @@
+//! Server dialects: how a request body is built and a stream chunk is read for each kind
+//! of OpenAI-compatible server.
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+use std::borrow::Cow;
+
+/// The kind of server on the other end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Dialect {
+    /// Any OpenAI-compatible `/v1/completions` server.
+    OpenAi,
+    /// vLLM: always sends `max_tokens` (its default is 16), `stream_options` with
+    /// `include_usage` and `continuous_usage_stats` (exact token counts per chunk), and
+    /// optionally `thinking_token_budget`.
+    Vllm,
+    /// llama.cpp `llama-server` on `/v1/completions`: `cache_prompt`, `timings`, server-side
+    /// `reasoning_budget_tokens` and the live `reasoning_end` control.
+    LlamaCpp,
+    /// llama.cpp `llama-server` on its native `/completion` endpoint (`n_predict`,
+    /// `content`/`stop` chunks, `timings`, no `[DONE]`).
+    LlamaCppNative,
+    /// SGLang `/v1/completions` (OpenAI-compatible stream with usage); optional server-side
+    /// budget through strict thinking (`custom_params.thinking_budget`).
+    SgLang,
+}
+
+impl Dialect {
+    /// Parses `openai`, `vllm`, `llamacpp` (alias `llama.cpp`, `llama`), `llamacpp-native`,
+    /// `sglang`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "openai" | "generic" => Some(Self::OpenAi),
+            "vllm" => Some(Self::Vllm),
+            "llamacpp" | "llama.cpp" | "llama" | "llama-server" => Some(Self::LlamaCpp),
+            "llamacpp-native" | "llamacpp_native" | "llama-native" => Some(Self::LlamaCppNative),
+            "sglang" => Some(Self::SgLang),
+            _ => None,
+        }
+    }
+
+    /// The path of the completions endpoint.
+    pub fn completions_path(self) -> &'static str {
+        match self {
+            Self::LlamaCppNative => "/completion",
+            _ => "/v1/completions",
+        }
+    }
+
+    /// Whether the stream ends with `data: [DONE]` (the native llama.cpp endpoint ends
+    /// with a chunk that has `"stop": true` instead).
+    pub fn ends_with_done(self) -> bool {
+        !matches!(self, Self::LlamaCppNative)
+    }
+
+    /// Which ways of ending a thought this dialect supports.
+    pub fn supports(self, end: ThinkEnd) -> bool {
+        match end {
+            ThinkEnd::Portable => true,
+            ThinkEnd::ServerBudget => matches!(self, Self::Vllm | Self::LlamaCpp | Self::SgLang),
+            ThinkEnd::LiveControl => matches!(self, Self::LlamaCpp),
+        }
+    }
+}
+
+/// How a thought is ended at the budget or the deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThinkEnd {
+    /// The portable method (Qwen3's documented one): stop the thinking request (by
+    /// `max_tokens` = hard budget, or by closing the stream on a cut), then send a second
+    /// request with the thought, the early-stopping sentence and the end delimiter, and
+    /// `max_tokens = c_output`.
+    #[default]
+    Portable,
+    /// The server forces the end delimiter at the hard budget (vLLM
+    /// `thinking_token_budget`, llama.cpp `reasoning_budget_tokens`, SGLang strict thinking
+    /// `custom_params.thinking_budget`); the answer follows in
+    /// the same stream. A deadline cut falls back to the portable method.
+    ServerBudget,
+    /// llama.cpp live control: the request is armed with `reasoning_control`, and a cut
+    /// posts `{id, action: "reasoning_end"}` to `/v1/chat/completions/control`; the answer
+    /// follows in the same stream. The hard budget is enforced by the server as with
+    /// `ServerBudget`.
+    LiveControl,
+}
+
+/// Sampling parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sampling {
+    /// Temperature.
+    pub temperature: f32,
+    /// Nucleus sampling.
+    pub top_p: f32,
+    /// Sampling seed, where the server supports it.
+    pub seed: Option<u64>,
+    /// Extra top-level fields merged into every request body (e.g. `top_k`, `ignore_eos`).
+    pub extra: Map<String, Value>,
+}
+
+impl Default for Sampling {
+    fn default() -> Self {
+        // Qwen3's recommended thinking-mode values.
+        Self {
+            temperature: 0.6,
+            top_p: 0.95,
+            seed: None,
+            extra: Map::new(),
+        }
+    }
+}
+
+/// What one request asks for.
+#[derive(Debug, Clone)]
+pub(crate) struct BodySpec<'a> {
+    pub prompt: &'a str,
+    pub max_tokens: u32,
+    pub stop: &'a [String],
+    pub model: Option<&'a str>,
+    pub sampling: &'a Sampling,
+    /// Server-side thinking budget (ServerBudget / LiveControl), with the delimiters.
+    pub server_budget: Option<ServerBudgetSpec<'a>>,
+    pub live_control: bool,
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct ServerBudgetSpec<'a> {
+    pub tokens: u32,
+    pub think_start: &'a str,
+    pub think_end: &'a str,
+    pub message: &'a str,
+}
+
+pub(crate) fn build_body(dialect: Dialect, spec: &BodySpec<'_>) -> Value {
+    let mut m = Map::new();
+    if let Some(model) = spec.model {
+        m.insert("model".into(), json!(model));
+    }
+    m.insert("prompt".into(), json!(spec.prompt));
+    m.insert("stream".into(), json!(true));
+    m.insert("temperature".into(), json!(spec.sampling.temperature));
+    m.insert("top_p".into(), json!(spec.sampling.top_p));
+    if let Some(seed) = spec.sampling.seed {
+        m.insert("seed".into(), json!(seed));
+    }
+    if !spec.stop.is_empty() {
+        m.insert("stop".into(), json!(spec.stop));
+    }
+    match dialect {
+        Dialect::LlamaCppNative => {
+            m.insert("n_predict".into(), json!(spec.max_tokens));
+            m.insert("cache_prompt".into(), json!(true));
+        }
+        Dialect::LlamaCpp => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert("cache_prompt".into(), json!(true));
+            m.insert("stream_options".into(), json!({"include_usage": true}));
+        }
+        Dialect::Vllm => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert(
+                "stream_options".into(),
+                json!({"include_usage": true, "continuous_usage_stats": true}),
+            );
+        }
+        Dialect::OpenAi | Dialect::SgLang => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert("stream_options".into(), json!({"include_usage": true}));
+        }
+    }
+    if let Some(sb) = &spec.server_budget {
+        match dialect {
+            Dialect::Vllm => {
+                m.insert("thinking_token_budget".into(), json!(sb.tokens));
+            }
+            Dialect::LlamaCpp | Dialect::LlamaCppNative => {
+                m.insert("reasoning_budget_tokens".into(), json!(sb.tokens));
+                m.insert("reasoning_budget_start_tag".into(), json!(sb.think_start));
+                m.insert("reasoning_budget_end_tags".into(), json!([sb.think_end]));
+                m.insert("reasoning_budget_message".into(), json!(sb.message));
+                // The prompt already opened the thinking block: tell the sampler so it
+                // starts inside it.
+                m.insert(
+                    "generation_prompt".into(),
+                    json!(format!("{}\n", sb.think_start)),
+                );
+                if spec.live_control {
+                    m.insert("reasoning_control".into(), json!(true));
+                }
+            }
+            Dialect::SgLang => {
+                // SGLang strict thinking (`--enable-strict-thinking`, with a reasoning
+                // parser) reads the per-request budget from `custom_params`. Not verified
+                // against a live SGLang server here (no GPU).
+                m.insert(
+                    "custom_params".into(),
+                    json!({"thinking_budget": sb.tokens}),
+                );
+            }
+            Dialect::OpenAi => {}
+        }
+    }
+    for (k, v) in &spec.sampling.extra {
+        m.insert(k.clone(), v.clone());
+    }
+    Value::Object(m)
+}
+
+/// Why the server ended a choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finish {
+    /// A stop sequence or end-of-sequence token.
+    Stop,
+    /// `max_tokens` reached.
+    Length,
+    /// Something else (`abort`, ...).
+    Other,
+}
+
+/// One decoded stream chunk.
+#[derive(Debug, Clone, Default)]
+pub struct Delta {
+    /// The chunk's text.
+    pub text: String,
+    /// The finish reason, on the last chunk.
+    pub finish: Option<Finish>,
+    /// Cumulative completion tokens reported by the server (usage / tokens_predicted).
+    pub completion_tokens: Option<u32>,
+    /// The completion id (`cmpl-...` / `chatcmpl-...`).
+    pub id: Option<String>,
+    /// llama.cpp `timings` object, verbatim.
+    pub timings: Option<Value>,
+    /// Native llama.cpp: `"stop": true` final chunk.
+    pub native_final: bool,
+}
+
+#[derive(Deserialize)]
+struct RawChunk<'a> {
+    #[serde(borrow, default)]
+    id: Option<Cow<'a, str>>,
+    #[serde(borrow, default)]
+    choices: Vec<RawChoice<'a>>,
+    #[serde(default)]
+    usage: Option<RawUsage>,
+    #[serde(default)]
+    timings: Option<Value>,
+    // native llama.cpp
+    #[serde(borrow, default)]
+    content: Option<Cow<'a, str>>,
+    #[serde(default)]
+    stop: Option<bool>,
+    #[serde(default)]
+    tokens_predicted: Option<u32>,
+    #[serde(borrow, default)]
+    stop_type: Option<Cow<'a, str>>,
+    // an error object inside the stream (vLLM/llama.cpp send these)
+    #[serde(default)]
+    error: Option<Value>,
+}
+
+#[derive(Deserialize)]
+struct RawChoice<'a> {
+    #[serde(borrow, default)]
+    text: Option<Cow<'a, str>>,
+    #[serde(borrow, default)]
+    finish_reason: Option<Cow<'a, str>>,
+}
+
+#[derive(Deserialize)]
+struct RawUsage {
+    #[serde(default)]
+    completion_tokens: Option<u32>,
+}
+
+/// Decodes one event's data. `Err` carries the reason for a malformed-SSE error.
+pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, String> {
+    let raw: RawChunk<'_> = serde_json::from_str(data).map_err(|e| format!("bad JSON: {e}"))?;
+    if let Some(err) = raw.error {
+        return Err(format!(
+            "error event from server: {}",
+            crate::error::excerpt(&err.to_string(), 200)
+        ));
+    }
+    let mut d = Delta {
+        id: raw.id.map(Cow::into_owned),
+        timings: raw.timings,
+        ..Delta::default()
+    };
+    if dialect == Dialect::LlamaCppNative {
+        if let Some(c) = raw.content {
+            d.text = c.into_owned();
+        }
+        if raw.stop == Some(true) {
+            d.native_final = true;
+            d.finish = Some(match raw.stop_type.as_deref() {
+                Some("limit") => Finish::Length,
+                Some("eos") | Some("word") => Finish::Stop,
+                _ => Finish::Other,
+            });
+            d.completion_tokens = raw.tokens_predicted;
+        }
+        return Ok(d);
+    }
+    if let Some(c) = raw.choices.into_iter().next() {
+        if let Some(t) = c.text {
+            d.text = t.into_owned();
+        }
+        d.finish = c.finish_reason.map(|f| match f.as_ref() {
+            "stop" => Finish::Stop,
+            "length" => Finish::Length,
+            _ => Finish::Other,
+        });
+    }
+    if let Some(u) = raw.usage {
+        d.completion_tokens = u.completion_tokens;
+    }
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vllm_body_always_has_max_tokens_and_usage_stats() {
+        let s = Sampling::default();
+        let stop = vec!["</think>".to_string()];
+        let b = build_body(
+            Dialect::Vllm,
+            &BodySpec {
+                prompt: "p",
+                max_tokens: 77,
+                stop: &stop,
+                model: Some("m"),
+                sampling: &s,
+                server_budget: Some(ServerBudgetSpec {
+                    tokens: 64,
+                    think_start: "<think>",
+                    think_end: "</think>",
+                    message: "x",
+                }),
+                live_control: false,
+            },
+        );
+        assert_eq!(b["max_tokens"], 77);
+        assert_eq!(b["stream_options"]["continuous_usage_stats"], true);
+        assert_eq!(b["thinking_token_budget"], 64);
+        assert_eq!(b["model"], "m");
+        let n = build_body(
+            Dialect::LlamaCppNative,
+            &BodySpec {
+                prompt: "p",
+                max_tokens: 5,
+                stop: &[],
+                model: None,
+                sampling: &s,
+                server_budget: None,
+                live_control: false,
+            },
+        );
+        assert_eq!(n["n_predict"], 5);
+        let sg = build_body(
+            Dialect::SgLang,
+            &BodySpec {
+                prompt: "p",
+                max_tokens: 100,
+                stop: &[],
+                model: None,
+                sampling: &s,
+                server_budget: Some(ServerBudgetSpec {
+                    tokens: 64,
+                    think_start: "<think>",
+                    think_end: "</think>",
+                    message: "x",
+                }),
+                live_control: false,
+            },
+        );
+        assert_eq!(sg["custom_params"]["thinking_budget"], 64);
+        assert!(Dialect::SgLang.supports(ThinkEnd::ServerBudget));
+        assert!(!Dialect::SgLang.supports(ThinkEnd::LiveControl));
+        assert!(n.get("max_tokens").is_none());
+        assert!(n.get("stop").is_none());
+    }
+
+    #[test]
+    fn decodes_openai_vllm_and_native_chunks() {
+        let d = decode_chunk(
+            Dialect::Vllm,
+            r#"{"id":"cmpl-1","choices":[{"index":0,"text":"a\nb","finish_reason":null}],"usage":{"prompt_tokens":3,"completion_tokens":2,"total_tokens":5}}"#,
+        )
+        .unwrap();
+        assert_eq!(d.text, "a\nb");
+        assert_eq!(d.completion_tokens, Some(2));
+        assert_eq!(d.id.as_deref(), Some("cmpl-1"));
+        let d = decode_chunk(
+            Dialect::OpenAi,
+            r#"{"choices":[{"text":"","finish_reason":"length"}]}"#,
+        )
+        .unwrap();
+        assert_eq!(d.finish, Some(Finish::Length));
+        let d = decode_chunk(
+            Dialect::LlamaCppNative,
+            r#"{"content":"","stop":true,"stop_type":"limit","tokens_predicted":9,"timings":{"predicted_n":9}}"#,
+        )
+        .unwrap();
+        assert!(d.native_final);
+        assert_eq!(d.finish, Some(Finish::Length));
+        assert_eq!(d.completion_tokens, Some(9));
+        assert!(decode_chunk(Dialect::OpenAi, "{nope").is_err());
+        assert!(decode_chunk(Dialect::OpenAi, r#"{"error":{"message":"x"}}"#).is_err());
+    }
+}

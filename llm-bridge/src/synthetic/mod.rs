@@ -1,0 +1,792 @@
+//! The synthetic reasoning server: a loopback HTTP server that speaks the OpenAI
+//! completions SSE protocol (vLLM flavour: `max_tokens` default 16, `stream_options` with
+//! `include_usage` / `continuous_usage_stats`, `thinking_token_budget`) and simulates a
+//! reasoning model. See `llm-bridge/SYNTHETIC.md` for the model and its calibration.
+//!
+//! Endpoints: `POST /v1/completions` (streamed or not), `GET /v1/models`, `GET /health`.
+//!
+//! How a prompt is read: the text before the last thinking-start delimiter (`<think>`) is
+//! the *user part* (handed to the [`Oracle`]); the text after it is what the model already
+//! thought. If that contains the end delimiter, the request is an *answer request* (the
+//! portable method's second request) and the thinking tokens it carries decide the
+//! answer's correctness; otherwise the request continues the thought. A prompt without
+//! `<think>` is answered at once, as by a model that did not think.
+
+mod http;
+pub(crate) mod model;
+
+use crate::error::ServeError;
+use crate::oracle::{Oracle, OracleReply, valid_actions_block};
+use crate::template::Delimiters;
+use model::{Choice, count_think_tokens, fnv, plan_step, think_token};
+use parking_lot::Mutex;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::collections::VecDeque;
+use std::io::{BufReader, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+pub use crate::oracle::{parse_action, valid_actions_block as prompt_valid_actions};
+
+/// Faults to inject into every completions request (tests).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Faults {
+    /// After this many tokens, stall for the given time (then continue).
+    pub stall: Option<(u32, Duration)>,
+    /// After this many tokens, send a malformed event (`data: {oops`).
+    pub malformed_after: Option<u32>,
+    /// Answer every request with this HTTP status (e.g. 500, 429).
+    pub http_status: Option<u16>,
+    /// After this many tokens, end the stream cleanly but without `[DONE]`.
+    pub end_without_done_after: Option<u32>,
+    /// After this many tokens, drop the connection abruptly (mid chunked encoding).
+    pub drop_after: Option<u32>,
+    /// Extra delay before the first token.
+    pub slow_first_token: Option<Duration>,
+}
+
+/// Parameters of the synthetic model and server.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntheticConfig {
+    /// Listen address; port 0 picks a free port.
+    pub addr: String,
+    /// Seed of every draw.
+    pub seed: u64,
+    /// Decode rate (tokens/s); 0 or infinite: as fast as possible.
+    pub tokens_per_s: f64,
+    /// Fixed part of the time to first token.
+    pub ttft_base: Duration,
+    /// Prefill rate for prompt tokens not in the prefix cache (tokens/s).
+    pub prefill_tokens_per_s: f64,
+    /// Median of the wanted thinking length (lognormal), tokens.
+    pub think_median_tokens: f64,
+    /// Log-standard deviation of the wanted thinking length.
+    pub think_sigma: f64,
+    /// Upper clamp of any thinking length.
+    pub think_max_tokens: f64,
+    /// Soft-budget compliance c in [0, 1]: length = B^c * wanted^(1-c) * noise.
+    pub soft_compliance: f64,
+    /// Log-standard deviation of the compliance noise.
+    pub soft_noise_sigma: f64,
+    /// Probability of the right answer with no thinking.
+    pub p_floor: f64,
+    /// Probability of the right answer with unlimited thinking.
+    pub p_ceil: f64,
+    /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
+    pub tau_tokens: f64,
+    /// Share of wrong answers that are invalid strings (the rest: another valid action).
+    pub invalid_share: f64,
+    /// Model id reported by `/v1/models`.
+    pub model_name: String,
+    /// Delimiters the model uses.
+    pub delimiters: Delimiters,
+    /// Faults injected from the start.
+    pub faults: Faults,
+    /// If set, every request must carry `Authorization: Bearer <key>` (else 401).
+    pub api_key: Option<String>,
+}
+
+impl Default for SyntheticConfig {
+    /// Calibrated defaults (see SYNTHETIC.md).
+    fn default() -> Self {
+        Self {
+            addr: "127.0.0.1:0".into(),
+            seed: 42,
+            tokens_per_s: 150.0,
+            ttft_base: Duration::from_millis(60),
+            prefill_tokens_per_s: 20_000.0,
+            think_median_tokens: 4009.0,
+            think_sigma: 0.6,
+            think_max_tokens: 32_768.0,
+            soft_compliance: 0.35,
+            soft_noise_sigma: 0.25,
+            p_floor: 0.35,
+            p_ceil: 0.97,
+            tau_tokens: 600.0,
+            invalid_share: 0.25,
+            model_name: "pace-synthetic".into(),
+            delimiters: Delimiters::default(),
+            faults: Faults::default(),
+            api_key: None,
+        }
+    }
+}
+
+impl SyntheticConfig {
+    fn validate(&self) -> Result<(), ServeError> {
+        let bad = |m: &str| Err(ServeError::InvalidConfig(m.to_string()));
+        if self.tokens_per_s < 0.0 || self.tokens_per_s.is_nan() {
+            return bad("tokens_per_s must be >= 0");
+        }
+        if self.think_median_tokens.is_nan()
+            || self.think_median_tokens < 1.0
+            || self.think_sigma < 0.0
+        {
+            return bad("think_median_tokens must be >= 1 and think_sigma >= 0");
+        }
+        if !(0.0..=1.0).contains(&self.p_floor)
+            || !(0.0..=1.0).contains(&self.p_ceil)
+            || self.p_floor > self.p_ceil
+        {
+            return bad("need 0 <= p_floor <= p_ceil <= 1");
+        }
+        if !(0.0..=1.0).contains(&self.soft_compliance)
+            || !(0.0..=1.0).contains(&self.invalid_share)
+        {
+            return bad("soft_compliance and invalid_share must be in [0, 1]");
+        }
+        if self.delimiters.think_start.is_empty() || self.delimiters.think_end.is_empty() {
+            return bad("delimiters must not be empty");
+        }
+        Ok(())
+    }
+}
+
+/// An oracle for hand use without a planner: the **prompt-list oracle (no planner)**. It
+/// reads the `Valid Actions:` block of the prompt and treats the *first listed* action as
+/// the best one. It knows nothing about the task; use it to exercise the protocol only.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PromptListOracle;
+
+impl Oracle for PromptListOracle {
+    fn consult(&self, prompt: &str) -> Result<OracleReply, crate::OracleError> {
+        let valid = valid_actions_block(prompt);
+        let best = valid
+            .first()
+            .cloned()
+            .ok_or_else(|| crate::OracleError("no `Valid Actions:` block in the prompt".into()))?;
+        Ok(OracleReply {
+            best_action: best,
+            valid_actions: valid,
+        })
+    }
+}
+
+/// What happened to one completions request (the server's view).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct RequestRecord {
+    /// `think`, `answer` or `plain`.
+    pub mode: &'static str,
+    /// Tokens generated (sent).
+    pub generated: u32,
+    /// Thinking tokens the model wanted for this step (after soft-budget compliance).
+    pub planned_thinking: u32,
+    /// Thinking tokens the answer was based on (answer / finished think requests).
+    pub thinking_received: Option<u32>,
+    /// `Some(true)` if the answer was the oracle's best action.
+    pub right: Option<bool>,
+    /// The client went away before the end.
+    pub aborted: bool,
+    /// `stop`, `length`, or a fault name.
+    pub finish: String,
+}
+
+/// Counters of the server.
+#[derive(Debug, Default)]
+struct Stats {
+    requests: AtomicU64,
+    tokens: AtomicU64,
+    aborted: AtomicU64,
+    log: Mutex<Vec<RequestRecord>>,
+}
+
+/// A snapshot of the server's counters.
+#[derive(Debug, Clone, Serialize)]
+pub struct StatsSnapshot {
+    /// HTTP requests handled.
+    pub requests: u64,
+    /// Tokens sent.
+    pub tokens: u64,
+    /// Streams abandoned by the client (generation stopped on disconnect).
+    pub aborted: u64,
+    /// The last (up to 1000) completions requests.
+    pub log: Vec<RequestRecord>,
+}
+
+struct Shared {
+    cfg: SyntheticConfig,
+    oracle: Arc<dyn Oracle>,
+    faults: Mutex<Faults>,
+    stats: Stats,
+    shutdown: AtomicBool,
+    cache: Mutex<VecDeque<String>>,
+    next_id: AtomicU64,
+}
+
+/// A running synthetic server. Stops when dropped.
+pub struct SyntheticServer {
+    addr: SocketAddr,
+    shared: Arc<Shared>,
+    accept: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for SyntheticServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SyntheticServer")
+            .field("addr", &self.addr)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SyntheticServer {
+    /// Binds `cfg.addr` and serves on background threads.
+    pub fn start(cfg: SyntheticConfig, oracle: Arc<dyn Oracle>) -> Result<Self, ServeError> {
+        cfg.validate()?;
+        let listener = TcpListener::bind(&cfg.addr).map_err(|source| ServeError::Bind {
+            addr: cfg.addr.clone(),
+            source,
+        })?;
+        let addr = listener.local_addr().map_err(|source| ServeError::Bind {
+            addr: cfg.addr.clone(),
+            source,
+        })?;
+        let shared = Arc::new(Shared {
+            faults: Mutex::new(cfg.faults.clone()),
+            cfg,
+            oracle,
+            stats: Stats::default(),
+            shutdown: AtomicBool::new(false),
+            cache: Mutex::new(VecDeque::new()),
+            next_id: AtomicU64::new(1),
+        });
+        let sh = shared.clone();
+        let accept = std::thread::Builder::new()
+            .name("pace-synth-accept".into())
+            .spawn(move || accept_loop(listener, sh))
+            .map_err(ServeError::Spawn)?;
+        Ok(Self {
+            addr,
+            shared,
+            accept: Some(accept),
+        })
+    }
+
+    /// The bound address.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// `http://127.0.0.1:PORT`.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Replaces the injected faults (applies to requests that start afterwards).
+    pub fn set_faults(&self, faults: Faults) {
+        *self.shared.faults.lock() = faults;
+    }
+
+    /// The counters and the request log.
+    pub fn stats(&self) -> StatsSnapshot {
+        let s = &self.shared.stats;
+        StatsSnapshot {
+            requests: s.requests.load(Ordering::Relaxed),
+            tokens: s.tokens.load(Ordering::Relaxed),
+            aborted: s.aborted.load(Ordering::Relaxed),
+            log: s.log.lock().clone(),
+        }
+    }
+
+    /// Blocks until the server stops (for `pace serve-synthetic`).
+    pub fn wait(mut self) {
+        if let Some(h) = self.accept.take() {
+            let _ = h.join();
+        }
+    }
+
+    /// Stops accepting and ends running streams.
+    pub fn stop(&mut self) {
+        self.shared.shutdown.store(true, Ordering::Release);
+        // Unblock accept().
+        let _ = TcpStream::connect_timeout(&self.addr, Duration::from_millis(200));
+        if let Some(h) = self.accept.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for SyntheticServer {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn accept_loop(listener: TcpListener, sh: Arc<Shared>) {
+    for conn in listener.incoming() {
+        if sh.shutdown.load(Ordering::Acquire) {
+            break;
+        }
+        let Ok(conn) = conn else { continue };
+        let sh = sh.clone();
+        let _ = std::thread::Builder::new()
+            .name("pace-synth-conn".into())
+            .spawn(move || connection(conn, sh));
+    }
+}
+
+fn connection(conn: TcpStream, sh: Arc<Shared>) {
+    let _ = conn.set_nodelay(true);
+    let _ = conn.set_read_timeout(Some(Duration::from_millis(250)));
+    let Ok(mut w) = conn.try_clone() else { return };
+    let mut r = BufReader::new(conn);
+    loop {
+        if sh.shutdown.load(Ordering::Acquire) {
+            return;
+        }
+        let req = match http::read_request(&mut r) {
+            Ok(Some(req)) => req,
+            Ok(None) => return,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                if r.buffer().is_empty() {
+                    continue; // idle keep-alive connection
+                }
+                return;
+            }
+            Err(e) => {
+                let body =
+                    json!({"error": {"message": e.to_string(), "type": "invalid_request_error"}})
+                        .to_string();
+                let _ = http::write_json(&mut w, 400, &body, false, "");
+                return;
+            }
+        };
+        sh.stats.requests.fetch_add(1, Ordering::Relaxed);
+        let keep = req.keep_alive;
+        if let Some(key) = &sh.cfg.api_key
+            && req.authorization.as_deref() != Some(format!("Bearer {key}").as_str())
+        {
+            let ok = http::write_json(
+                &mut w,
+                401,
+                r#"{"error":{"message":"missing or wrong API key"}}"#,
+                keep,
+                "",
+            )
+            .is_ok();
+            if !ok || !keep {
+                return;
+            }
+            continue;
+        }
+        let ok = match (
+            req.method.as_str(),
+            req.path.split('?').next().unwrap_or(""),
+        ) {
+            ("GET", "/health") => {
+                http::write_json(&mut w, 200, r#"{"status":"ok"}"#, keep, "").is_ok()
+            }
+            ("GET", "/v1/models") => {
+                let body = json!({"object": "list", "data": [{"id": sh.cfg.model_name, "object": "model", "owned_by": "pace"}]}).to_string();
+                http::write_json(&mut w, 200, &body, keep, "").is_ok()
+            }
+            ("POST", "/v1/completions") => completions(&sh, &mut w, &req.body, keep),
+            (_, "/health" | "/v1/models" | "/v1/completions") => http::write_json(
+                &mut w,
+                405,
+                r#"{"error":{"message":"method not allowed"}}"#,
+                keep,
+                "",
+            )
+            .is_ok(),
+            _ => http::write_json(
+                &mut w,
+                404,
+                r#"{"error":{"message":"not found"}}"#,
+                keep,
+                "",
+            )
+            .is_ok(),
+        };
+        if !ok || !keep {
+            return;
+        }
+    }
+}
+
+fn error_json(w: &mut TcpStream, status: u16, msg: &str, keep: bool) -> bool {
+    let body = json!({"error": {"message": msg, "type": "invalid_request_error", "code": status}})
+        .to_string();
+    http::write_json(w, status, &body, keep, "").is_ok()
+}
+
+/// The token plan of one request.
+struct Gen {
+    mode: &'static str,
+    base: u64,
+    /// Thinking tokens already in the prompt (think mode).
+    already: u32,
+    /// Thinking tokens still to emit (think mode).
+    think_left: u32,
+    planned: u32,
+    /// Tokens after the thinking: closing delimiter and answer.
+    tail: Vec<String>,
+    thinking_for_answer: u32,
+    right: bool,
+}
+
+impl Gen {
+    fn token(&self, i: u32) -> Option<std::borrow::Cow<'static, str>> {
+        if i < self.think_left {
+            return Some(std::borrow::Cow::Owned(format!(
+                " {}",
+                think_token(self.base, self.already + i)
+            )));
+        }
+        let j = (i - self.think_left) as usize;
+        self.tail.get(j).map(|s| std::borrow::Cow::Owned(s.clone()))
+    }
+}
+
+fn answer_tokens(action: &str) -> Vec<String> {
+    let mut v = vec!["Action:".to_string()];
+    for w in action.split(' ') {
+        if !w.is_empty() {
+            v.push(format!(" {w}"));
+        }
+    }
+    v.push("\n".into());
+    v
+}
+
+fn sleep_until(t: Instant, sh: &Shared) -> bool {
+    loop {
+        if sh.shutdown.load(Ordering::Acquire) {
+            return false;
+        }
+        let now = Instant::now();
+        if now >= t {
+            return true;
+        }
+        std::thread::sleep((t - now).min(Duration::from_millis(50)));
+    }
+}
+
+fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool {
+    let t_req = Instant::now();
+    let faults = sh.faults.lock().clone();
+    let v: Value = match serde_json::from_slice(body) {
+        Ok(v) => v,
+        Err(e) => return error_json(w, 400, &format!("body is not JSON: {e}"), keep),
+    };
+    if let Some(status) = faults.http_status {
+        let extra = if status == 429 {
+            "Retry-After: 1\r\n"
+        } else {
+            ""
+        };
+        let body =
+            json!({"error": {"message": format!("injected fault: HTTP {status}"), "code": status}})
+                .to_string();
+        return http::write_json(w, status, &body, keep, extra).is_ok();
+    }
+    let prompt = match &v["prompt"] {
+        Value::String(s) => s.clone(),
+        Value::Array(a) if a.len() == 1 && a[0].is_string() => {
+            a[0].as_str().unwrap_or("").to_string()
+        }
+        _ => return error_json(w, 400, "prompt must be a string", keep),
+    };
+    // vLLM: max_tokens defaults to 16 on /v1/completions.
+    let max_tokens = v["max_tokens"]
+        .as_u64()
+        .unwrap_or(16)
+        .min(u64::from(u32::MAX)) as u32;
+    let stream = v["stream"].as_bool().unwrap_or(false);
+    let stops: Vec<String> = match &v["stop"] {
+        Value::String(s) => vec![s.clone()],
+        Value::Array(a) => a
+            .iter()
+            .filter_map(|x| x.as_str().map(str::to_string))
+            .filter(|s| !s.is_empty())
+            .collect(),
+        _ => Vec::new(),
+    };
+    let include_usage = v["stream_options"]["include_usage"]
+        .as_bool()
+        .unwrap_or(false);
+    let continuous = v["stream_options"]["continuous_usage_stats"]
+        .as_bool()
+        .unwrap_or(false);
+    let thinking_budget = v["thinking_token_budget"]
+        .as_u64()
+        .map(|b| b.min(u64::from(u32::MAX)) as u32);
+    let req_seed = v["seed"].as_u64().unwrap_or(0);
+
+    // Read the prompt.
+    let d = &sh.cfg.delimiters;
+    let (user, after) = match prompt.rfind(&d.think_start) {
+        Some(i) => (&prompt[..i], Some(&prompt[i + d.think_start.len()..])),
+        None => (prompt.as_str(), None),
+    };
+    let base = fnv(user.as_bytes()) ^ sh.cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
+    let reply = match sh.oracle.consult(user) {
+        Ok(r) => r,
+        Err(e) => return error_json(w, 500, &e.to_string(), keep),
+    };
+    let plan = plan_step(&sh.cfg, base, user);
+    let mut g = Gen {
+        mode: "plain",
+        base,
+        already: 0,
+        think_left: 0,
+        planned: plan.length,
+        tail: Vec::new(),
+        thinking_for_answer: 0,
+        right: false,
+    };
+    match after {
+        Some(thought) if thought.contains(&d.think_end) => {
+            g.mode = "answer";
+            let inside = &thought[..thought.find(&d.think_end).unwrap_or(thought.len())];
+            g.thinking_for_answer = count_think_tokens(inside);
+        }
+        Some(thought) => {
+            g.mode = "think";
+            g.already = count_think_tokens(thought);
+            let mut total = plan.length.max(g.already);
+            if let Some(b) = thinking_budget {
+                total = total.min(b.max(g.already));
+            }
+            g.think_left = total - g.already;
+            g.thinking_for_answer = total;
+            g.tail.push("\n".into());
+            g.tail.push(d.think_end.clone());
+            g.tail.push("\n\n".into());
+        }
+        None => {}
+    }
+    let choice = model::choose(
+        &sh.cfg,
+        base,
+        g.thinking_for_answer,
+        &reply.best_action,
+        &reply.valid_actions,
+    );
+    g.right = matches!(choice, Choice::Right(_));
+    g.tail.extend(answer_tokens(choice.action()));
+
+    // Time to first token: fixed part + prefill of the uncached prompt suffix.
+    let prompt_tokens = (prompt.len() / 4).max(1) as u32;
+    let cached_bytes = {
+        let mut c = sh.cache.lock();
+        let best = c
+            .iter()
+            .map(|p| common_prefix(p, &prompt))
+            .max()
+            .unwrap_or(0);
+        c.push_front(prompt.clone());
+        c.truncate(8);
+        best
+    };
+    let uncached = (prompt.len() - cached_bytes) as f64 / 4.0;
+    let mut ttft = sh.cfg.ttft_base
+        + if sh.cfg.prefill_tokens_per_s > 0.0 {
+            Duration::from_secs_f64(uncached / sh.cfg.prefill_tokens_per_s)
+        } else {
+            Duration::ZERO
+        };
+    if let Some(extra) = faults.slow_first_token {
+        ttft += extra;
+    }
+    let interval = if sh.cfg.tokens_per_s > 0.0 && sh.cfg.tokens_per_s.is_finite() {
+        Some(Duration::from_secs_f64(1.0 / sh.cfg.tokens_per_s))
+    } else {
+        None
+    };
+    let id = format!("cmpl-synth-{}", sh.next_id.fetch_add(1, Ordering::Relaxed));
+    let created = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let model_json = serde_json::to_string(&sh.cfg.model_name).unwrap_or_else(|_| "\"\"".into());
+
+    let mut record = RequestRecord {
+        mode: g.mode,
+        generated: 0,
+        planned_thinking: g.planned,
+        thinking_received: Some(g.thinking_for_answer),
+        right: Some(g.right),
+        aborted: false,
+        finish: String::new(),
+    };
+
+    if stream && http::start_sse(w, keep).is_err() {
+        return false;
+    }
+    let first_at = t_req + ttft;
+    let mut out_text = String::new();
+    let mut emitted_bytes = 0usize;
+    let mut n: u32 = 0;
+    let mut ev = Vec::with_capacity(512);
+    let mut scratch = Vec::with_capacity(512);
+    let mut finish = "stop";
+    let mut alive = true;
+    let max_stop = stops.iter().map(String::len).max().unwrap_or(0);
+    let usage = |n: u32| {
+        format!(
+            r#"{{"prompt_tokens":{prompt_tokens},"completion_tokens":{n},"total_tokens":{}}}"#,
+            prompt_tokens + n
+        )
+    };
+    loop {
+        if n >= max_tokens {
+            finish = "length";
+            break;
+        }
+        let Some(tok) = g.token(n) else {
+            finish = "stop"; // end of sequence
+            break;
+        };
+        // Pace.
+        let due = match interval {
+            Some(iv) => first_at + iv * n,
+            None => first_at,
+        };
+        if !sleep_until(due, sh) {
+            alive = false;
+            break;
+        }
+        if stream {
+            if faults.stall.is_some_and(|(k, _)| k == n) {
+                let (_, dur) = faults.stall.unwrap_or_default();
+                if !sleep_until(Instant::now() + dur, sh) {
+                    alive = false;
+                    break;
+                }
+            }
+            if faults.malformed_after == Some(n) {
+                let _ = http::write_chunk(w, b"data: {oops\n\n", &mut scratch);
+                record.finish = "fault:malformed".into();
+                let _ = http::end_chunked(w);
+                log(sh, record);
+                return false;
+            }
+            if faults.end_without_done_after == Some(n) {
+                record.finish = "fault:no_done".into();
+                let ok = http::end_chunked(w).is_ok();
+                log(sh, record);
+                return ok && keep;
+            }
+            if faults.drop_after == Some(n) {
+                record.finish = "fault:drop".into();
+                let _ = w.write_all(b"5\r\ndata:"); // an incomplete chunk, then close
+                let _ = w.flush();
+                let _ = w.shutdown(std::net::Shutdown::Both);
+                log(sh, record);
+                return false;
+            }
+        }
+        n += 1;
+        out_text.push_str(&tok);
+        // Stop sequences (the stop text itself is not sent).
+        let mut stop_at = None;
+        if max_stop > 0 {
+            let from = out_text.len().saturating_sub(tok.len() + max_stop);
+            let from = (0..=from)
+                .rev()
+                .find(|&i| out_text.is_char_boundary(i))
+                .unwrap_or(0);
+            stop_at = stops
+                .iter()
+                .filter_map(|s| out_text[from..].find(s.as_str()).map(|p| from + p))
+                .min();
+        }
+        let piece_end = stop_at.unwrap_or(out_text.len());
+        let piece = if piece_end > emitted_bytes {
+            &out_text[emitted_bytes..piece_end]
+        } else {
+            ""
+        };
+        if stream && (!piece.is_empty() || stop_at.is_none()) {
+            ev.clear();
+            let text = serde_json::to_string(piece).unwrap_or_else(|_| "\"\"".into());
+            let _ = write!(
+                ev,
+                r#"data: {{"id":"{id}","object":"text_completion","created":{created},"model":{model_json},"choices":[{{"index":0,"text":{text},"logprobs":null,"finish_reason":null}}]"#
+            );
+            if continuous {
+                let _ = write!(ev, r#","usage":{}"#, usage(n));
+            }
+            ev.extend_from_slice(b"}\n\n");
+            if http::write_chunk(w, &ev, &mut scratch).is_err() {
+                alive = false;
+                break;
+            }
+            sh.stats.tokens.fetch_add(1, Ordering::Relaxed);
+        }
+        emitted_bytes = piece_end;
+        if let Some(p) = stop_at {
+            out_text.truncate(p);
+            finish = "stop";
+            break;
+        }
+    }
+    record.generated = n;
+    if !alive {
+        record.aborted = true;
+        record.finish = "client_disconnected".into();
+        sh.stats.aborted.fetch_add(1, Ordering::Relaxed);
+        log(sh, record);
+        return false;
+    }
+    record.finish = finish.into();
+    // Think mode: the answer starts after the thought, "\n", the end delimiter and "\n\n".
+    if g.mode == "think" && n <= g.think_left.saturating_add(3) {
+        // The stream stopped before the answer: no answer was given in this request.
+        record.right = None;
+        record.thinking_received = None;
+    }
+    log(sh, record);
+    if stream {
+        ev.clear();
+        let _ = write!(
+            ev,
+            r#"data: {{"id":"{id}","object":"text_completion","created":{created},"model":{model_json},"choices":[{{"index":0,"text":"","logprobs":null,"finish_reason":"{finish}"}}]"#
+        );
+        if continuous {
+            let _ = write!(ev, r#","usage":{}"#, usage(n));
+        }
+        ev.extend_from_slice(b"}\n\n");
+        if include_usage {
+            let _ = write!(
+                ev,
+                r#"data: {{"id":"{id}","object":"text_completion","created":{created},"model":{model_json},"choices":[],"usage":{}}}"#,
+                usage(n)
+            );
+            ev.extend_from_slice(b"\n\n");
+        }
+        ev.extend_from_slice(b"data: [DONE]\n\n");
+        if http::write_chunk(w, &ev, &mut scratch).is_err() || http::end_chunked(w).is_err() {
+            return false;
+        }
+        keep
+    } else {
+        let body = format!(
+            r#"{{"id":"{id}","object":"text_completion","created":{created},"model":{model_json},"choices":[{{"index":0,"text":{},"logprobs":null,"finish_reason":"{finish}"}}],"usage":{}}}"#,
+            serde_json::to_string(&out_text).unwrap_or_else(|_| "\"\"".into()),
+            usage(n)
+        );
+        http::write_json(w, 200, &body, keep, "").is_ok() && keep
+    }
+}
+
+fn common_prefix(a: &str, b: &str) -> usize {
+    a.bytes().zip(b.bytes()).take_while(|(x, y)| x == y).count()
+}
+
+fn log(sh: &Shared, r: RequestRecord) {
+    let mut l = sh.stats.log.lock();
+    if l.len() >= 1000 {
+        l.remove(0);
+    }
+    l.push(r);
+}

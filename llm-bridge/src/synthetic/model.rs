@@ -1,0 +1,250 @@
+//! The synthetic reasoning model: deterministic draws, wanted thinking length, soft-budget
+//! compliance, and the answer's correctness as a function of the thinking it got.
+//! See `llm-bridge/SYNTHETIC.md` for the model and its calibration.
+
+use super::SyntheticConfig;
+
+/// SplitMix64: small, fast, good enough for simulation draws; deterministic.
+#[derive(Debug, Clone)]
+pub(crate) struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box-Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.unit().max(1e-300);
+        let u2 = self.unit();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    pub fn below(&mut self, n: usize) -> usize {
+        if n == 0 {
+            0
+        } else {
+            (self.next_u64() % n as u64) as usize
+        }
+    }
+}
+
+/// FNV-1a, 64 bit.
+pub(crate) fn fnv(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The words the synthetic model thinks in; one word is one token. None of them occurs in
+/// the early-stopping sentence, so counting them in a prompt counts thinking tokens.
+pub(crate) const VOCAB: [&str; 32] = [
+    "state", "goal", "needs", "station", "item", "then", "next", "so", "check", "because",
+    "before", "after", "move", "first", "option", "holding", "empty", "clear", "order", "step",
+    "which", "means", "also", "if", "we", "can", "must", "plan", "it", "is", "top", "cook",
+];
+
+/// Thinking token number `i` (0-based) of the thought with `base` seed.
+pub(crate) fn think_token(base: u64, i: u32) -> &'static str {
+    let mut r = Rng::new(base ^ (u64::from(i).wrapping_mul(0xA24B_AED4_963E_E407)));
+    VOCAB[r.below(VOCAB.len())]
+}
+
+/// Counts synthetic thinking tokens in `text`.
+pub(crate) fn count_think_tokens(text: &str) -> u32 {
+    text.split_whitespace()
+        .filter(|w| VOCAB.contains(w))
+        .count() as u32
+}
+
+/// A soft budget stated in the prompt: the first number followed by `tokens` on a line
+/// that mentions `budget` (case-insensitive), e.g. "Thinking budget: 300 tokens" or
+/// "Think within a budget of 300 tokens.".
+pub(crate) fn soft_budget_in(prompt: &str) -> Option<u32> {
+    for line in prompt.lines() {
+        let lower = line.to_ascii_lowercase();
+        if !lower.contains("budget") {
+            continue;
+        }
+        let words: Vec<&str> = lower
+            .split(|c: char| !c.is_ascii_alphanumeric())
+            .filter(|w| !w.is_empty())
+            .collect();
+        for pair in words.windows(2) {
+            if pair[1] == "tokens"
+                && let Ok(n) = pair[0].parse::<u32>()
+            {
+                return Some(n);
+            }
+        }
+    }
+    None
+}
+
+/// The per-step draws of one prompt.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct StepPlan {
+    /// Thinking length the model wants without any budget.
+    pub wanted: u32,
+    /// Thinking length after (weak) compliance with the soft budget.
+    pub length: u32,
+    /// The soft budget found in the prompt.
+    pub soft_budget: Option<u32>,
+}
+
+pub(crate) fn plan_step(cfg: &SyntheticConfig, base: u64, user: &str) -> StepPlan {
+    let mut r = Rng::new(base ^ 0x5eed);
+    let wanted = (cfg.think_median_tokens * (cfg.think_sigma * r.normal()).exp())
+        .clamp(1.0, cfg.think_max_tokens);
+    let soft = soft_budget_in(user);
+    let length = match soft {
+        Some(b) if b > 0 => {
+            // Weak compliance: geometric interpolation between the wish and the budget,
+            // with multiplicative noise.
+            let c = cfg.soft_compliance.clamp(0.0, 1.0);
+            let noise = (cfg.soft_noise_sigma * r.normal()).exp();
+            (f64::from(b).powf(c) * wanted.powf(1.0 - c) * noise).clamp(1.0, cfg.think_max_tokens)
+        }
+        _ => wanted,
+    };
+    StepPlan {
+        wanted: wanted.round() as u32,
+        length: length.round().max(1.0) as u32,
+        soft_budget: soft,
+    }
+}
+
+/// Probability of the right answer after `t` thinking tokens.
+pub(crate) fn p_correct(cfg: &SyntheticConfig, t: u32) -> f64 {
+    let x = f64::from(t) / cfg.tau_tokens.max(1e-9);
+    cfg.p_floor + (cfg.p_ceil - cfg.p_floor) * (1.0 - (-x).exp())
+}
+
+/// What the model answers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum Choice {
+    Right(String),
+    WrongValid(String),
+    Invalid(String),
+}
+
+impl Choice {
+    pub fn action(&self) -> &str {
+        match self {
+            Self::Right(a) | Self::WrongValid(a) | Self::Invalid(a) => a,
+        }
+    }
+}
+
+pub(crate) fn choose(
+    cfg: &SyntheticConfig,
+    base: u64,
+    t: u32,
+    best: &str,
+    valid: &[String],
+) -> Choice {
+    let mut r = Rng::new(base ^ u64::from(t).wrapping_mul(0xD6E8_FEB8_6659_FD93) ^ 0xa45e);
+    if r.unit() < p_correct(cfg, t) {
+        return Choice::Right(best.to_string());
+    }
+    let others: Vec<&String> = valid.iter().filter(|a| a.as_str() != best).collect();
+    if others.is_empty() || r.unit() < cfg.invalid_share {
+        // An invalid string: a plausible-looking action that is not in the list.
+        let verbs = ["juggle", "teleport", "pick", "place"];
+        let v = verbs[r.below(verbs.len())];
+        let s = format!("{v}(robot1, nothing{})", r.below(10));
+        if valid.contains(&s) {
+            return Choice::Invalid("do nothing".into());
+        }
+        return Choice::Invalid(s);
+    }
+    Choice::WrongValid(others[r.below(others.len())].clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn soft_budget_is_read_from_budget_lines() {
+        assert_eq!(
+            soft_budget_in("x\nThinking budget: 300 tokens\n"),
+            Some(300)
+        );
+        assert_eq!(
+            soft_budget_in("Think within a budget of 64 tokens."),
+            Some(64)
+        );
+        assert_eq!(soft_budget_in("I have 300 tokens"), None);
+    }
+
+    #[test]
+    fn draws_are_deterministic_and_compliance_is_weak() {
+        let cfg = SyntheticConfig::default();
+        let a = plan_step(&cfg, 42, "no budget");
+        assert_eq!(a, plan_step(&cfg, 42, "no budget"));
+        assert_eq!(a.wanted, a.length);
+        // Average over many prompts: a budget pulls the length towards it, but not all the way.
+        let (mut sum_free, mut sum_b) = (0.0, 0.0);
+        for i in 0..2000u64 {
+            sum_free += f64::from(plan_step(&cfg, i, "x").length);
+            sum_b += f64::from(plan_step(&cfg, i, "budget: 100 tokens").length);
+        }
+        let (free, budget) = (sum_free / 2000.0, sum_b / 2000.0);
+        assert!(budget < free * 0.5, "budget {budget} free {free}");
+        assert!(budget > 150.0, "compliance is weak: mean {budget}");
+        // Mean wanted length matches the calibration target within 10%.
+        let target = cfg.think_median_tokens * (cfg.think_sigma.powi(2) / 2.0).exp();
+        assert!(
+            (free - target).abs() / target < 0.1,
+            "mean {free} target {target}"
+        );
+    }
+
+    #[test]
+    fn more_thinking_is_more_often_right() {
+        let cfg = SyntheticConfig::default();
+        assert!(p_correct(&cfg, 0) < p_correct(&cfg, 500));
+        assert!(p_correct(&cfg, 500) < p_correct(&cfg, 5000));
+        let valid = vec!["a".to_string(), "b".to_string(), "c".to_string()];
+        let rate = |t: u32| {
+            (0..4000u64)
+                .filter(|&i| matches!(choose(&cfg, i, t, "a", &valid), Choice::Right(_)))
+                .count() as f64
+                / 4000.0
+        };
+        let (lo, hi) = (rate(0), rate(4000));
+        assert!((lo - p_correct(&cfg, 0)).abs() < 0.03, "{lo}");
+        assert!((hi - p_correct(&cfg, 4000)).abs() < 0.03, "{hi}");
+        let wrong: Vec<Choice> = (0..500u64)
+            .map(|i| choose(&cfg, i, 0, "a", &valid))
+            .filter(|c| !matches!(c, Choice::Right(_)))
+            .collect();
+        assert!(wrong.iter().any(|c| matches!(c, Choice::Invalid(_))));
+        assert!(
+            wrong
+                .iter()
+                .any(|c| matches!(c, Choice::WrongValid(a) if a != "a"))
+        );
+        assert_eq!(
+            count_think_tokens("state goal Considering the limited time now"),
+            2
+        );
+    }
+}

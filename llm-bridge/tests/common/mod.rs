@@ -1,0 +1,249 @@
+//! Checks shared by the synthetic-server and the real-server (llama-server) suites: the
+//! same assertions run against both.
+#![allow(dead_code)]
+
+use pace_llm_bridge::oracle::valid_actions_block;
+use pace_llm_bridge::{
+    Delimiters, Dialect, EventKind, Oracle, OracleError, OracleReply, Phase, ServerConfig, Session,
+    StopReason, Template, ThinkError, ThinkRequest, TokenSource,
+};
+use std::time::{Duration, Instant};
+
+/// A test oracle for a small observation format of our own: the prompt lists the valid
+/// actions after `Valid Actions:` and names the planner's choice on a line
+/// `Planner: <action>` (what the executive's simulator oracle would compute).
+#[derive(Debug, Default)]
+pub struct TestOracle;
+
+impl Oracle for TestOracle {
+    fn consult(&self, prompt: &str) -> Result<OracleReply, OracleError> {
+        let valid = valid_actions_block(prompt);
+        let best = prompt
+            .lines()
+            .find_map(|l| {
+                l.trim()
+                    .strip_prefix("Planner:")
+                    .map(|s| s.trim().to_string())
+            })
+            .ok_or_else(|| OracleError("no Planner: line".into()))?;
+        if !valid.contains(&best) {
+            return Err(OracleError(format!("planner action {best} is not valid")));
+        }
+        Ok(OracleReply {
+            best_action: best,
+            valid_actions: valid,
+        })
+    }
+}
+
+/// A user message in that format.
+pub fn user_message(step: u32) -> String {
+    format!(
+        "Step {step}. You are a robot in a kitchen.\nPlanner: pick(robot1, lettuce1)\nValid Actions:\nmove(robot1, table1, stove1)\npick(robot1, lettuce1)\ncut(robot1, lettuce1, board1)\n\nThink, then answer with one line `Action: <one valid action>`."
+    )
+}
+
+/// What a suite runs against.
+#[derive(Debug, Clone)]
+pub struct Target {
+    pub url: String,
+    pub dialect: Dialect,
+    /// Extra sampling fields (e.g. `ignore_eos` for the tiny real model so it does not end
+    /// a thought on its own during timing checks).
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Target {
+    pub fn session(&self) -> Session {
+        Session::new(ServerConfig::new(self.url.clone(), self.dialect)).expect("session")
+    }
+
+    pub fn request(&self, hard: u32) -> ThinkRequest {
+        let prompt = Template::ChatMl.apply(None, &user_message(1), &Delimiters::default());
+        let mut r = ThinkRequest::new(prompt, hard);
+        r.c_output = 12;
+        r.sampling.temperature = 0.0;
+        r.sampling.seed = Some(7);
+        r.sampling.extra = self.extra.clone();
+        r
+    }
+}
+
+/// One short thought on the request's prompt, so the server's prefix cache holds it and
+/// the timed thought starts decoding soon (prefill is slow on a shared CPU).
+pub fn warm_up(s: &mut Session, t: &Target) {
+    s.think(&t.request(1)).expect("warm-up think");
+}
+
+/// Streaming works: every chunk reaches the callback as it arrives, and the token count
+/// equals the server's `usage`.
+pub fn check_streaming_counts_match_usage(t: &Target) {
+    let mut s = t.session();
+    let req = t.request(24);
+    let mut think_events = 0u32;
+    let mut answer_events = 0u32;
+    let mut last_at: Option<Instant> = None;
+    let mut monotonic = true;
+    let mut running_ok = true;
+    let out = s
+        .think_with(&req, &mut |ev| {
+            if let Some(p) = last_at {
+                monotonic &= ev.at >= p;
+            }
+            last_at = Some(ev.at);
+            match ev.kind {
+                EventKind::Thinking => {
+                    think_events += 1;
+                    running_ok &= ev.tokens == think_events;
+                }
+                EventKind::Answer => answer_events += 1,
+            }
+        })
+        .expect("think");
+    assert!(monotonic && running_ok);
+    assert_eq!(out.token_source, TokenSource::Usage, "{out:?}");
+    assert_eq!(out.thinking_tokens, 24, "{out:?}");
+    assert_eq!(out.thinking_chunks, think_events);
+    assert_eq!(
+        out.thinking_chunks, out.thinking_tokens,
+        "one token per chunk: {out:?}"
+    );
+    assert!(answer_events >= 1);
+    assert!(!out.answer.trim().is_empty());
+    assert!(out.timings.ttft_ms.is_some());
+    assert!(out.tokens_per_s.is_some_and(|v| v > 0.0));
+    assert_eq!(s.speed().snapshot().samples, 1);
+}
+
+/// A hard budget of N tokens yields exactly N thinking tokens.
+pub fn check_hard_budget_exact(t: &Target, budgets: &[u32]) {
+    let mut s = t.session();
+    for &n in budgets {
+        let out = s.think(&t.request(n)).expect("think");
+        assert_eq!(
+            out.stop_reason,
+            StopReason::HardBudget,
+            "budget {n}: {out:?}"
+        );
+        assert_eq!(out.thinking_tokens, n, "budget {n}: {out:?}");
+        assert_eq!(out.thinking_chunks, n, "budget {n}: {out:?}");
+        assert!(out.answer_tokens >= 1 && out.answer_tokens <= 12, "{out:?}");
+    }
+}
+
+/// A deadline cut ends the thought within `tolerance` of the deadline, and the answer
+/// phase returns text.
+pub fn check_deadline_cut(t: &Target, after: Duration, tolerance: Duration) {
+    let mut s = t.session();
+    warm_up(&mut s, t);
+    let mut req = t.request(3000);
+    let t0 = Instant::now();
+    req.deadline = Some(t0 + after);
+    let out = s.think(&req).expect("think");
+    assert_eq!(out.stop_reason, StopReason::DeadlineCut, "{out:?}");
+    let thinking = Duration::from_secs_f64(out.timings.thinking_ms / 1e3);
+    assert!(
+        thinking + Duration::from_millis(2) >= after,
+        "ended before the deadline: {out:?}"
+    );
+    assert!(
+        thinking <= after + tolerance,
+        "cut {thinking:?} after start, deadline {after:?}: {out:?}"
+    );
+    let cut_us = out.timings.cut_latency_us.expect("cut latency");
+    assert!(
+        cut_us <= tolerance.as_secs_f64() * 1e6,
+        "cut latency {cut_us} us"
+    );
+    assert!(out.thinking_tokens > 0);
+    assert!(!out.answer.trim().is_empty(), "{out:?}");
+    assert!(out.timings.cut_to_first_answer_token_ms.is_some());
+}
+
+/// Another thread's `Cutter::cut` ends the thought; the answer follows.
+pub fn check_cutter(t: &Target, after: Duration, tolerance: Duration) {
+    let mut s = t.session();
+    warm_up(&mut s, t);
+    let cutter = s.cutter();
+    assert!(!cutter.cut(), "nothing to cut yet");
+    let req = t.request(3000);
+    let h = std::thread::spawn(move || {
+        while !cutter.is_thinking() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        std::thread::sleep(after);
+        assert!(cutter.cut());
+        assert!(!cutter.cut(), "second cut is a no-op");
+    });
+    let out = s.think(&req).expect("think");
+    h.join().expect("cutter thread");
+    assert_eq!(out.stop_reason, StopReason::Cut, "{out:?}");
+    let us = out.timings.cut_latency_us.expect("cut latency");
+    assert!(us <= tolerance.as_secs_f64() * 1e6, "cut latency {us} us");
+    assert!(!out.answer.trim().is_empty(), "{out:?}");
+    // A cut after the thought is over does not carry over to the next thought.
+    let out2 = s.think(&t.request(5)).expect("think 2");
+    assert_eq!(out2.stop_reason, StopReason::HardBudget);
+}
+
+/// A request to a port nobody listens on fails fast with the typed connect error after the
+/// bounded retries.
+pub fn check_stopped_server_fails_fast(dialect: Dialect) {
+    let port = pace_llm_bridge::real_server::free_port().expect("port");
+    let mut cfg = ServerConfig::new(format!("http://127.0.0.1:{port}"), dialect);
+    cfg.connect_retries = 2;
+    cfg.retry_backoff = Duration::from_millis(20);
+    let mut s = Session::new(cfg).expect("session");
+    let t0 = Instant::now();
+    let err = s
+        .think(&ThinkRequest::new(
+            Template::ChatMl.apply(None, "x", &Delimiters::default()),
+            10,
+        ))
+        .expect_err("must fail");
+    let took = t0.elapsed();
+    match err {
+        ThinkError::Connect {
+            attempts, phase, ..
+        } => {
+            assert_eq!(attempts, 3);
+            assert_eq!(phase, Phase::Thinking);
+        }
+        other => panic!("expected a connect error, got {other:?}"),
+    }
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+}
+
+/// Killing the server mid-stream gives a typed error, not a hang.
+pub fn check_kill_mid_stream(
+    t: &Target,
+    kill_after: Duration,
+    kill: impl FnOnce() + Send + 'static,
+) {
+    let mut s = t.session();
+    let req = t.request(3000);
+    let h = std::thread::spawn(move || {
+        std::thread::sleep(kill_after);
+        kill();
+    });
+    let t0 = Instant::now();
+    let err = s.think(&req).expect_err("the server died");
+    h.join().expect("killer");
+    assert!(
+        t0.elapsed() < kill_after + Duration::from_secs(5),
+        "took {:?}",
+        t0.elapsed()
+    );
+    assert!(
+        matches!(
+            err,
+            ThinkError::ServerClosed {
+                phase: Phase::Thinking,
+                ..
+            } | ThinkError::NoDone {
+                phase: Phase::Thinking
+            }
+        ),
+        "got {err:?}"
+    );
+}

@@ -1,0 +1,222 @@
+//! The bridge against a real `llama-server` (llama.cpp, built by
+//! `tests/real-server/provision.sh`) running SmolLM2-135M on the CPU. These tests FAIL,
+//! never skip, when the server has not been provisioned.
+//!
+//! The model is tiny and not a reasoning model: it exercises streaming, budgets, cuts and
+//! timing for real, not planning. `ignore_eos` keeps it from ending a thought on its own
+//! during the timing checks. Tests run one at a time (they share 2 cores).
+
+mod common;
+
+use common::Target;
+use pace_llm_bridge::real_server::LlamaServer;
+use pace_llm_bridge::{
+    Dialect, EndedBy, EventKind, ServerConfig, Session, StopReason, ThinkEnd, TokenSource,
+};
+use parking_lot::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn start() -> LlamaServer {
+    match LlamaServer::start(2, 4096, &[]) {
+        Ok(s) => s,
+        Err(e) => panic!("real llama-server unavailable: {e}"),
+    }
+}
+
+fn target(s: &LlamaServer, dialect: Dialect) -> Target {
+    let mut extra = serde_json::Map::new();
+    extra.insert("ignore_eos".into(), serde_json::Value::Bool(true));
+    Target {
+        url: s.url(),
+        dialect,
+        extra,
+    }
+}
+
+#[test]
+fn real_streaming_counts_match_usage() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    common::check_streaming_counts_match_usage(&target(&s, Dialect::LlamaCpp));
+}
+
+#[test]
+fn real_hard_budget_is_exact() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    common::check_hard_budget_exact(&target(&s, Dialect::LlamaCpp), &[1, 9, 40]);
+    // The native /completion endpoint reports tokens_predicted.
+    common::check_hard_budget_exact(&target(&s, Dialect::LlamaCppNative), &[12]);
+}
+
+#[test]
+fn real_deadline_cut_lands_within_tolerance() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    // Prefill of the prompt takes a few hundred ms on this CPU: the deadline is after it.
+    common::check_deadline_cut(
+        &target(&s, Dialect::LlamaCpp),
+        Duration::from_millis(1500),
+        Duration::from_millis(100),
+    );
+}
+
+#[test]
+fn real_cutter_from_another_thread() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    common::check_cutter(
+        &target(&s, Dialect::LlamaCpp),
+        Duration::from_millis(1200),
+        Duration::from_millis(100),
+    );
+}
+
+#[test]
+fn real_stopped_server_fails_fast() {
+    let _g = ONE_AT_A_TIME.lock();
+    let mut s = start();
+    let url = s.url();
+    s.kill();
+    let mut cfg = ServerConfig::new(url, Dialect::LlamaCpp);
+    cfg.connect_retries = 2;
+    cfg.retry_backoff = Duration::from_millis(20);
+    let t0 = Instant::now();
+    let err = Session::new(cfg)
+        .expect("session")
+        .think(&target(&s, Dialect::LlamaCpp).request(5))
+        .expect_err("down");
+    assert!(
+        matches!(
+            err,
+            pace_llm_bridge::ThinkError::Connect { attempts: 3, .. }
+        ),
+        "{err:?}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(2));
+    common::check_stopped_server_fails_fast(Dialect::LlamaCpp);
+}
+
+#[test]
+fn real_killing_the_server_mid_stream_is_a_typed_error() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    let t = target(&s, Dialect::LlamaCpp);
+    common::check_kill_mid_stream(&t, Duration::from_millis(1500), move || {
+        let mut s = s;
+        s.kill();
+    });
+}
+
+#[test]
+fn real_live_reasoning_end_control() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    let t = target(&s, Dialect::LlamaCpp);
+    let mut cfg = ServerConfig::new(s.url(), Dialect::LlamaCpp);
+    cfg.think_end = ThinkEnd::LiveControl;
+    let mut sess = Session::new(cfg).expect("session");
+    common::warm_up(&mut sess, &t);
+    // Cut from another thread once 8 thinking tokens have streamed (so the completion id is
+    // known and the server is decoding, however slow prefill is on a loaded CPU).
+    let cutter = sess.cutter();
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let h = std::thread::spawn(move || {
+        if rx.recv().is_ok() {
+            assert!(cutter.cut());
+        }
+    });
+    let mut tx = Some(tx);
+    let out = sess
+        .think_with(&t.request(3000), &mut |ev| {
+            if ev.kind == EventKind::Thinking
+                && ev.tokens >= 8
+                && let Some(tx) = tx.take()
+            {
+                let _ = tx.send(());
+            }
+        })
+        .expect("think");
+    drop(tx);
+    h.join().expect("cutter");
+    assert_eq!(out.stop_reason, StopReason::Cut, "{out:?}");
+    assert_eq!(
+        out.ended_by,
+        EndedBy::Server,
+        "the server ended the thought: {out:?}"
+    );
+    assert!(
+        out.thinking.contains("Considering the limited time"),
+        "forced message: {out:?}"
+    );
+    assert!(!out.answer.trim().is_empty(), "{out:?}");
+    let ms = out
+        .timings
+        .cut_to_first_answer_token_ms
+        .expect("cut to answer");
+    // Measured, not bounded: the forced message is decoded token by token after the
+    // control, which takes seconds on a busy CPU (timing bounds belong in bench/).
+    assert!(ms > 0.0, "{out:?}");
+}
+
+#[test]
+fn real_server_side_reasoning_budget() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    let t = target(&s, Dialect::LlamaCpp);
+    let mut cfg = ServerConfig::new(s.url(), Dialect::LlamaCpp);
+    cfg.think_end = ThinkEnd::ServerBudget;
+    let mut sess = Session::new(cfg).expect("session");
+    let out = sess.think(&t.request(16)).expect("think");
+    assert_eq!(out.stop_reason, StopReason::HardBudget, "{out:?}");
+    assert_eq!(out.ended_by, EndedBy::Server, "{out:?}");
+    assert!(out.thinking_chunks >= 16, "{out:?}");
+    assert!(
+        out.thinking.contains("Considering the limited time"),
+        "{out:?}"
+    );
+    assert!(!out.answer.trim().is_empty(), "{out:?}");
+    assert_eq!(out.token_source, TokenSource::Chunks);
+}
+
+/// The number of llama-server slots that are generating (`GET /slots`).
+fn busy_slots(s: &LlamaServer) -> usize {
+    use std::io::{Read, Write};
+    let mut c = std::net::TcpStream::connect(s.addr()).expect("connect");
+    c.write_all(b"GET /slots HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        .expect("write");
+    let mut resp = String::new();
+    c.read_to_string(&mut resp).expect("read");
+    let body = resp.split_once("\r\n\r\n").map(|(_, b)| b).unwrap_or("");
+    let v: serde_json::Value = serde_json::from_str(body).expect("slots JSON");
+    v.as_array()
+        .expect("slots array")
+        .iter()
+        .filter(|s| s["is_processing"].as_bool() == Some(true))
+        .count()
+}
+
+#[test]
+fn real_cut_stops_the_servers_generation() {
+    // DESIGN.md asks to verify that a client disconnect aborts generation: after a cut the
+    // abandoned 3000-token thought must not keep a slot busy.
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start();
+    let t = target(&s, Dialect::LlamaCpp);
+    let mut sess = t.session();
+    common::warm_up(&mut sess, &t);
+    let mut req = t.request(3000);
+    req.deadline = Some(Instant::now() + Duration::from_millis(1500));
+    let out = sess.think(&req).expect("think");
+    assert_eq!(out.stop_reason, StopReason::DeadlineCut);
+    let t0 = Instant::now();
+    while busy_slots(&s) > 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "llama-server still generating 3 s after the cut and the answer"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}

@@ -1,0 +1,465 @@
+//! The bridge against the in-process synthetic reasoning server: the shared checks (the
+//! same ones the real llama-server suite runs), the synthetic model's behaviour, and its
+//! fault injections.
+
+mod common;
+
+use common::{Target, TestOracle, user_message};
+use pace_llm_bridge::synthetic::{SyntheticConfig, SyntheticServer};
+use pace_llm_bridge::{
+    Delimiters, Dialect, Phase, ServerConfig, Session, StopReason, Template, ThinkEnd, ThinkError,
+    ThinkRequest, TokenSource,
+};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn server(f: impl FnOnce(&mut SyntheticConfig)) -> SyntheticServer {
+    let mut cfg = SyntheticConfig {
+        tokens_per_s: 400.0,
+        ttft_base: Duration::from_millis(5),
+        ..SyntheticConfig::default()
+    };
+    f(&mut cfg);
+    SyntheticServer::start(cfg, Arc::new(TestOracle)).expect("start")
+}
+
+fn target(s: &SyntheticServer) -> Target {
+    Target {
+        url: s.url(),
+        dialect: Dialect::Vllm,
+        extra: Default::default(),
+    }
+}
+
+#[test]
+fn streaming_counts_match_usage() {
+    let s = server(|_| {});
+    common::check_streaming_counts_match_usage(&target(&s));
+}
+
+#[test]
+fn hard_budget_is_exact() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    common::check_hard_budget_exact(&target(&s), &[1, 7, 64, 333]);
+}
+
+#[test]
+fn hard_budget_is_exact_on_the_generic_dialect_too() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let mut t = target(&s);
+    t.dialect = Dialect::OpenAi; // usage only at the end (include_usage)
+    common::check_hard_budget_exact(&t, &[5, 50]);
+}
+
+#[test]
+fn deadline_cut_lands_within_tolerance() {
+    let s = server(|_| {});
+    common::check_deadline_cut(
+        &target(&s),
+        Duration::from_millis(150),
+        Duration::from_millis(100),
+    );
+    // The server saw the disconnect and stopped generating.
+    std::thread::sleep(Duration::from_millis(100));
+    let st = s.stats();
+    // (The first requests are the check's one-token warm-up.)
+    assert!(st.aborted >= 1, "{st:?}");
+    let think = st
+        .log
+        .iter()
+        .rfind(|r| r.mode == "think")
+        .expect("think request");
+    assert!(think.aborted && think.generated < 200, "{think:?}");
+    let answer = st
+        .log
+        .iter()
+        .rfind(|r| r.mode == "answer")
+        .expect("answer request");
+    assert!(
+        answer.thinking_received.is_some_and(|t| t > 20),
+        "{answer:?}"
+    );
+}
+
+#[test]
+fn cutter_from_another_thread() {
+    let s = server(|_| {});
+    common::check_cutter(
+        &target(&s),
+        Duration::from_millis(80),
+        Duration::from_millis(100),
+    );
+}
+
+#[test]
+fn stopped_server_fails_fast() {
+    common::check_stopped_server_fails_fast(Dialect::Vllm);
+}
+
+#[test]
+fn killing_the_server_mid_stream_is_a_typed_error() {
+    let s = server(|_| {});
+    let t = target(&s);
+    common::check_kill_mid_stream(&t, Duration::from_millis(150), move || drop(s));
+}
+
+#[test]
+fn natural_end_when_the_model_wants_few_tokens() {
+    let s = server(|c| {
+        c.think_median_tokens = 20.0;
+        c.think_sigma = 0.0;
+    });
+    let mut sess = target(&s).session();
+    let out = sess.think(&target(&s).request(1000)).expect("think");
+    assert_eq!(out.stop_reason, StopReason::Natural, "{out:?}");
+    // 20 thinking words + the "\n" before the delimiter are streamed; usage also counts the
+    // `</think>` token that matched the stop sequence (it was generated, not sent).
+    assert_eq!(out.thinking_chunks, 21, "{out:?}");
+    assert_eq!(out.thinking_tokens, 22, "{out:?}");
+    assert_eq!(out.token_source, TokenSource::Usage);
+    assert!(out.answer.starts_with("Action: "), "{out:?}");
+    let log = s.stats().log;
+    assert_eq!(log[0].planned_thinking, 20);
+    // The natural end is not followed by the early-stopping sentence.
+    assert_eq!(log[1].mode, "answer");
+    assert_eq!(log[1].thinking_received, Some(20));
+}
+
+#[test]
+fn server_side_thinking_budget_single_stream() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let mut cfg = ServerConfig::new(s.url(), Dialect::Vllm);
+    cfg.think_end = ThinkEnd::ServerBudget;
+    let mut sess = Session::new(cfg).expect("session");
+    let mut req = target(&s).request(48);
+    req.answer_stop = vec!["\n".into()];
+    let out = sess.think(&req).expect("think");
+    assert_eq!(out.stop_reason, StopReason::HardBudget, "{out:?}");
+    // 48 thinking tokens, then the server's forced "\n" and `</think>` (counted: the chunk
+    // that carries the delimiter belongs to the thinking phase).
+    assert_eq!(out.thinking_chunks, 50, "{out:?}");
+    assert!(out.answer.starts_with("Action: "), "{out:?}");
+    assert!(!out.answer.contains('\n'));
+    assert_eq!(s.stats().log.len(), 1, "one request only");
+    // Live control is a llama.cpp feature: refused for vLLM.
+    let mut cfg = ServerConfig::new(s.url(), Dialect::Vllm);
+    cfg.think_end = ThinkEnd::LiveControl;
+    assert!(matches!(
+        Session::new(cfg),
+        Err(ThinkError::InvalidRequest(_))
+    ));
+}
+
+#[test]
+fn non_thinking_baseline() {
+    let s = server(|_| {});
+    let mut sess = target(&s).session();
+    let mut req = ThinkRequest::new(
+        Template::Plain.apply(None, &user_message(3), &Delimiters::default()),
+        0,
+    );
+    req.thinking = false;
+    let out = sess.think(&req).expect("think");
+    assert_eq!(out.stop_reason, StopReason::NoThinking);
+    assert_eq!(out.thinking_tokens, 0);
+    assert!(out.answer.starts_with("Action: "), "{out:?}");
+    assert_eq!(s.stats().log[0].mode, "plain");
+}
+
+#[test]
+fn deterministic_for_a_seed() {
+    let run = |seed: u64| {
+        let s = server(|c| {
+            c.seed = seed;
+            c.tokens_per_s = 0.0;
+            c.think_median_tokens = 30.0;
+        });
+        let mut sess = target(&s).session();
+        let mut outs = Vec::new();
+        for step in 0..6 {
+            let prompt = Template::ChatMl.apply(None, &user_message(step), &Delimiters::default());
+            let mut r = ThinkRequest::new(prompt, 200);
+            r.c_output = 12;
+            let o = sess.think(&r).expect("think");
+            outs.push((o.thinking, o.answer, o.thinking_tokens));
+        }
+        outs
+    };
+    let a = run(1);
+    assert_eq!(a, run(1));
+    assert_ne!(a, run(2));
+}
+
+#[test]
+fn more_thinking_gives_more_right_answers() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let mut sess = target(&s).session();
+    let mut right = |budget: u32| {
+        let mut n = 0;
+        for step in 0..60 {
+            let prompt = Template::ChatMl.apply(None, &user_message(step), &Delimiters::default());
+            let mut r = ThinkRequest::new(prompt, budget);
+            r.c_output = 12;
+            let o = sess.think(&r).expect("think");
+            if o.answer.trim() == "Action: pick(robot1, lettuce1)" {
+                n += 1;
+            }
+        }
+        n
+    };
+    let (low, high) = (right(1), right(3000));
+    assert!(
+        high > low + 10,
+        "right answers: budget 1 -> {low}, budget 3000 -> {high}"
+    );
+}
+
+#[test]
+fn soft_budget_in_the_prompt_shortens_thoughts_weakly() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let mut sess = target(&s).session();
+    let mut mean = |soft: Option<u32>| {
+        let mut sum = 0u64;
+        for step in 0..30 {
+            let mut user = user_message(step);
+            if let Some(b) = soft {
+                user.push_str(&format!("\nThinking budget: {b} tokens."));
+            }
+            let prompt = Template::ChatMl.apply(None, &user, &Delimiters::default());
+            let o = sess
+                .think(&ThinkRequest::new(prompt, 30_000))
+                .expect("think");
+            assert_eq!(o.stop_reason, StopReason::Natural);
+            sum += u64::from(o.thinking_tokens);
+        }
+        sum as f64 / 30.0
+    };
+    let (free, soft) = (mean(None), mean(Some(300)));
+    assert!(soft < free * 0.6, "soft {soft} free {free}");
+    assert!(
+        soft > 300.0 * 1.2,
+        "weak compliance: mean {soft} with a 300-token soft budget"
+    );
+}
+
+#[test]
+fn speed_estimator_tracks_the_server_rate() {
+    let s = server(|c| c.tokens_per_s = 300.0);
+    let mut sess = target(&s).session();
+    for _ in 0..3 {
+        sess.think(&target(&s).request(60)).expect("think");
+    }
+    let snap = sess.speed().snapshot();
+    assert_eq!(snap.samples, 3);
+    assert!((snap.tokens_per_s - 300.0).abs() < 60.0, "{snap:?}");
+    assert!(snap.ttft_s < 0.1, "{snap:?}");
+}
+
+#[test]
+fn api_key_missing_is_401_or_config_error() {
+    let s = server(|c| c.api_key = Some("sekrit-123".into()));
+    // Without the key: 401 as a typed HTTP error.
+    let mut sess = target(&s).session();
+    match sess.think(&target(&s).request(5)) {
+        Err(ThinkError::Http {
+            status: 401,
+            phase: Phase::Thinking,
+            ..
+        }) => {}
+        other => panic!("expected 401, got {other:?}"),
+    }
+    let var = "PACE_TEST_SYNTH_KEY_NEVER_SET_ELSEWHERE";
+    let mut cfg = ServerConfig::new(s.url(), Dialect::Vllm);
+    cfg.api_key_env = Some(var.into());
+    assert!(
+        matches!(Session::new(cfg), Err(ThinkError::InvalidRequest(_))),
+        "missing variable is an error"
+    );
+}
+
+#[test]
+fn fault_http_500_and_429() {
+    for status in [500u16, 429] {
+        let s = server(|c| c.faults.http_status = Some(status));
+        let mut sess = target(&s).session();
+        match sess.think(&target(&s).request(10)) {
+            Err(e @ ThinkError::Http { .. }) => {
+                assert!(
+                    matches!(e, ThinkError::Http { status: st, phase: Phase::Thinking, ref body } if st == status && body.contains("injected"))
+                );
+                assert_eq!(e.is_transient(), status == 429);
+            }
+            other => panic!("expected HTTP {status}, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn fault_malformed_line() {
+    let s = server(|c| c.faults.malformed_after = Some(3));
+    let err = target(&s)
+        .session()
+        .think(&target(&s).request(50))
+        .expect_err("malformed");
+    match err {
+        ThinkError::MalformedSse {
+            phase: Phase::Thinking,
+            line,
+            ref excerpt,
+            ..
+        } => {
+            assert!(line > 3, "{err:?}");
+            assert!(excerpt.contains("oops"), "{err:?}");
+        }
+        other => panic!("expected MalformedSse, got {other:?}"),
+    }
+}
+
+#[test]
+fn fault_stream_without_done() {
+    let s = server(|c| c.faults.end_without_done_after = Some(4));
+    let err = target(&s)
+        .session()
+        .think(&target(&s).request(50))
+        .expect_err("no done");
+    assert_eq!(
+        err,
+        ThinkError::NoDone {
+            phase: Phase::Thinking
+        }
+    );
+}
+
+#[test]
+fn fault_connection_dropped_mid_chunk() {
+    let s = server(|c| c.faults.drop_after = Some(4));
+    let err = target(&s)
+        .session()
+        .think(&target(&s).request(50))
+        .expect_err("dropped");
+    assert!(
+        matches!(
+            err,
+            ThinkError::ServerClosed {
+                phase: Phase::Thinking,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn fault_stall_mid_stream_times_out() {
+    let s = server(|c| c.faults.stall = Some((5, Duration::from_secs(3))));
+    let mut cfg = ServerConfig::new(s.url(), Dialect::Vllm);
+    cfg.stall_timeout = Duration::from_millis(200);
+    let mut sess = Session::new(cfg).expect("session");
+    let t0 = Instant::now();
+    let err = sess.think(&target(&s).request(50)).expect_err("stall");
+    assert!(
+        matches!(
+            err,
+            ThinkError::Timeout {
+                phase: Phase::Thinking,
+                waited_ms: 200
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(1));
+}
+
+#[test]
+fn fault_stall_is_cut_at_the_deadline() {
+    // A stalled server does not delay a deadline cut.
+    let s = server(|c| c.faults.stall = Some((5, Duration::from_secs(3))));
+    let mut sess = target(&s).session();
+    let mut req = target(&s).request(50);
+    req.deadline = Some(Instant::now() + Duration::from_millis(200));
+    let out = sess.think(&req).expect("think");
+    assert_eq!(out.stop_reason, StopReason::DeadlineCut);
+    assert_eq!(out.thinking_tokens, 5);
+    assert!(
+        out.timings.cut_latency_us.is_some_and(|u| u < 100_000.0),
+        "{out:?}"
+    );
+}
+
+#[test]
+fn fault_slow_first_token() {
+    let s = server(|c| c.faults.slow_first_token = Some(Duration::from_millis(300)));
+    let mut cfg = ServerConfig::new(s.url(), Dialect::Vllm);
+    cfg.first_token_timeout = Duration::from_millis(100);
+    let err = Session::new(cfg)
+        .expect("s")
+        .think(&target(&s).request(5))
+        .expect_err("slow");
+    assert!(
+        matches!(
+            err,
+            ThinkError::Timeout {
+                phase: Phase::FirstToken,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    // With a patient client the slow first token is measured.
+    let out = target(&s)
+        .session()
+        .think(&target(&s).request(5))
+        .expect("think");
+    assert!(out.timings.ttft_ms.is_some_and(|t| t >= 300.0), "{out:?}");
+    assert_eq!(out.token_source, TokenSource::Usage);
+}
+
+#[test]
+fn probes_health_and_models() {
+    let s = server(|_| {});
+    let sess = target(&s).session();
+    sess.health().expect("health");
+    assert_eq!(
+        sess.models().expect("models"),
+        vec!["pace-synthetic".to_string()]
+    );
+}
+
+#[test]
+fn oracle_error_is_an_http_error() {
+    let s = server(|_| {});
+    let mut sess = target(&s).session();
+    let req = ThinkRequest::new(
+        Template::ChatMl.apply(None, "no observation", &Delimiters::default()),
+        5,
+    );
+    match sess.think(&req) {
+        Err(ThinkError::Http {
+            status: 500, body, ..
+        }) => assert!(body.contains("Planner"), "{body}"),
+        other => panic!("expected 500, got {other:?}"),
+    }
+}
+
+#[test]
+fn empty_answer_is_a_typed_error() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let mut req = target(&s).request(5);
+    // The answer starts with "Action:": stopping there leaves nothing.
+    req.answer_stop = vec!["Action".into()];
+    let err = target(&s).session().think(&req).expect_err("empty");
+    assert_eq!(err, ThinkError::EmptyAnswer);
+}
+
+#[test]
+fn deepseek_template_thinks_too() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let prompt = Template::DeepSeek.apply(None, &user_message(2), &Delimiters::default());
+    let out = target(&s)
+        .session()
+        .think(&ThinkRequest::new(prompt, 17))
+        .expect("think");
+    assert_eq!(out.stop_reason, StopReason::HardBudget);
+    assert_eq!(out.thinking_tokens, 17);
+    assert_eq!(s.stats().log[1].thinking_received, Some(17));
+}

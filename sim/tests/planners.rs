@@ -1,0 +1,159 @@
+//! The planners: A* is optimal (it matches exhaustive BFS wherever BFS finishes, and the
+//! optimal lengths of the golden traces), and the fast planner reaches the goal on every
+//! instance within the step limit.
+
+use std::time::Duration;
+
+use pace_sim::{Problem, plan};
+
+fn bfs_limits() -> plan::Limits {
+    plan::Limits {
+        max_states: 1_500_000,
+        time: Some(Duration::from_secs(60)),
+        max_depth: 200,
+    }
+}
+
+#[test]
+fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
+    let mut compared = 0;
+    let mut skipped = Vec::new();
+    for (task, seed) in Problem::instance_names() {
+        if !task.starts_with("synchronous/") {
+            continue;
+        }
+        let problem = Problem::load_instance(&task, Some(seed)).unwrap();
+        let start = problem.initial_state();
+        let bfs = match plan::bfs(&problem, &start, &bfs_limits()) {
+            Ok(p) => p,
+            Err(pace_sim::PlanError::StateLimit { .. } | pace_sim::PlanError::TimeLimit { .. }) => {
+                skipped.push(format!("{task}_{seed}"));
+                continue;
+            }
+            Err(e) => panic!("{task} {seed}: {e}"),
+        };
+        let astar = plan::astar(&problem, &start, &plan::Limits::default()).unwrap();
+        assert_eq!(
+            astar.actions.len(),
+            bfs.actions.len(),
+            "{task} seed {seed}: A* is not optimal"
+        );
+        // Both plans are real plans.
+        for p in [&astar, &bfs] {
+            let mut s = start.clone();
+            for a in &p.actions {
+                problem.step(&mut s, a).unwrap();
+            }
+            assert!(
+                problem.is_goal(&s),
+                "{task} {seed}: plan does not reach the goal"
+            );
+        }
+        compared += 1;
+    }
+    eprintln!("compared A* with BFS on {compared} instances; BFS hit its limit on {skipped:?}");
+    assert!(compared >= 30, "BFS finished on only {compared} instances");
+}
+
+#[test]
+fn bfs_returns_the_golden_plan_on_small_instances() {
+    // Robotouille's BFS agent returns the first shortest plan in valid-action order; the
+    // golden traces hold exactly that plan.
+    let dir = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/traces/synchronous"
+    );
+    for name in [
+        "0_cheese_sandwich_42",
+        "0_cheese_sandwich_84",
+        "3_burger_42",
+        "1_lettuce_sandwich_42",
+    ] {
+        let text = std::fs::read_to_string(format!("{dir}/{name}.json")).unwrap();
+        let trace: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let problem =
+            Problem::load_instance(trace["task"].as_str().unwrap(), trace["seed"].as_u64())
+                .unwrap();
+        let plan = plan::bfs(&problem, &problem.initial_state(), &bfs_limits()).unwrap();
+        let ours: Vec<String> = plan
+            .actions
+            .iter()
+            .map(|a| problem.action_text(a))
+            .collect();
+        let golden: Vec<String> = trace["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["action"].as_str().unwrap().to_owned())
+            .collect();
+        assert_eq!(ours, golden, "{name}");
+    }
+}
+
+#[test]
+fn astar_finds_the_golden_optimal_lengths() {
+    let dir = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/traces/synchronous"
+    );
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "json") {
+            continue;
+        }
+        let trace: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let problem =
+            Problem::load_instance(trace["task"].as_str().unwrap(), trace["seed"].as_u64())
+                .unwrap();
+        let plan = plan::astar(&problem, &problem.initial_state(), &plan::Limits::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(
+            plan.actions.len() as u64,
+            trace["plan_length"].as_u64().unwrap(),
+            "{}",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn fast_planner_reaches_the_goal_within_the_step_limit_on_every_instance() {
+    for (task, seed) in Problem::instance_names() {
+        let problem = Problem::load_instance(&task, Some(seed)).unwrap();
+        let limit = problem.step_limit().unwrap();
+        let mut state = problem.initial_state();
+        let mut steps = 0;
+        // Query the next action from every state on the way, as the synthetic model's
+        // oracle does.
+        while !problem.is_goal(&state) {
+            let action = plan::next_action(&problem, &state)
+                .unwrap_or_else(|e| panic!("{task} {seed} after {steps} steps: {e}"))
+                .expect("not at the goal, so there is a next action");
+            problem.step(&mut state, &action).unwrap();
+            steps += 1;
+            assert!(
+                steps <= limit,
+                "{task} {seed}: fast planner exceeded the step limit {limit}"
+            );
+        }
+    }
+}
+
+#[test]
+fn limits_are_reported_as_errors() {
+    let problem =
+        Problem::load_instance("synchronous/8_two_lettuce_tomato_burger", Some(42)).unwrap();
+    let tiny = plan::Limits {
+        max_states: 100,
+        time: None,
+        max_depth: 200,
+    };
+    let err = plan::bfs(&problem, &problem.initial_state(), &tiny).unwrap_err();
+    assert!(
+        matches!(err, pace_sim::PlanError::StateLimit { limit: 100, .. }),
+        "{err}"
+    );
+    let err = plan::astar(&problem, &problem.initial_state(), &tiny).unwrap_err();
+    assert!(err.to_string().contains("state limit"), "{err}");
+}
