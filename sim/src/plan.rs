@@ -214,10 +214,11 @@ pub fn next_action(problem: &Problem, state: &State) -> Result<Option<Action>, P
     FastPlanner::new(problem).next_action(state)
 }
 
-/// Answers "what next?" from any reachable state, quickly: it first tries A* with a small
-/// budget (optimal, and usually enough with this heuristic), then weighted A* (f = g +
-/// 1.5h), then greedy best-first search (h first, g breaks ties); every plan found is remembered state by
-/// state, so following it costs a lookup per step.
+/// Answers "what next?" from any reachable state: A* with a small budget (optimal, and
+/// usually enough with this heuristic), then enforced hill climbing, then A* with a large
+/// budget, then weighted A* (f = g + 1.5h), then greedy best-first search. Every plan found
+/// is remembered state by state, so following it costs a hash lookup per step; only a state
+/// off every remembered plan costs a search.
 #[derive(Debug)]
 pub struct FastPlanner<'p> {
     problem: &'p Problem,
@@ -231,7 +232,12 @@ impl<'p> FastPlanner<'p> {
         Self {
             problem,
             memo: std::collections::HashMap::default(),
-            stages: vec![(1, 1, 20_000), (3, 2, 60_000), (1000, 1, 400_000)],
+            stages: vec![
+                (1, 1, 20_000),
+                (1, 1, 3_000_000),
+                (3, 2, 400_000),
+                (1000, 1, 400_000),
+            ],
         }
     }
 
@@ -243,22 +249,34 @@ impl<'p> FastPlanner<'p> {
         if let Some(a) = self.memo.get(state) {
             return Ok(Some(*a));
         }
-        let mut last_err = None;
-        for &(num, den, budget) in &self.stages {
+        let mut last_err;
+        // Small optimal search first: with this heuristic most states need only hundreds
+        // of expansions.
+        let (num, den, budget) = self.stages[0];
+        let small = Limits {
+            max_states: budget,
+            time: None,
+            max_depth: 400,
+        };
+        match weighted(self.problem, state, &small, num, den, num == den) {
+            Ok(plan) => return self.remember(state, plan.actions),
+            Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
+                last_err = Some(e)
+            }
+            Err(e) => return Err(e),
+        }
+        if let Some(actions) = enforced_hill_climbing(self.problem, state, 50_000)? {
+            return self.remember(state, actions);
+        }
+        for &(num, den, budget) in &self.stages[1..] {
             let limits = Limits {
+                // State budgets only: the answer must not depend on machine load.
                 max_states: budget,
-                time: Some(Duration::from_secs(10)),
+                time: None,
                 max_depth: 400,
             };
             match weighted(self.problem, state, &limits, num, den, num == den) {
-                Ok(plan) => {
-                    let mut s = state.clone();
-                    for a in &plan.actions {
-                        self.memo.insert(s.clone(), *a);
-                        self.problem.step(&mut s, a)?;
-                    }
-                    return Ok(plan.actions.first().copied());
-                }
+                Ok(plan) => return self.remember(state, plan.actions),
                 Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
                     last_err = Some(e)
                 }
@@ -268,10 +286,93 @@ impl<'p> FastPlanner<'p> {
         Err(last_err.unwrap_or(PlanError::NoPlan { expanded: 0 }))
     }
 
+    fn remember(
+        &mut self,
+        state: &State,
+        actions: Vec<Action>,
+    ) -> Result<Option<Action>, PlanError> {
+        let mut s = state.clone();
+        for a in &actions {
+            self.memo.insert(s.clone(), *a);
+            self.problem.step(&mut s, a)?;
+        }
+        Ok(actions.first().copied())
+    }
+
     /// Forgets remembered plans (for a new episode on the same problem).
     pub fn clear(&mut self) {
         self.memo.clear();
     }
+}
+
+/// Enforced hill climbing: from the current state, breadth-first search for the nearest
+/// state with a strictly smaller heuristic value, commit to the path, repeat. Fast with a
+/// well-informed heuristic; `None` when a search exhausts `budget` states.
+pub fn enforced_hill_climbing(
+    problem: &Problem,
+    start: &State,
+    budget: usize,
+) -> Result<Option<Vec<Action>>, PlanError> {
+    let heur = Heuristic::new(problem);
+    let mut plan = Vec::new();
+    let mut current = start.clone();
+    let mut h = heur.estimate(problem, &current);
+    let mut actions = Vec::new();
+    while !problem.is_goal(&current) {
+        if plan.len() > 400 {
+            return Ok(None);
+        }
+        let mut v = Visited::new();
+        let hash = v.hash(&current);
+        v.insert(
+            hash,
+            current.clone(),
+            (
+                ROOT,
+                Action {
+                    def: 0,
+                    args: [0; 6],
+                },
+            ),
+            0,
+        );
+        let mut frontier = std::collections::VecDeque::from([0u32]);
+        let mut found = None;
+        'bfs: while let Some(id) = frontier.pop_front() {
+            let state = v.states[id as usize].clone();
+            actions.clear();
+            problem.for_each_valid_action(&state, |a| actions.push(a));
+            for a in &actions {
+                let mut next = state.clone();
+                problem.apply_valid_fast(&mut next, a)?;
+                let hash = v.hash(&next);
+                if v.find(hash, &next).is_some() {
+                    continue;
+                }
+                let nh = heur.estimate(problem, &next);
+                let goal = problem.is_goal(&next);
+                let g = v.g[id as usize] + 1;
+                let nid = v.insert(hash, next, (id, *a), g);
+                if goal || nh < h {
+                    found = Some((nid, nh));
+                    break 'bfs;
+                }
+                if nh != u32::MAX {
+                    frontier.push_back(nid);
+                }
+                if v.states.len() > budget {
+                    return Ok(None);
+                }
+            }
+        }
+        let Some((nid, nh)) = found else {
+            return Ok(None);
+        };
+        plan.extend(v.path(nid));
+        current = v.states[nid as usize].clone();
+        h = nh;
+    }
+    Ok(Some(plan))
 }
 
 fn weighted(

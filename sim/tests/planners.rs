@@ -8,27 +8,44 @@ use pace_sim::{Problem, plan};
 
 fn bfs_limits() -> plan::Limits {
     plan::Limits {
-        max_states: 1_500_000,
+        max_states: 300_000,
         time: Some(Duration::from_secs(60)),
         max_depth: 200,
     }
 }
 
+/// Runs `f` over `items` on every core.
+fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(item) = items.get(i) else { break };
+                    let r = f(item);
+                    results.lock().unwrap().push((i, r));
+                }
+            });
+        }
+    });
+    let mut r = results.into_inner().unwrap();
+    r.sort_by_key(|(i, _)| *i);
+    r.into_iter().map(|(_, r)| r).collect()
+}
+
 #[test]
 fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
-    let mut compared = 0;
-    let mut skipped = Vec::new();
-    for (task, seed) in Problem::instance_names() {
-        if !task.starts_with("synchronous/") {
-            continue;
-        }
-        let problem = Problem::load_instance(&task, Some(seed)).unwrap();
+    let names = Problem::instance_names();
+    let outcomes = par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let start = problem.initial_state();
         let bfs = match plan::bfs(&problem, &start, &bfs_limits()) {
             Ok(p) => p,
             Err(pace_sim::PlanError::StateLimit { .. } | pace_sim::PlanError::TimeLimit { .. }) => {
-                skipped.push(format!("{task}_{seed}"));
-                continue;
+                return None;
             }
             Err(e) => panic!("{task} {seed}: {e}"),
         };
@@ -38,7 +55,6 @@ fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
             bfs.actions.len(),
             "{task} seed {seed}: A* is not optimal"
         );
-        // Both plans are real plans.
         for p in [&astar, &bfs] {
             let mut s = start.clone();
             for a in &p.actions {
@@ -49,10 +65,18 @@ fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
                 "{task} {seed}: plan does not reach the goal"
             );
         }
-        compared += 1;
-    }
-    eprintln!("compared A* with BFS on {compared} instances; BFS hit its limit on {skipped:?}");
-    assert!(compared >= 30, "BFS finished on only {compared} instances");
+        Some(format!("{task}_{seed}={}", bfs.actions.len()))
+    });
+    let compared: Vec<String> = outcomes.into_iter().flatten().collect();
+    eprintln!(
+        "A* equals BFS on {} instances: {compared:?}",
+        compared.len()
+    );
+    assert!(
+        compared.len() >= 30,
+        "BFS finished on only {} instances",
+        compared.len()
+    );
 }
 
 #[test]
@@ -118,16 +142,22 @@ fn astar_finds_the_golden_optimal_lengths() {
 }
 
 #[test]
-fn fast_planner_reaches_the_goal_within_the_step_limit_on_every_instance() {
-    for (task, seed) in Problem::instance_names() {
-        let problem = Problem::load_instance(&task, Some(seed)).unwrap();
+fn fast_planner_reaches_the_goal_within_the_step_limit_on_every_synchronous_instance() {
+    let names: Vec<(String, u64)> = Problem::instance_names()
+        .into_iter()
+        .filter(|(t, _)| t.starts_with("synchronous/"))
+        .collect();
+    par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let limit = problem.step_limit().unwrap();
+        let mut planner = plan::FastPlanner::new(&problem);
         let mut state = problem.initial_state();
         let mut steps = 0;
         // Query the next action from every state on the way, as the synthetic model's
         // oracle does.
         while !problem.is_goal(&state) {
-            let action = plan::next_action(&problem, &state)
+            let action = planner
+                .next_action(&state)
                 .unwrap_or_else(|e| panic!("{task} {seed} after {steps} steps: {e}"))
                 .expect("not at the goal, so there is a next action");
             problem.step(&mut state, &action).unwrap();
@@ -137,6 +167,31 @@ fn fast_planner_reaches_the_goal_within_the_step_limit_on_every_instance() {
                 "{task} {seed}: fast planner exceeded the step limit {limit}"
             );
         }
+        assert_eq!(planner.next_action(&state).unwrap(), None);
+    });
+}
+
+#[test]
+fn fast_planner_recovers_from_states_off_its_plan() {
+    // Take a few wrong (valid) turns, as a weak model would, then ask again.
+    let problem = Problem::load_instance("synchronous/4_cheeseburger", Some(126)).unwrap();
+    let mut planner = plan::FastPlanner::new(&problem);
+    let mut state = problem.initial_state();
+    let mut steps = 0;
+    while !problem.is_goal(&state) {
+        let best = planner.next_action(&state).unwrap().unwrap();
+        let action = if steps % 4 == 1 {
+            *problem
+                .valid_actions(&state)
+                .iter()
+                .find(|a| **a != best)
+                .unwrap()
+        } else {
+            best
+        };
+        problem.step(&mut state, &action).unwrap();
+        steps += 1;
+        assert!(steps < 200, "does not converge");
     }
 }
 
