@@ -4,8 +4,8 @@
 use clap::Args;
 use pace_llm_bridge::synthetic::{PromptListOracle, SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{
-    Delimiters, Dialect, EventKind, ServerConfig, Session, Template, ThinkEnd, ThinkOutcome,
-    ThinkRequest,
+    Delimiters, Dialect, EventKind, Oracle, ServerConfig, Session, Template, ThinkEnd,
+    ThinkOutcome, ThinkRequest,
 };
 use std::io::Write;
 use std::process::ExitCode;
@@ -202,9 +202,10 @@ fn unescape(s: &str) -> String {
     s.replace("\\n", "\n").replace("\\t", "\t")
 }
 
-/// The synthetic reasoning server. With this command its oracle is the **prompt-list
-/// oracle (no planner)**: the first action listed in the prompt's `Valid Actions:` block is
-/// taken as the right one. The executive plugs the Robotouille planner in instead.
+/// The synthetic reasoning server. Its oracle is by default the Robotouille planner on the
+/// instance `--task`/`--seed` ([`crate::oracle::RobotouilleOracle`]: the observation in the
+/// prompt is parsed and planned on); `--oracle prompt-list` selects the prompt-list oracle
+/// (no planner: the first action of the prompt's `Valid Actions:` block is "right").
 #[derive(Debug, Args)]
 pub struct ServeSyntheticArgs {
     /// Port to listen on (0: any free port, printed at start).
@@ -213,9 +214,18 @@ pub struct ServeSyntheticArgs {
     /// Address to bind (loopback by default).
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
-    /// Seed of every draw.
+    /// Robotouille task the oracle plans on.
+    #[arg(long, default_value = "synchronous/0_cheese_sandwich")]
+    pub task: String,
+    /// Instance seed of the task; also the seed of every draw unless `--draw-seed` is given.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
+    /// Seed of the model's random draws (default: `--seed`).
+    #[arg(long)]
+    pub draw_seed: Option<u64>,
+    /// Oracle: `robotouille` (the simulator's planner) or `prompt-list` (no planner).
+    #[arg(long, default_value = "robotouille")]
+    pub oracle: String,
     /// Decode rate in tokens/s (0: as fast as possible).
     #[arg(long, default_value_t = 150.0)]
     pub tokens_per_s: f64,
@@ -231,7 +241,7 @@ pub struct ServeSyntheticArgs {
 pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     let mut cfg = SyntheticConfig {
         addr: format!("{}:{}", a.host, a.port),
-        seed: a.seed,
+        seed: a.draw_seed.unwrap_or(a.seed),
         tokens_per_s: a.tokens_per_s,
         ttft_base: Duration::from_millis(a.ttft_ms),
         ..SyntheticConfig::default()
@@ -239,10 +249,30 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     if let Some(m) = a.think_median {
         cfg.think_median_tokens = m;
     }
-    match SyntheticServer::start(cfg.clone(), Arc::new(PromptListOracle)) {
+    let (oracle, oracle_name): (Arc<dyn Oracle>, String) = match a.oracle.as_str() {
+        "robotouille" => match crate::oracle::RobotouilleOracle::load(&a.task, a.seed) {
+            Ok(o) => (
+                Arc::new(o),
+                format!("Robotouille planner on {} seed {}", a.task, a.seed),
+            ),
+            Err(e) => {
+                eprintln!("pace serve-synthetic: {e}");
+                return ExitCode::FAILURE;
+            }
+        },
+        "prompt-list" => (
+            Arc::new(PromptListOracle),
+            "prompt-list oracle (no planner)".to_string(),
+        ),
+        other => {
+            eprintln!("pace serve-synthetic: unknown --oracle {other} (robotouille, prompt-list)");
+            return ExitCode::FAILURE;
+        }
+    };
+    match SyntheticServer::start(cfg.clone(), oracle) {
         Ok(server) => {
             eprintln!(
-                "pace serve-synthetic: listening on {} (model {}, {} tok/s, seed {}; oracle: prompt-list oracle (no planner))",
+                "pace serve-synthetic: listening on {} (model {}, {} tok/s, seed {}; oracle: {oracle_name})",
                 server.url(),
                 cfg.model_name,
                 cfg.tokens_per_s,
@@ -292,5 +322,38 @@ mod tests {
             assert!(v["timings"][t].is_number(), "{t}: {v}");
         }
         assert_eq!(unescape("a\\nb"), "a\nb");
+    }
+
+    #[test]
+    fn serve_synthetic_with_the_robotouille_oracle_answers_the_planned_action() {
+        let oracle = crate::oracle::RobotouilleOracle::load("synchronous/0_cheese_sandwich", 42)
+            .expect("oracle");
+        let p = oracle.problem().clone();
+        let s = p.initial_state();
+        let best = p.action_text(
+            &pace_sim::plan::FastPlanner::new(&p)
+                .next_action(&s)
+                .unwrap()
+                .unwrap(),
+        );
+        let cfg = SyntheticConfig {
+            tokens_per_s: 0.0,
+            p_floor: 1.0,
+            p_ceil: 1.0,
+            invalid_share: 0.0,
+            ..SyntheticConfig::default()
+        };
+        let server = SyntheticServer::start(cfg, Arc::new(oracle)).expect("server");
+        let mut session =
+            Session::new(ServerConfig::new(server.url(), Dialect::Vllm)).expect("session");
+        let user = format!("Observation:\n{}\n\nAnswer.", p.observation_text(&s));
+        let prompt = Template::ChatMl.apply(None, &user, &Delimiters::default());
+        let out = session
+            .think(&ThinkRequest::new(prompt, 20))
+            .expect("think");
+        assert_eq!(
+            pace_llm_bridge::oracle::parse_action(&out.answer),
+            Some(best.as_str())
+        );
     }
 }

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod actuator;
 pub mod bridge;
+pub mod run;
 pub mod sim;
 
 /// PACE: a real-time executive that lets a reasoning LLM plan a robot's next action while
@@ -18,6 +19,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run one episode of the Interleaved Think-Act loop (defaults work out of the box:
+    /// synthetic server and simulated actuator in-process).
+    Run(run::RunArgs),
     /// The Robotouille world model: list, solve, trace and play instances.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -27,14 +31,15 @@ pub enum Command {
     /// One budgeted thought against an OpenAI-compatible server (vLLM, llama.cpp, SGLang,
     /// generic); `--json` prints the outcome as one JSON object.
     Think(bridge::ThinkArgs),
-    /// Serve the synthetic reasoning model over HTTP. Oracle here: the prompt-list oracle
-    /// (no planner): the first action of the prompt's `Valid Actions:` block is "right".
+    /// Serve the synthetic reasoning model over HTTP, with the Robotouille planner as its
+    /// oracle (`--oracle prompt-list`: the first listed valid action is "right").
     ServeSynthetic(bridge::ServeSyntheticArgs),
 }
 
 /// Runs the parsed command; returns the process exit code.
 pub fn run(cli: Cli) -> std::process::ExitCode {
     match cli.command {
+        Command::Run(args) => run::run(args),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Actuator(args) => actuator::run(args),
         Command::Think(args) => bridge::think(args),

@@ -1,0 +1,310 @@
+//! The Dynamic Budget Allocator (DESIGN.md section 4; defaults are the paper's table).
+//!
+//! ```text
+//! b(i+1) = alpha * max(floor((t_exec(a_i) - t_overhead) * v) - c_output, b_min)
+//! ```
+//!
+//! * `v`: inference speed in tokens/s, fixed (paper: 150) or the bridge's live estimate
+//!   once it has samples (the fixed value is the cold-start prior);
+//! * `t_overhead` 0.2 s, `c_output` 30 tokens, `b_min` 30, `b_first` 50 (the first step
+//!   has no execution window);
+//! * `alpha` in [0.5, 2.0], x1.5 after a failed action, x0.8 after a success;
+//! * soft budget = the allocation; hard budget = 1.2 x soft;
+//! * deadline cut at the running action's end minus `c_output / v + t_overhead`.
+
+use serde::{Deserialize, Serialize};
+
+/// Where `v` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpeedSource {
+    /// Always the configured `v`.
+    Fixed,
+    /// The live estimate once it has at least one sample, the configured `v` before.
+    Live,
+}
+
+/// How the soft budget is derived.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind", content = "tokens")]
+pub enum Allocation {
+    /// The full DBA: window-proportional, times the adaptive alpha.
+    Dynamic,
+    /// Window-proportional with alpha fixed at 1 (ablation "Proportional").
+    Proportional,
+    /// The same budget every step (ablations Fixed-Low/Med/High and the sweep).
+    Fixed(u32),
+}
+
+/// The allocator's parameters (paper defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BudgetParams {
+    /// Allocation rule.
+    pub allocation: Allocation,
+    /// Inference speed prior / fixed value, tokens per nominal second.
+    pub v_tokens_per_s: f64,
+    /// Fixed or live `v`.
+    pub speed: SpeedSource,
+    /// Per-step overhead in nominal seconds.
+    pub t_overhead_s: f64,
+    /// Tokens reserved for the answer.
+    pub c_output: u32,
+    /// Smallest window budget.
+    pub b_min: u32,
+    /// Budget of the first step (no execution window yet).
+    pub b_first: u32,
+    /// Initial difficulty factor.
+    pub alpha_init: f64,
+    /// Lower clamp of alpha.
+    pub alpha_min: f64,
+    /// Upper clamp of alpha.
+    pub alpha_max: f64,
+    /// Multiplier after a failure (invalid proposal or failed action).
+    pub alpha_on_failure: f64,
+    /// Multiplier after a success.
+    pub alpha_on_success: f64,
+    /// Hard budget = ratio x soft budget.
+    pub hard_ratio: f64,
+}
+
+impl Default for BudgetParams {
+    fn default() -> Self {
+        Self {
+            allocation: Allocation::Dynamic,
+            v_tokens_per_s: 150.0,
+            speed: SpeedSource::Live,
+            t_overhead_s: 0.2,
+            c_output: 30,
+            b_min: 30,
+            b_first: 50,
+            alpha_init: 1.0,
+            alpha_min: 0.5,
+            alpha_max: 2.0,
+            alpha_on_failure: 1.5,
+            alpha_on_success: 0.8,
+            hard_ratio: 1.2,
+        }
+    }
+}
+
+/// The soft-budget tier told to the model in the prompt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Tier {
+    /// Fewer than 100 tokens: answer at once.
+    Immediate,
+    /// 100 to 600 tokens: plan a few steps ahead.
+    Plan,
+    /// More than 600 tokens: analyse the dependencies fully.
+    Analyse,
+}
+
+impl Tier {
+    /// The tier of a soft budget.
+    pub fn of(soft: u32) -> Self {
+        match soft {
+            0..100 => Tier::Immediate,
+            100..=600 => Tier::Plan,
+            _ => Tier::Analyse,
+        }
+    }
+
+    /// The instruction given to the model (our words).
+    pub fn instruction(self, soft: u32) -> String {
+        match self {
+            Tier::Immediate => format!(
+                "Thinking budget: about {soft} tokens. Time is short: decide at once, with at most a sentence or two of reasoning."
+            ),
+            Tier::Plan => format!(
+                "Thinking budget: about {soft} tokens. Look a few steps ahead, check that the action is valid now, then decide."
+            ),
+            Tier::Analyse => format!(
+                "Thinking budget: about {soft} tokens. Work out the remaining sub-goals and their order (what must be cut, cooked or stacked first), then decide."
+            ),
+        }
+    }
+}
+
+/// One step's budget.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Grant {
+    /// Soft budget (told to the model).
+    pub soft: u32,
+    /// Hard budget (the bridge truncates there).
+    pub hard: u32,
+    /// Alpha used for this grant.
+    pub alpha: f64,
+    /// `v` used for this grant, tokens per nominal second.
+    pub v: f64,
+    /// Prompt tier.
+    pub tier: Tier,
+    /// Answer margin in nominal seconds: the watchdog cuts this long before the deadline.
+    pub answer_margin_s: f64,
+}
+
+/// The allocator: parameters plus the running alpha.
+#[derive(Debug, Clone)]
+pub struct BudgetAllocator {
+    params: BudgetParams,
+    alpha: f64,
+}
+
+impl BudgetAllocator {
+    /// A fresh allocator (alpha = `alpha_init`, clamped).
+    pub fn new(params: BudgetParams) -> Self {
+        let alpha = params.alpha_init.clamp(params.alpha_min, params.alpha_max);
+        Self { params, alpha }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &BudgetParams {
+        &self.params
+    }
+
+    /// The current difficulty factor.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
+    /// The `v` to use, given the live estimate (`None` or zero samples: the prior).
+    pub fn speed(&self, live: Option<f64>) -> f64 {
+        match (self.params.speed, live) {
+            (SpeedSource::Live, Some(v)) if v.is_finite() && v > 0.0 => v,
+            _ => self.params.v_tokens_per_s,
+        }
+    }
+
+    /// The window budget before alpha:
+    /// `max(floor((t_exec - t_overhead) * v) - c_output, b_min)`.
+    pub fn window_tokens(&self, t_exec_s: f64, v: f64) -> u32 {
+        let p = &self.params;
+        let raw = ((t_exec_s - p.t_overhead_s) * v).floor() - f64::from(p.c_output);
+        let raw = if raw.is_finite() { raw } else { 0.0 };
+        (raw.max(0.0) as u32).max(p.b_min)
+    }
+
+    /// The answer margin `c_output / v + t_overhead` in nominal seconds.
+    pub fn answer_margin_s(&self, v: f64) -> f64 {
+        f64::from(self.params.c_output) / v.max(1e-9) + self.params.t_overhead_s
+    }
+
+    fn grant_from_soft(&self, soft: u32, alpha: f64, v: f64) -> Grant {
+        let soft = soft.max(1);
+        let hard = ((f64::from(soft) * self.params.hard_ratio).round() as u32).max(soft);
+        Grant {
+            soft,
+            hard,
+            alpha,
+            v,
+            tier: Tier::of(soft),
+            answer_margin_s: self.answer_margin_s(v),
+        }
+    }
+
+    /// The grant for the first step (no window): `b_first` (a fixed allocation keeps
+    /// its fixed budget).
+    pub fn first(&self, live_v: Option<f64>) -> Grant {
+        let v = self.speed(live_v);
+        match self.params.allocation {
+            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v),
+            _ => self.grant_from_soft(self.params.b_first, self.alpha, v),
+        }
+    }
+
+    /// The grant for the thought that overlaps an action lasting `t_exec_s` nominal s.
+    pub fn next(&self, t_exec_s: f64, live_v: Option<f64>) -> Grant {
+        let v = self.speed(live_v);
+        match self.params.allocation {
+            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v),
+            Allocation::Proportional => {
+                self.grant_from_soft(self.window_tokens(t_exec_s, v), 1.0, v)
+            }
+            Allocation::Dynamic => {
+                let b = (self.alpha * f64::from(self.window_tokens(t_exec_s, v))).floor() as u32;
+                self.grant_from_soft(b, self.alpha, v)
+            }
+        }
+    }
+
+    /// Records a step's outcome: a failure (invalid proposal or failed action) multiplies
+    /// alpha by `alpha_on_failure`, a success by `alpha_on_success`; then clamps. Only the
+    /// dynamic allocation adapts.
+    pub fn record(&mut self, success: bool) {
+        if self.params.allocation != Allocation::Dynamic {
+            return;
+        }
+        let p = &self.params;
+        let f = if success {
+            p.alpha_on_success
+        } else {
+            p.alpha_on_failure
+        };
+        self.alpha = (self.alpha * f).clamp(p.alpha_min, p.alpha_max);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_worked_example() {
+        // A 4.0 s manipulation at 150 tok/s: floor(3.8 * 150) - 30 = 540 before alpha.
+        let a = BudgetAllocator::new(BudgetParams::default());
+        assert_eq!(a.window_tokens(4.0, 150.0), 540);
+        let g = a.next(4.0, None);
+        assert_eq!((g.soft, g.hard, g.tier), (540, 648, Tier::Plan));
+        assert_eq!(g.v, 150.0);
+        assert!((g.answer_margin_s - 0.4).abs() < 1e-12);
+        // The other categories.
+        assert_eq!(a.window_tokens(3.0, 150.0), 390);
+        assert_eq!(a.window_tokens(5.0, 150.0), 690);
+        assert_eq!(a.window_tokens(6.0, 150.0), 840);
+        // b_min floor and the first step.
+        assert_eq!(a.window_tokens(0.1, 150.0), 30);
+        assert_eq!(a.first(None).soft, 50);
+        assert_eq!(a.first(None).hard, 60);
+    }
+
+    #[test]
+    fn alpha_rules_and_clamps() {
+        let mut a = BudgetAllocator::new(BudgetParams::default());
+        a.record(false);
+        assert!((a.alpha() - 1.5).abs() < 1e-12);
+        assert_eq!(a.next(4.0, None).soft, 810);
+        a.record(false);
+        assert_eq!(a.alpha(), 2.0);
+        for _ in 0..10 {
+            a.record(true);
+        }
+        assert_eq!(a.alpha(), 0.5);
+        assert_eq!(a.next(4.0, None).soft, 270);
+    }
+
+    #[test]
+    fn live_or_fixed_speed_and_ablations() {
+        let a = BudgetAllocator::new(BudgetParams::default());
+        assert_eq!(a.next(4.0, Some(100.0)).soft, 350);
+        assert_eq!(a.next(4.0, Some(0.0)).soft, 540);
+        let f = BudgetAllocator::new(BudgetParams {
+            speed: SpeedSource::Fixed,
+            ..BudgetParams::default()
+        });
+        assert_eq!(f.next(4.0, Some(100.0)).soft, 540);
+        let mut p = BudgetAllocator::new(BudgetParams {
+            allocation: Allocation::Proportional,
+            ..BudgetParams::default()
+        });
+        p.record(false);
+        assert_eq!(p.next(4.0, None).soft, 540);
+        let x = BudgetAllocator::new(BudgetParams {
+            allocation: Allocation::Fixed(300),
+            ..BudgetParams::default()
+        });
+        assert_eq!((x.first(None).soft, x.next(6.0, None).hard), (300, 360));
+        assert_eq!(Tier::of(99), Tier::Immediate);
+        assert_eq!(Tier::of(601), Tier::Analyse);
+        assert!(Tier::of(540).instruction(540).contains("540"));
+    }
+}

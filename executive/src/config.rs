@@ -1,0 +1,310 @@
+//! Methods as configurations of one loop: a TOML file or a named preset.
+//!
+//! Every field has a documented default (the `pace` preset). A TOML file may name a
+//! preset to start from with `base = "NAME"` and override any field:
+//!
+//! ```toml
+//! base = "pace"
+//! name = "my-pace"
+//! [budget]
+//! alpha_init = 1.2
+//! allocation = { kind = "fixed", tokens = 256 }
+//! ```
+//!
+//! Presets: `io`, `io-think`, `react`, `react-think`, `react-think-hb512` (serial),
+//! `pace` (= `adaptive`), `pace-a`, `pace-b`, `pace-c`, `pace-hard`, `pace-soft`,
+//! `pace-none`, `fixed-100`, `fixed-300`, `fixed-600`, `fixed-N`, `proportional`,
+//! `adaptive`. The A/B/C choices are explained in `executive/METHODS.md`.
+
+use crate::budget::{Allocation, BudgetParams};
+use serde::{Deserialize, Serialize};
+
+/// Whether thinking overlaps acting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    /// Think, then act, then think (IO, ReAct baselines).
+    Serial,
+    /// Think about action i while action i-1 runs (PACE).
+    Pipelined,
+}
+
+/// How the budget is enforced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Control {
+    /// Soft tier text in the prompt and hard truncation plus the deadline cut.
+    Hybrid,
+    /// Hard truncation and deadline cut only (no budget text in the prompt).
+    Hard,
+    /// Budget text in the prompt only; the thought runs to `max_think_tokens`.
+    Soft,
+    /// Neither: the thought runs to `max_think_tokens`.
+    None,
+}
+
+impl Control {
+    /// Whether the prompt carries the soft-budget tier text.
+    pub fn soft(self) -> bool {
+        matches!(self, Control::Hybrid | Control::Soft)
+    }
+
+    /// Whether the bridge truncates at the hard budget and the watchdog cuts at the
+    /// deadline.
+    pub fn hard(self) -> bool {
+        matches!(self, Control::Hybrid | Control::Hard)
+    }
+}
+
+/// One method: a configuration of the Interleaved Think-Act loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MethodConfig {
+    /// Preset this file starts from (only read from TOML files; default `pace`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base: Option<String>,
+    /// Name shown in summaries. Default `pace`.
+    pub name: String,
+    /// Serial or pipelined. Default pipelined.
+    pub schedule: Schedule,
+    /// Whether the model thinks before answering. Default true.
+    pub thinking: bool,
+    /// Whether the prompt carries the last reasoning and action (ReAct history). Default true.
+    pub history: bool,
+    /// Budget enforcement. Default hybrid.
+    pub control: Control,
+    /// Thinking cap when hard control is off (and the absolute cap always). Default 4096.
+    pub max_think_tokens: u32,
+    /// Tries per step before the proposal counts as exhausted (Robotouille: 5).
+    pub max_tries_per_step: u32,
+    /// Exhausted steps that end the episode (Robotouille: 3).
+    pub max_exhausted: u32,
+    /// Step limit as a multiple of the task's optimal steps (Robotouille: 1.5).
+    pub step_limit_factor: f64,
+    /// The Dynamic Budget Allocator's parameters (paper defaults).
+    pub budget: BudgetParams,
+}
+
+impl Default for MethodConfig {
+    fn default() -> Self {
+        Self {
+            base: None,
+            name: "pace".into(),
+            schedule: Schedule::Pipelined,
+            thinking: true,
+            history: true,
+            control: Control::Hybrid,
+            max_think_tokens: 4096,
+            max_tries_per_step: 5,
+            max_exhausted: 3,
+            step_limit_factor: 1.5,
+            budget: BudgetParams::default(),
+        }
+    }
+}
+
+/// The names [`MethodConfig::preset`] knows (`fixed-N` stands for any N).
+pub const PRESETS: &[&str] = &[
+    "io",
+    "io-think",
+    "react",
+    "react-think",
+    "react-think-hb512",
+    "pace",
+    "pace-a",
+    "pace-b",
+    "pace-c",
+    "pace-hard",
+    "pace-soft",
+    "pace-none",
+    "fixed-100",
+    "fixed-300",
+    "fixed-600",
+    "fixed-N",
+    "proportional",
+    "adaptive",
+];
+
+impl MethodConfig {
+    /// A named preset, `None` for an unknown name.
+    pub fn preset(name: &str) -> Option<Self> {
+        let pace = Self::default();
+        let serial = |thinking: bool, history: bool| Self {
+            name: name.into(),
+            schedule: Schedule::Serial,
+            thinking,
+            history,
+            control: Control::None,
+            ..Self::default()
+        };
+        let with_budget = |budget: BudgetParams| Self {
+            name: name.into(),
+            budget,
+            ..Self::default()
+        };
+        let b = BudgetParams::default();
+        let cfg = match name {
+            "io" => serial(false, false),
+            "io-think" => serial(true, false),
+            "react" => serial(false, true),
+            "react-think" => serial(true, true),
+            "react-think-hb512" => Self {
+                control: Control::Hard,
+                budget: BudgetParams {
+                    allocation: Allocation::Fixed(512),
+                    hard_ratio: 1.0,
+                    ..b
+                },
+                ..serial(true, true)
+            },
+            "pace" | "adaptive" | "pace-b" => Self {
+                name: name.into(),
+                ..pace
+            },
+            // Time-optimised: start below the window and never grow past it much, so
+            // thoughts end before the action does and gaps are rare.
+            "pace-a" => with_budget(BudgetParams {
+                alpha_init: 0.7,
+                alpha_min: 0.5,
+                alpha_max: 1.2,
+                ..b
+            }),
+            // Precision-optimised: think longer than the window from the start and accept
+            // the gaps (the deadline cut still bounds each one).
+            "pace-c" => with_budget(BudgetParams {
+                alpha_init: 1.5,
+                alpha_min: 1.0,
+                alpha_max: 2.0,
+                alpha_on_success: 0.9,
+                ..b
+            }),
+            "pace-hard" => Self {
+                name: name.into(),
+                control: Control::Hard,
+                ..pace
+            },
+            "pace-soft" => Self {
+                name: name.into(),
+                control: Control::Soft,
+                ..pace
+            },
+            "pace-none" => Self {
+                name: name.into(),
+                control: Control::None,
+                ..pace
+            },
+            "proportional" => with_budget(BudgetParams {
+                allocation: Allocation::Proportional,
+                ..b
+            }),
+            other => {
+                let n: u32 = other.strip_prefix("fixed-")?.parse().ok()?;
+                if n == 0 {
+                    return None;
+                }
+                with_budget(BudgetParams {
+                    allocation: Allocation::Fixed(n),
+                    ..b
+                })
+            }
+        };
+        Some(cfg)
+    }
+
+    /// Parses a TOML method file: starts from `base` (default `pace`) and applies every
+    /// field the file sets.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let file: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let base_name = match file.get("base") {
+            Some(toml::Value::String(s)) => s.clone(),
+            Some(_) => return Err("`base` must be a string".into()),
+            None => "pace".into(),
+        };
+        let base =
+            Self::preset(&base_name).ok_or_else(|| format!("unknown base preset {base_name}"))?;
+        let mut merged = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
+        merge(&mut merged, file);
+        let mut cfg: Self = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())?;
+        cfg.base = Some(base_name);
+        Ok(cfg)
+    }
+
+    /// Reads a TOML method file.
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Whether thinking overlaps acting.
+    pub fn pipelined(&self) -> bool {
+        self.schedule == Schedule::Pipelined
+    }
+}
+
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) if k != "allocation" => {
+                merge(a, b)
+            }
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_resolves() {
+        for &p in PRESETS {
+            let name = if p == "fixed-N" { "fixed-1200" } else { p };
+            let c = MethodConfig::preset(name).unwrap_or_else(|| panic!("{name}"));
+            assert_eq!(c.name, name);
+        }
+        assert!(MethodConfig::preset("nope").is_none());
+        assert!(MethodConfig::preset("fixed-0").is_none());
+        let hb = MethodConfig::preset("react-think-hb512").unwrap();
+        assert_eq!(hb.budget.allocation, Allocation::Fixed(512));
+        assert!(!hb.pipelined() && hb.control.hard());
+        assert_eq!(
+            MethodConfig::preset("fixed-2400")
+                .unwrap()
+                .budget
+                .allocation,
+            Allocation::Fixed(2400)
+        );
+        assert_eq!(
+            MethodConfig::preset("pace").unwrap(),
+            MethodConfig::default()
+        );
+    }
+
+    #[test]
+    fn toml_overrides_a_base() {
+        let c = MethodConfig::from_toml(
+            "base = \"pace-a\"\nname = \"x\"\n[budget]\nc_output = 40\nallocation = { kind = \"fixed\", tokens = 256 }\n",
+        )
+        .unwrap();
+        assert_eq!(c.name, "x");
+        assert_eq!(c.budget.c_output, 40);
+        assert_eq!(c.budget.alpha_init, 0.7);
+        assert_eq!(c.budget.allocation, Allocation::Fixed(256));
+        let d = MethodConfig::from_toml("").unwrap();
+        assert_eq!(d.budget, BudgetParams::default());
+        assert!(MethodConfig::from_toml("bogus = 1").is_err());
+        assert!(MethodConfig::from_toml("base = \"nope\"").is_err());
+        // Round trip.
+        let text = toml::to_string(&MethodConfig::default()).unwrap();
+        assert_eq!(
+            MethodConfig::from_toml(&text).unwrap().budget,
+            BudgetParams::default()
+        );
+    }
+}

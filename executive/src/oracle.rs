@@ -1,0 +1,135 @@
+//! [`RobotouilleOracle`]: the synthetic reasoning server's oracle backed by the simulator.
+//!
+//! The oracle reads the observation block out of a prompt (the text after the last line
+//! `Observation:` up to the blank line before `Valid Actions:`, as the executive's prompt
+//! builder writes it; a prompt that is a bare `observation_text` also works), parses it
+//! back into a state with [`Problem::parse_observation`], asks one long-lived
+//! [`FastPlanner`] (behind a mutex, so plans found once are remembered) for the next
+//! action and returns its text together with the valid action texts of that state.
+
+use pace_llm_bridge::{Oracle, OracleError, OracleReply};
+use pace_sim::Problem;
+use pace_sim::plan::FastPlanner;
+use parking_lot::Mutex;
+
+/// The marker line that opens the observation block in an executive prompt.
+pub const OBSERVATION_MARKER: &str = "Observation:";
+
+/// The simulator's planner as the synthetic server's oracle.
+#[derive(Debug)]
+pub struct RobotouilleOracle {
+    problem: &'static Problem,
+    planner: Mutex<FastPlanner<'static>>,
+}
+
+impl RobotouilleOracle {
+    /// An oracle for `problem`. The problem is moved to the heap and kept for the rest of
+    /// the process (the planner borrows it; one small allocation per oracle).
+    pub fn new(problem: Problem) -> Self {
+        let problem: &'static Problem = Box::leak(Box::new(problem));
+        Self {
+            problem,
+            planner: Mutex::new(FastPlanner::new(problem)),
+        }
+    }
+
+    /// Loads `task` (e.g. `synchronous/0_cheese_sandwich`) with `seed`.
+    pub fn load(task: &str, seed: u64) -> Result<Self, String> {
+        Problem::load_instance(task, Some(seed))
+            .map(Self::new)
+            .map_err(|e| format!("cannot load {task} seed {seed}: {e}"))
+    }
+
+    /// The problem the oracle plans on.
+    pub fn problem(&self) -> &Problem {
+        self.problem
+    }
+}
+
+/// The observation block of a prompt: after the last `Observation:` line (or the whole
+/// prompt when there is none), up to `\n\nValid Actions:` or the end.
+pub fn observation_block(prompt: &str) -> &str {
+    let start = prompt
+        .match_indices(OBSERVATION_MARKER)
+        .filter(|(i, _)| *i == 0 || prompt.as_bytes()[i - 1] == b'\n')
+        .filter(|(i, _)| {
+            let rest = &prompt[i + OBSERVATION_MARKER.len()..];
+            rest.starts_with('\n') || rest.starts_with("\r\n")
+        })
+        .last()
+        .map(|(i, _)| i + OBSERVATION_MARKER.len())
+        .unwrap_or(0);
+    let body = prompt[start..].trim_start_matches(['\r', '\n']);
+    match body.find("\n\nValid Actions:") {
+        Some(i) => &body[..i],
+        None => body,
+    }
+}
+
+impl Oracle for RobotouilleOracle {
+    fn consult(&self, prompt: &str) -> Result<OracleReply, OracleError> {
+        let p = self.problem;
+        let state = p
+            .parse_observation(observation_block(prompt))
+            .map_err(|e| OracleError(format!("cannot parse the observation: {e}")))?;
+        let valid_actions = p.valid_action_texts(&state);
+        let next = self
+            .planner
+            .lock()
+            .next_action(&state)
+            .map_err(|e| OracleError(format!("planner: {e}")))?;
+        let best_action = match next {
+            Some(a) => p.action_text(&a),
+            // At the goal any valid action is as good as another.
+            None => valid_actions
+                .first()
+                .cloned()
+                .ok_or_else(|| OracleError("no valid action".into()))?,
+        };
+        Ok(OracleReply {
+            best_action,
+            valid_actions,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn follows_the_planner_to_the_goal() {
+        let oracle = RobotouilleOracle::load("synchronous/0_cheese_sandwich", 42).unwrap();
+        let p = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+        let mut s = p.initial_state();
+        let mut steps = 0;
+        while !p.is_goal(&s) {
+            let prompt = format!(
+                "Task: make it.\n\nObservation:\n{}\n\nAnswer with `Action: ...`.",
+                p.observation_text(&s)
+            );
+            let reply = oracle.consult(&prompt).unwrap();
+            assert_eq!(reply.valid_actions, p.valid_action_texts(&s));
+            assert!(reply.valid_actions.contains(&reply.best_action));
+            let a = p.parse_action(&s, &reply.best_action).unwrap();
+            p.step(&mut s, &a).unwrap();
+            steps += 1;
+            assert!(steps < 40, "planner does not converge");
+        }
+        assert_eq!(steps, 7, "this instance's optimum");
+    }
+
+    #[test]
+    fn bare_observation_and_errors() {
+        let oracle = RobotouilleOracle::load("synchronous/0_cheese_sandwich", 42).unwrap();
+        let p = oracle.problem();
+        let obs = p.observation_text(&p.initial_state());
+        let r = oracle.consult(&obs).unwrap();
+        assert!(r.valid_actions.contains(&r.best_action));
+        assert!(oracle.consult("Observation:\nGarbage line\n").is_err());
+        assert_eq!(
+            observation_block("x\nObservation:\nA\nB\n\nValid Actions:\nq"),
+            "A\nB"
+        );
+    }
+}

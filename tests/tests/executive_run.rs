@@ -1,0 +1,144 @@
+//! End-to-end: `pace run`'s loop against the in-process synthetic server and the
+//! simulated actuator. No test asserts an upper bound on time.
+
+use pace_executive::cli::run::{RunArgs, run_inner};
+
+fn args(method: &str, time_scale: f64) -> RunArgs {
+    RunArgs {
+        task: "synchronous/0_cheese_sandwich".into(),
+        seed: 42,
+        instance: None,
+        method: method.into(),
+        config: None,
+        time_scale,
+        server: None,
+        dialect: "openai".into(),
+        model: None,
+        json: true,
+        trace: None,
+        gantt: None,
+        fail_steps: Vec::new(),
+        rt: "off".into(),
+        synthetic_tokens_per_s: 150.0,
+    }
+}
+
+#[test]
+fn pace_hides_thinking_behind_execution() {
+    let s = run_inner(&args("pace", 0.02)).expect("run");
+    assert!(s.steps > 0, "{s:?}");
+    assert!(s.hiding_rate > 0.0, "hiding {}", s.hiding_rate);
+    assert!(
+        s.pipeline_measured_s < s.serial_model_s,
+        "measured {} serial {}",
+        s.pipeline_measured_s,
+        s.serial_model_s
+    );
+    assert!(s.think_s > 0.0 && s.exec_s > 0.0);
+    let v = serde_json::to_value(&s).unwrap();
+    for k in [
+        "success",
+        "steps",
+        "think_s",
+        "exec_s",
+        "gap_s",
+        "pipeline_measured_s",
+        "pipeline_model_s",
+        "serial_model_s",
+        "hiding_rate",
+        "cuts",
+        "gap_misses",
+        "jitter_us",
+        "time_scale",
+        "method",
+        "instance",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+}
+
+#[test]
+fn serial_methods_hide_nothing() {
+    let s = run_inner(&args("react-think-hb512", 0.01)).expect("run");
+    assert!(s.steps > 0);
+    assert_eq!(s.hiding_rate, 0.0);
+}
+
+#[test]
+fn every_preset_runs() {
+    for &m in pace_executive::config::PRESETS {
+        let m = if m == "fixed-N" { "fixed-50" } else { m };
+        let s = run_inner(&args(m, 0.005)).unwrap_or_else(|e| panic!("{m}: {e}"));
+        assert!(s.steps > 0, "{m}: {s:?}");
+        assert_eq!(s.method, m);
+    }
+}
+
+#[test]
+fn a_failed_action_is_a_misprediction_and_raises_alpha() {
+    let mut a = args("pace", 0.02);
+    a.fail_steps = vec![1, 2, 3, 4];
+    let s = run_inner(&a).expect("run");
+    assert!(s.mispredictions >= 1, "{s:?}");
+    // The thought granted after the failure carries a higher alpha than the one before.
+    let alphas: Vec<f64> = s.records.iter().map(|r| r.alpha).collect();
+    assert!(
+        alphas.windows(2).any(|w| w[1] > w[0]),
+        "alpha never rose: {alphas:?}"
+    );
+}
+
+#[test]
+fn trace_and_gantt_are_written() {
+    let dir = std::env::temp_dir();
+    let t = dir.join(format!("pace-e2e-{}.jsonl", std::process::id()));
+    let g = dir.join(format!("pace-e2e-{}.svg", std::process::id()));
+    let mut a = args("pace", 0.01);
+    a.trace = Some(t.clone());
+    a.gantt = Some(g.clone());
+    let s = run_inner(&a).expect("run");
+    let text = std::fs::read_to_string(&t).unwrap();
+    let recs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let steps = recs.iter().filter(|r| r["kind"] == "step").count();
+    assert_eq!(steps as u32, s.steps);
+    assert_eq!(recs.last().unwrap()["kind"], "summary");
+    let svg = std::fs::read_to_string(&g).unwrap();
+    assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
+    let _ = std::fs::remove_file(t);
+    let _ = std::fs::remove_file(g);
+}
+
+#[test]
+fn a_slow_model_overruns_and_is_cut_at_the_deadline() {
+    // 5 tokens/s: the 30-token answer alone outlasts every action, and a fixed budget
+    // does not shrink with the speed, so thoughts run into the deadline.
+    let mut a = args("fixed-600", 0.02);
+    a.synthetic_tokens_per_s = 5.0;
+    let s = run_inner(&a).expect("run");
+    assert!(
+        s.records
+            .iter()
+            .any(|r| r.gap_cause.as_deref() == Some("overrun")),
+        "no overrun gap: {s:?}"
+    );
+    assert!(
+        s.records.iter().any(|r| r.stop_reason == "DeadlineCut"),
+        "no deadline cut: {s:?}"
+    );
+    assert!(s.gap_misses > 0);
+}
+
+#[test]
+fn a_toml_method_file_is_used() {
+    let path = std::env::temp_dir().join(format!("pace-e2e-{}.toml", std::process::id()));
+    std::fs::write(&path, "base = \"fixed-100\"\nname = \"mine\"\n").unwrap();
+    let mut a = args("pace", 0.005);
+    a.config = Some(path.clone());
+    let s = run_inner(&a).expect("run");
+    assert_eq!(s.method, "mine");
+    assert!(s.records.iter().all(|r| r.soft == 100), "{s:?}");
+    let _ = std::fs::remove_file(path);
+}
