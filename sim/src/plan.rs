@@ -249,26 +249,15 @@ impl<'p> FastPlanner<'p> {
         if let Some(a) = self.memo.get(state) {
             return Ok(Some(*a));
         }
-        let mut last_err;
-        // Small optimal search first: with this heuristic most states need only hundreds
-        // of expansions.
-        let (num, den, budget) = self.stages[0];
-        let small = Limits {
-            max_states: budget,
-            time: None,
-            max_depth: 400,
-        };
-        match weighted(self.problem, state, &small, num, den, num == den) {
-            Ok(plan) => return self.remember(state, plan.actions),
-            Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
-                last_err = Some(e)
+        // Small optimal search first (with this heuristic most states need only hundreds
+        // of expansions), then hill climbing, then the larger searches.
+        let mut last_err = PlanError::NoPlan { expanded: 0 };
+        for (i, &(num, den, budget)) in self.stages.iter().enumerate() {
+            if i == 1
+                && let Some(actions) = enforced_hill_climbing(self.problem, state, 50_000)?
+            {
+                return self.remember(state, actions);
             }
-            Err(e) => return Err(e),
-        }
-        if let Some(actions) = enforced_hill_climbing(self.problem, state, 50_000)? {
-            return self.remember(state, actions);
-        }
-        for &(num, den, budget) in &self.stages[1..] {
             let limits = Limits {
                 // State budgets only: the answer must not depend on machine load.
                 max_states: budget,
@@ -278,12 +267,12 @@ impl<'p> FastPlanner<'p> {
             match weighted(self.problem, state, &limits, num, den, num == den) {
                 Ok(plan) => return self.remember(state, plan.actions),
                 Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
-                    last_err = Some(e)
+                    last_err = e
                 }
                 Err(e) => return Err(e),
             }
         }
-        Err(last_err.unwrap_or(PlanError::NoPlan { expanded: 0 }))
+        Err(last_err)
     }
 
     fn remember(

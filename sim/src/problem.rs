@@ -1069,35 +1069,13 @@ impl Problem {
                 eff.nodes[node].completed =
                     n.children.iter().all(|&c| eff.nodes[c as usize].completed);
             }
+            // A delayed effect counts passive ticks and fires its nested effects passively;
+            // a repetitive one counts activations and fires them actively.
             EffectKind::Delayed => {
-                if eff.nodes[node].completed || active {
-                    return Ok(());
-                }
-                eff.nodes[node].counter += 1;
-                if eff.nodes[node].counter == DELAYED_GOAL_TIME {
-                    for l in &n.fx {
-                        self.apply_lit(state, l, &eff.bind, l.value);
-                    }
-                    for &c in &n.children {
-                        self.update(state, eff, c as usize, false)?;
-                    }
-                    eff.nodes[node].completed = true;
-                }
+                self.count_and_fire(state, eff, node, !active, DELAYED_GOAL_TIME, false)?
             }
             EffectKind::Repetitive => {
-                if eff.nodes[node].completed || !active {
-                    return Ok(());
-                }
-                eff.nodes[node].counter += 1;
-                if eff.nodes[node].counter == REPETITIVE_GOAL_REPETITIONS {
-                    for l in &n.fx {
-                        self.apply_lit(state, l, &eff.bind, l.value);
-                    }
-                    for &c in &n.children {
-                        self.update(state, eff, c as usize, true)?;
-                    }
-                    eff.nodes[node].completed = true;
-                }
+                self.count_and_fire(state, eff, node, active, REPETITIVE_GOAL_REPETITIONS, true)?
             }
             EffectKind::Creation { base, .. } => {
                 if eff.nodes[node].completed {
@@ -1126,6 +1104,32 @@ impl Problem {
                 eff.nodes[node].completed =
                     n.children.iter().all(|&c| eff.nodes[c as usize].completed);
             }
+        }
+        Ok(())
+    }
+
+    fn count_and_fire(
+        &self,
+        state: &mut State,
+        eff: &mut ActiveEffect,
+        node: usize,
+        counts: bool,
+        goal: u8,
+        nested_active: bool,
+    ) -> Result<(), StepError> {
+        if eff.nodes[node].completed || !counts {
+            return Ok(());
+        }
+        let n = &self.domain.actions[eff.action as usize].effects[eff.tree as usize].nodes[node];
+        eff.nodes[node].counter += 1;
+        if eff.nodes[node].counter == goal {
+            for l in &n.fx {
+                self.apply_lit(state, l, &eff.bind, l.value);
+            }
+            for &c in &n.children {
+                self.update(state, eff, c as usize, nested_active)?;
+            }
+            eff.nodes[node].completed = true;
         }
         Ok(())
     }
