@@ -131,6 +131,24 @@ fn check_limits(
     Ok(())
 }
 
+/// Every valid action of `state` with the state it leads to. `actions` is a reused buffer.
+fn successors(
+    problem: &Problem,
+    state: &State,
+    actions: &mut Vec<Action>,
+) -> Result<Vec<(Action, State)>, PlanError> {
+    actions.clear();
+    problem.for_each_valid_action(state, |a| actions.push(a));
+    actions
+        .iter()
+        .map(|a| {
+            let mut next = state.clone();
+            problem.apply_valid_fast(&mut next, a)?;
+            Ok((*a, next))
+        })
+        .collect()
+}
+
 /// Exhaustive breadth-first search: the shortest plan, found level by level. Its plan is
 /// the first shortest one in Robotouille's valid-action order (what its BFS agent returns).
 pub fn bfs(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, PlanError> {
@@ -170,12 +188,9 @@ pub fn bfs(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, Pl
                 limit: limits.max_depth,
             });
         }
-        actions.clear();
         let state = v.states[id as usize].clone();
-        problem.for_each_valid_action(&state, |a| actions.push(a));
-        for a in &actions {
-            let mut next = state.clone();
-            problem.apply_valid_fast(&mut next, a)?;
+        for (a, next) in successors(problem, &state, &mut actions)? {
+            let a = &a;
             let h = v.hash(&next);
             if v.find(h, &next).is_some() {
                 continue;
@@ -329,11 +344,8 @@ pub fn enforced_hill_climbing(
         let mut found = None;
         'bfs: while let Some(id) = frontier.pop_front() {
             let state = v.states[id as usize].clone();
-            actions.clear();
-            problem.for_each_valid_action(&state, |a| actions.push(a));
-            for a in &actions {
-                let mut next = state.clone();
-                problem.apply_valid_fast(&mut next, a)?;
+            for (a, next) in successors(problem, &state, &mut actions)? {
+                let a = &a;
                 let hash = v.hash(&next);
                 if v.find(hash, &next).is_some() {
                     continue;
@@ -414,12 +426,9 @@ fn weighted(
         if g >= limits.max_depth {
             continue;
         }
-        actions.clear();
         let state = v.states[id as usize].clone();
-        problem.for_each_valid_action(&state, |a| actions.push(a));
-        for a in &actions {
-            let mut next = state.clone();
-            problem.apply_valid_fast(&mut next, a)?;
+        for (a, next) in successors(problem, &state, &mut actions)? {
+            let a = &a;
             let hash = v.hash(&next);
             let ng = g + 1;
             let nid = match v.find(hash, &next) {

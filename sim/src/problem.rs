@@ -1060,14 +1060,7 @@ impl Problem {
                     }
                     return Ok(());
                 }
-                for l in &n.fx {
-                    self.apply_lit(state, l, &eff.bind, l.value);
-                }
-                for &c in &n.children {
-                    self.update(state, eff, c as usize, active)?;
-                }
-                eff.nodes[node].completed =
-                    n.children.iter().all(|&c| eff.nodes[c as usize].completed);
+                self.apply_then_children(state, eff, node, active)?;
             }
             // A delayed effect counts passive ticks and fires its nested effects passively;
             // a repetitive one counts activations and fires them actively.
@@ -1095,16 +1088,29 @@ impl Problem {
                 };
                 state.created.push(obj);
                 eff.bind[CREATED_SLOT] = obj;
-                for l in &n.fx {
-                    self.apply_lit(state, l, &eff.bind, l.value);
-                }
-                for &c in &n.children {
-                    self.update(state, eff, c as usize, active)?;
-                }
-                eff.nodes[node].completed =
-                    n.children.iter().all(|&c| eff.nodes[c as usize].completed);
+                self.apply_then_children(state, eff, node, active)?;
             }
         }
+        Ok(())
+    }
+
+    /// Applies a node's effects, updates its nested effects in the same mode, and marks it
+    /// completed once they all are (conditional and creation effects).
+    fn apply_then_children(
+        &self,
+        state: &mut State,
+        eff: &mut ActiveEffect,
+        node: usize,
+        active: bool,
+    ) -> Result<(), StepError> {
+        let n = &self.domain.actions[eff.action as usize].effects[eff.tree as usize].nodes[node];
+        for l in &n.fx {
+            self.apply_lit(state, l, &eff.bind, l.value);
+        }
+        for &c in &n.children {
+            self.update(state, eff, c as usize, active)?;
+        }
+        eff.nodes[node].completed = n.children.iter().all(|&c| eff.nodes[c as usize].completed);
         Ok(())
     }
 
