@@ -19,6 +19,7 @@
 //! assert_eq!(plan.actions.len(), 7); // this instance's own optimum (the task config says 10)
 //! ```
 
+mod codec;
 mod data;
 mod domain;
 mod error;
@@ -29,6 +30,7 @@ mod problem;
 mod text;
 mod trace;
 
+pub use codec::{DecodeStateError, EncodeStateError};
 pub use data::{TaskInfo, base_tasks, robotouille_domain, tasks, testing_seeds};
 pub use domain::{
     ActionCategory, DELAYED_GOAL_TIME, Domain, MAX_PARAMS, REPETITIVE_GOAL_REPETITIONS,

@@ -20,6 +20,10 @@ fn args(method: &str, time_scale: f64) -> RunArgs {
         fail_steps: Vec::new(),
         rt: "off".into(),
         synthetic_tokens_per_s: 150.0,
+        actuator: "sim".into(),
+        actuator_prefix: "pace/actuator".into(),
+        actuator_timeout: 5.0,
+        prefix: None,
     }
 }
 
@@ -125,7 +129,7 @@ fn a_slow_model_overruns_and_is_cut_at_the_deadline() {
         "no overrun gap: {s:?}"
     );
     assert!(
-        s.records.iter().any(|r| r.stop_reason == "DeadlineCut"),
+        s.records.iter().any(|r| r.stop_reason == "deadline_cut"),
         "no deadline cut: {s:?}"
     );
     assert!(s.gap_misses > 0);

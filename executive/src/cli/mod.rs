@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod actuator;
 pub mod bridge;
+pub mod monitor;
 pub mod run;
 pub mod sim;
 
@@ -34,6 +35,9 @@ pub enum Command {
     /// Serve the synthetic reasoning model over HTTP, with the Robotouille planner as its
     /// oracle (`--oracle prompt-list`: the first listed valid action is "right").
     ServeSynthetic(bridge::ServeSyntheticArgs),
+    /// Attach to a running episode's iceoryx2 services (by prefix) and print its grants,
+    /// proposals, cuts, gap misses and steps.
+    Monitor(monitor::MonitorArgs),
 }
 
 /// Runs the parsed command; returns the process exit code.
@@ -44,5 +48,6 @@ pub fn run(cli: Cli) -> std::process::ExitCode {
         Command::Actuator(args) => actuator::run(args),
         Command::Think(args) => bridge::think(args),
         Command::ServeSynthetic(args) => bridge::serve_synthetic(args),
+        Command::Monitor(args) => monitor::run(args),
     }
 }

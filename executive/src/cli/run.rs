@@ -59,7 +59,24 @@ pub struct RunArgs {
     /// Make the simulated actuator fail this step (repeatable; fault injection).
     #[arg(long = "fail-step")]
     pub fail_steps: Vec<u32>,
+    /// The actuator: `sim` (in-process simulated) or `iceoryx2` (an external process such
+    /// as `pace actuator`, found by --actuator-prefix).
+    #[arg(long, default_value = "sim")]
+    pub actuator: String,
+    /// Service prefix of the external actuator (with --actuator iceoryx2).
+    #[arg(long, default_value = "pace/actuator")]
+    pub actuator_prefix: String,
+    /// Seconds to wait for the external actuator at start.
+    #[arg(long, default_value_t = 5.0)]
+    pub actuator_timeout: f64,
+    /// Service prefix of this run's grant/progress/proposal/gap/step services (default:
+    /// `pace/<pid>-<n>`); `pace monitor --prefix P` attaches to it.
+    #[arg(long)]
+    pub prefix: Option<String>,
 }
+
+/// Exit code of an episode stopped by Ctrl-C (128 + SIGINT).
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Runs `pace run`.
 pub fn run(a: RunArgs) -> ExitCode {
@@ -72,6 +89,8 @@ pub fn run(a: RunArgs) -> ExitCode {
             }
             if s.success {
                 ExitCode::SUCCESS
+            } else if s.end == "interrupted" {
+                ExitCode::from(EXIT_INTERRUPTED)
             } else {
                 ExitCode::from(2)
             }
@@ -125,6 +144,9 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
                 seed: a.seed,
                 tokens_per_s: a.synthetic_tokens_per_s / a.time_scale,
                 ttft_base: Duration::from_secs_f64(0.06 * a.time_scale),
+                // Prefill scales with time like decoding does.
+                prefill_tokens_per_s: SyntheticConfig::default().prefill_tokens_per_s
+                    / a.time_scale,
                 ..SyntheticConfig::default()
             };
             let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
@@ -133,13 +155,24 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
             (Some(server), c)
         }
     };
-    let (sink, writer) = match &a.trace {
-        Some(p) => {
-            let (s, w) = crate::trace::TraceWriter::start(p)
-                .map_err(|e| format!("cannot create {}: {e}", p.display()))?;
-            (Some(s), Some(w))
+    let actuator = match a.actuator.as_str() {
+        "sim" => crate::run::ActuatorChoice::Simulated(
+            pace_drivers::timeline::FaultPlan::fail_steps(&a.fail_steps)
+                .map_err(|_| "too many --fail-step".to_string())?,
+        ),
+        "iceoryx2" => {
+            if !a.fail_steps.is_empty() {
+                return Err("--fail-step applies to --actuator sim only (give the external actuator its own faults)".into());
+            }
+            if !(a.actuator_timeout.is_finite() && a.actuator_timeout >= 0.0) {
+                return Err("--actuator-timeout must be >= 0".into());
+            }
+            crate::run::ActuatorChoice::External {
+                prefix: a.actuator_prefix.clone(),
+                connect_timeout: Duration::from_secs_f64(a.actuator_timeout),
+            }
         }
-        None => (None, None),
+        other => return Err(format!("unknown --actuator {other} (sim or iceoryx2)")),
     };
     let spec = RunSpec {
         problem: Arc::new(problem),
@@ -148,24 +181,13 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
         server: server_cfg,
         template: Template::ChatMl,
         progress: !a.json,
-        trace: sink,
-        faults: pace_drivers::timeline::FaultPlan::fail_steps(&a.fail_steps)
-            .map_err(|_| "too many --fail-step".to_string())?,
+        trace: a.trace.clone(),
+        actuator,
         rt: a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?,
+        prefix: a.prefix.clone(),
+        stop: None,
     };
     let result = run_episode(&spec);
-    if let (Some(t), Ok(s)) = (&spec.trace, &result) {
-        let mut v = serde_json::to_value(s).unwrap_or_default();
-        if let Some(o) = v.as_object_mut() {
-            o.remove("records");
-            o.insert("kind".into(), "summary".into());
-        }
-        t.emit(v, true);
-    }
-    drop(spec);
-    if let Some(w) = writer {
-        w.finish().map_err(|e| format!("trace: {e}"))?;
-    }
     let s = result?;
     if let Some(p) = &a.gantt {
         std::fs::write(p, crate::gantt::svg(&s))
@@ -176,6 +198,7 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
 
 fn print_table(s: &Summary) {
     println!();
+    println!("services            {}", s.prefix);
     println!("instance            {}", s.instance);
     println!("method              {}", s.method);
     println!(
@@ -194,7 +217,22 @@ fn print_table(s: &Summary) {
     println!("pipeline analytic   {:.2} s", s.pipeline_model_s);
     println!("serial model        {:.2} s", s.serial_model_s);
     println!("hiding rate         {:.1} %", 100.0 * s.hiding_rate);
-    println!("cuts                {}", s.cuts);
+    println!(
+        "cuts                {} ({} by the watchdog at the deadline, {} superseded)",
+        s.cuts, s.deadline_cuts, s.superseded_cuts
+    );
+    if s.deadline_cuts > 0 {
+        println!(
+            "cut latency         deadline to stream closed p50 {:.0} us, p99 {:.0} us (deadline to cut() p50 {:.0} us, p99 {:.0} us)",
+            s.cut_total_us.p50, s.cut_total_us.p99, s.cut_lateness_us.p50, s.cut_lateness_us.p99
+        );
+    }
+    if s.handover_us.count > 0 {
+        println!(
+            "hand-over latency   p50 {:.0} us, p99 {:.0} us over {} ready hand-overs",
+            s.handover_us.p50, s.handover_us.p99, s.handover_us.count
+        );
+    }
     println!("invalid proposals   {}", s.invalid);
     println!("mispredictions      {}", s.mispredictions);
     println!(

@@ -1,31 +1,59 @@
-//! The Interleaved Think-Act loop (first version).
+//! The Interleaved Think-Act loop behind `pace run`.
 //!
-//! Threads: the calling thread is the **execution thread**: a 1 kHz loop on absolute
-//! deadlines that polls the simulated actuator, hands validated proposals over, and only
-//! ever `try_recv`s from the reasoning thread (it never blocks on it). The **reasoning
-//! thread** owns the bridge [`Session`] and thinks about one job at a time. The deadline
-//! cut is the bridge's own deadline (`ThinkRequest::deadline` = the running action's end
-//! minus the answer margin); there is no separate watchdog thread yet.
-//!
-//! Channels: crossbeam bounded channels (not iceoryx2 yet). Jobs: capacity 1, the
-//! execution thread sends a job only when the reasoning thread is idle (it tracks the one
-//! outstanding job), so a send never finds the channel full; proposals: capacity 4, one
-//! per job, so the reasoning thread's send never blocks for long.
+//! Threads (DESIGN.md section 3), each with its own iceoryx2 node on the run's services
+//! ([`bus`]):
+//! - **execution** ([`exec`], core 0, the real-time policy applied): the drivers'
+//!   [`CycleEngine`](pace_drivers::cycle::CycleEngine) at 1 kHz drives the actuator
+//!   (in-process simulated, or an external process over iceoryx2), checks speculation at
+//!   hand-over, dispatches validated proposals and publishes budget grants. No allocation
+//!   after start-up; never waits for another thread.
+//! - **reasoning** ([`reasoner`], core 1): the bridge session; grant in, proposal out.
+//! - **watchdog** ([`watchdog`]): deadline cuts, superseded-thought cuts, gap misses.
+//! - **recorder** ([`recorder`]): the JSONL trace and the progress lines.
+//! - the calling thread supervises: it turns Ctrl-C (SIGINT/SIGTERM, caught by iceoryx2)
+//!   into a stop request, joins everything and builds the [`Summary`].
 
-use crate::budget::{BudgetAllocator, Grant};
-use crate::config::MethodConfig;
-use crate::prompt::{self, History, PromptParts};
-use crossbeam_channel::{Receiver, Sender, TryRecvError, bounded};
-use pace_drivers::api::{Actuator, ActuatorStatus};
-use pace_drivers::sim::SimActuator;
-use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
-use pace_drivers::timeline::{TimeModel, TimelineConfig};
-use pace_drivers::world::{SimWorld, command_for};
-use pace_llm_bridge::{Delimiters, ServerConfig, Session, StopReason, Template, ThinkRequest};
-use pace_sim::{Problem, State};
-use serde::Serialize;
+pub mod bus;
+pub mod exec;
+pub mod reasoner;
+pub mod recorder;
+pub mod watchdog;
+
+use iceoryx2_bb_container::string::String as _;
+use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use crossbeam_channel::{RecvTimeoutError, bounded};
+use pace_drivers::histogram::LatencyHistogram;
+use pace_drivers::ipc::{ClientConfig, Iceoryx2Actuator};
+use pace_drivers::rt::{RtConfig, RtPolicy};
+use pace_drivers::sim::SimActuator;
+use pace_drivers::time::{Clock, MonotonicClock, Nanos};
+use pace_drivers::timeline::{TimeModel, TimelineConfig};
+use pace_drivers::world::SimWorld;
+use pace_llm_bridge::{ServerConfig, Template};
+use pace_sim::Problem;
+use serde::Serialize;
+
+use crate::config::MethodConfig;
+use exec::{End, ExecConfig, ExecOutcome};
+
+/// Which actuator the execution thread drives.
+#[derive(Debug, Clone)]
+pub enum ActuatorChoice {
+    /// The in-process simulated actuator (pace-sim world), with fault injection.
+    Simulated(pace_drivers::timeline::FaultPlan),
+    /// An external actuator process (`pace actuator`, a robot driver) on the iceoryx2
+    /// actuator services under this prefix.
+    External {
+        /// The actuator's service prefix.
+        prefix: String,
+        /// How long to wait for it at start.
+        connect_timeout: Duration,
+    },
+}
 
 /// What one run needs.
 #[derive(Debug, Clone)]
@@ -42,12 +70,35 @@ pub struct RunSpec {
     pub template: Template,
     /// Print a progress line per step to stderr.
     pub progress: bool,
-    /// JSONL trace sink, if any.
-    pub trace: Option<crate::trace::TraceSink>,
-    /// Actuator fault injection (failed actions leave the world unchanged).
-    pub faults: pace_drivers::timeline::FaultPlan,
-    /// Real-time policy of the execution thread.
-    pub rt: pace_drivers::rt::RtPolicy,
+    /// JSONL trace file, if any (flushed after every step).
+    pub trace: Option<PathBuf>,
+    /// The actuator.
+    pub actuator: ActuatorChoice,
+    /// Real-time policy of the execution thread (pinning of the reasoning thread too).
+    pub rt: RtPolicy,
+    /// Service prefix of the run (default: a fresh `pace/<pid>-<n>`).
+    pub prefix: Option<String>,
+    /// Set to stop the episode early (as Ctrl-C does); the running action is cancelled.
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+impl RunSpec {
+    /// A run of `method` on `problem` against `server`, simulated actuator, no trace.
+    pub fn new(problem: Arc<Problem>, method: MethodConfig, server: ServerConfig) -> Self {
+        RunSpec {
+            problem,
+            method,
+            time_scale: 0.05,
+            server,
+            template: Template::ChatMl,
+            progress: false,
+            trace: None,
+            actuator: ActuatorChoice::Simulated(Default::default()),
+            rt: RtPolicy::Off,
+            prefix: None,
+            stop: None,
+        }
+    }
 }
 
 /// One executed step.
@@ -87,6 +138,11 @@ pub struct StepRecord {
     pub start_s: f64,
     /// End of execution, nominal s since the run's start.
     pub end_s: f64,
+    /// How the action ended: succeeded, failed or cancelled.
+    pub outcome: String,
+    /// Action end to this dispatch when the proposal was ready at that end, us (0: it
+    /// was not ready).
+    pub handover_us: f64,
 }
 
 /// The episode summary (`pace run --json`).
@@ -120,6 +176,24 @@ pub struct Summary {
     pub invalid: u32,
     /// Execution-loop wake-up latency percentiles, microseconds.
     pub jitter_us: Jitter,
+    /// Hand-over latency (action end to next dispatch, proposal ready), microseconds.
+    pub handover_us: Jitter,
+    /// Watchdog: deadline to `cut()` called, microseconds.
+    pub cut_lateness_us: Jitter,
+    /// Watchdog: deadline to stream closed, microseconds.
+    pub cut_total_us: Jitter,
+    /// Deadline cuts by the watchdog.
+    pub deadline_cuts: u64,
+    /// Cuts of superseded thoughts.
+    pub superseded_cuts: u64,
+    /// Server errors (retried; the episode ends after 3 in a row).
+    pub server_errors: u32,
+    /// Execution cycles that overran their period.
+    pub cycle_overruns: u64,
+    /// Trace samples lost to overflow (0 expected).
+    pub trace_lost: u64,
+    /// The run's iceoryx2 service prefix.
+    pub prefix: String,
     /// Time scale.
     pub time_scale: f64,
     /// Method name.
@@ -132,9 +206,11 @@ pub struct Summary {
     pub records: Vec<StepRecord>,
 }
 
-/// Wake-up latency percentiles in microseconds.
+/// Latency percentiles in microseconds.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Jitter {
+    /// Samples.
+    pub count: u64,
     /// Median.
     pub p50: f64,
     /// 99th percentile.
@@ -143,537 +219,355 @@ pub struct Jitter {
     pub max: f64,
 }
 
-/// The step on the actuator: (step, action text, predicted state, grant, tokens, cut,
-/// think seconds, rejected proposals, stop reason, accepted thought's start/end).
-type RunningStep = (
-    u32,
-    String,
-    State,
-    Grant,
-    u32,
-    bool,
-    f64,
-    u32,
-    String,
-    (f64, f64),
-);
+impl Jitter {
+    fn of(h: &LatencyHistogram) -> Self {
+        let s = h.summary();
+        Jitter {
+            count: s.count,
+            p50: s.p50.as_micros_f64(),
+            p99: s.p99.as_micros_f64(),
+            max: s.max.as_micros_f64(),
+        }
+    }
+}
 
 /// Idle time below this (nominal s), or below two execution periods (2 ms wall), is
 /// hand-over latency, not a gap miss.
 pub const GAP_EPS_S: f64 = 0.01;
 
-struct Job {
-    id: u64,
-    state: State,
-    grant: Grant,
-    deadline: Option<Instant>,
-    history: Option<History>,
-    feedback: Option<String>,
+/// Consecutive server errors after which the episode ends (each is retried with a fresh
+/// request before).
+pub const MAX_SERVER_ERRORS: u32 = 3;
+
+fn join<T>(h: std::thread::JoinHandle<T>, what: &str) -> Result<T, String> {
+    h.join().map_err(|_| format!("the {what} thread panicked"))
 }
 
-struct Proposal {
-    id: u64,
-    answer: String,
-    thinking: String,
-    tokens: u32,
-    cut: bool,
-    cut_reason: String,
-    started: Instant,
-    ended: Instant,
-    error: Option<String>,
-    live_v: Option<f64>,
-}
-
-fn reasoning_thread(
-    problem: Arc<Problem>,
-    method: MethodConfig,
-    server: ServerConfig,
-    template: Template,
-    jobs: Receiver<Job>,
-    out: Sender<Proposal>,
-    cutter_out: Sender<pace_llm_bridge::Cutter>,
-) {
-    let mut session = match Session::new(server) {
-        Ok(s) => s,
-        Err(e) => {
-            let now = Instant::now();
-            let _ = out.send(Proposal {
-                id: 0,
-                answer: String::new(),
-                thinking: String::new(),
-                tokens: 0,
-                cut: false,
-                cut_reason: String::new(),
-                started: now,
-                ended: now,
-                error: Some(e.to_string()),
-                live_v: None,
-            });
-            return;
-        }
-    };
-    // The execution side cuts a running thought when the episode ends.
-    let _ = cutter_out.try_send(session.cutter());
-    drop(cutter_out);
-    let speed = session.speed();
-    let delims = Delimiters::default();
-    while let Ok(job) = jobs.recv() {
-        let obs = problem.state_text(&job.state);
-        let valid = problem.valid_action_texts(&job.state);
-        let budget_text = job.grant.tier.instruction(job.grant.soft);
-        let user = prompt::user_message(&PromptParts {
-            goal: problem.goal_description(),
-            observation: &obs,
-            valid_actions: &valid,
-            history: job.history.as_ref(),
-            feedback: job.feedback.as_deref(),
-            budget_text: (method.thinking && method.control.soft()).then_some(&budget_text),
-        });
-        // Non-thinking methods get no thinking block at all.
-        let tpl = if method.thinking {
-            template
-        } else {
-            Template::Plain
-        };
-        let text = tpl.apply(Some(prompt::SYSTEM), &user, &delims);
-        let hard = if !method.thinking {
-            0
-        } else if method.control.hard() {
-            job.grant.hard.min(method.max_think_tokens)
-        } else {
-            method.max_think_tokens
-        };
-        let mut req = ThinkRequest::new(text, hard);
-        req.thinking = method.thinking && tpl.thinks() && hard > 0;
-        req.soft_budget = job.grant.soft;
-        req.c_output = method.budget.c_output;
-        req.answer_stop = vec!["\n".into()];
-        req.deadline = if method.control.hard() {
-            job.deadline
-        } else {
-            None
-        };
-        let started = Instant::now();
-        let r = session.think(&req);
-        let ended = Instant::now();
-        let snap = speed.snapshot();
-        let live_v = (snap.samples > 0).then_some(snap.tokens_per_s);
-        let p = match r {
-            Ok(o) => Proposal {
-                id: job.id,
-                cut: matches!(
-                    o.stop_reason,
-                    StopReason::HardBudget | StopReason::DeadlineCut | StopReason::Cut
-                ),
-                cut_reason: format!("{:?}", o.stop_reason),
-                answer: o.answer,
-                thinking: o.thinking,
-                tokens: o.thinking_tokens,
-                started,
-                ended,
-                error: None,
-                live_v,
-            },
-            Err(e) => Proposal {
-                id: job.id,
-                answer: String::new(),
-                thinking: String::new(),
-                tokens: 0,
-                cut: false,
-                cut_reason: String::new(),
-                started,
-                ended,
-                error: Some(e.to_string()),
-                live_v,
-            },
-        };
-        if out.send(p).is_err() {
-            return;
-        }
-    }
-}
-
-fn percentile(sorted: &[u64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i] as f64 / 1000.0
-}
-
-/// Runs one episode on a dedicated execution thread (`pace-exec`, with the real-time
-/// policy `spec.rt` applied to it: pinned to core 0, `SCHED_FIFO` 80, `mlockall`);
-/// returns the summary.
+/// Runs one episode: starts the recorder, reasoning, watchdog and execution threads on
+/// a fresh set of services, supervises them until the episode ends (goal, step limit,
+/// exhausted proposals, a fatal error, Ctrl-C / [`RunSpec::stop`]) and returns the
+/// summary. On Ctrl-C the summary's `end` is `interrupted` and the running action was
+/// cancelled.
 pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
-    std::thread::scope(|sc| {
-        let h = std::thread::Builder::new()
-            .name("pace-exec".into())
-            .spawn_scoped(sc, || {
-                let report =
-                    pace_drivers::rt::apply(&pace_drivers::rt::RtConfig::all(spec.rt, 0, 80))
-                        .map_err(|e| format!("real-time policy (strict): {e}"))?;
-                if report.degraded() {
-                    tracing::warn!("execution thread runs degraded: {report:?}");
-                }
-                episode_loop(spec)
-            })
-            .map_err(|e| e.to_string())?;
-        h.join()
-            .map_err(|_| "execution thread panicked".to_string())?
-    })
-}
-
-fn episode_loop(spec: &RunSpec) -> Result<Summary, String> {
+    if !(spec.time_scale.is_finite() && spec.time_scale > 0.0) {
+        return Err("the time scale must be > 0".into());
+    }
+    pace_drivers::ipc::quiet_iceoryx2_logs();
+    let prefix = spec.prefix.clone().unwrap_or_else(bus::fresh_prefix);
     let p = spec.problem.clone();
     let m = &spec.method;
-    let scale = spec.time_scale;
-    let model = TimeModel::scaled(scale);
-    let world = SimWorld::new(p.clone());
-    let clock = MonotonicClock;
-    let mut act = SimActuator::new(
-        world,
-        p.initial_state(),
-        MonotonicClock,
-        TimelineConfig {
-            model,
-            faults: spec.faults.clone(),
-            ..TimelineConfig::default()
-        },
-    );
-    let (job_tx, job_rx) = bounded::<Job>(1);
-    let (prop_tx, prop_rx) = bounded::<Proposal>(4);
-    let (cut_tx, cut_rx) = bounded::<pace_llm_bridge::Cutter>(1);
-    let reasoner = {
-        let (p, m, s, t) = (p.clone(), m.clone(), spec.server.clone(), spec.template);
-        std::thread::Builder::new()
-            .name("pace-reasoning".into())
-            .spawn(move || reasoning_thread(p, m, s, t, job_rx, prop_tx, cut_tx))
-            .map_err(|e| e.to_string())?
-    };
     let limit = p
         .step_limit()
         .map(|l| ((l as f64 / 1.5) * m.step_limit_factor).round() as u32)
-        .unwrap_or(100);
-    let mut alloc = BudgetAllocator::new(m.budget.clone());
-    let to_nom = |d: Duration| d.as_secs_f64() / scale;
-    let nanos_nom = |n: Nanos| n.as_secs_f64() / scale;
+        .unwrap_or(100)
+        .max(1);
+    let stop = spec
+        .stop
+        .clone()
+        .unwrap_or_else(|| Arc::new(AtomicBool::new(false)));
+    let supervisor = bus::Bus::open(&prefix, "pace-supervisor").map_err(|e| e.to_string())?;
+    let t0 = MonotonicClock.now();
+    let trace_file = match &spec.trace {
+        Some(path) => Some(std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .map_err(|e| format!("cannot create {}: {e}", path.display()))?,
+        )),
+        None => None,
+    };
 
-    let t0 = Instant::now();
-    let mono0 = clock.now();
-    let mut actual = p.initial_state();
-    let mut records: Vec<StepRecord> = Vec::new();
-    let mut lat: Vec<u64> = Vec::with_capacity(1 << 16);
-    let mut next_id = 1u64;
-    // The outstanding job: (id, state it thinks about, grant, thought on a prediction).
-    let mut ready: Option<(Proposal, State, Grant)> = None;
-    let mut history: Option<History> = None;
-    let mut feedback: Option<String> = None;
-    let (mut tries, mut exhausted, mut invalid, mut mispred, mut cuts) =
-        (0u32, 0u32, 0u32, 0u32, 0u32);
-    let mut step_think = 0.0f64;
-    let mut mispred_pending = false;
-    let gap_eps = GAP_EPS_S.max(0.002 / scale);
-    let mut step_rejected = 0u32;
-    let mut last_end: Option<MonoTime> = None;
-    let mut running: Option<RunningStep> = None;
-    let mut last_v: Option<f64> = None;
-    let end_reason: String;
-    let period = Duration::from_millis(1);
-    let mut next_wake = Instant::now();
-
-    // First job: the initial state, b_first.
-    let g = alloc.first(None);
-    job_tx
-        .try_send(Job {
-            id: next_id,
-            state: actual.clone(),
-            grant: g,
-            deadline: None,
-            history: None,
-            feedback: None,
-        })
-        .map_err(|_| "reasoning thread gone".to_string())?;
-    let mut outstanding: Option<(u64, State, Grant, bool)> =
-        Some((next_id, actual.clone(), g, false));
-    next_id += 1;
-
-    loop {
-        // Absolute-deadline period, skip ahead on overrun.
-        next_wake += period;
-        let now = Instant::now();
-        if next_wake > now {
-            std::thread::sleep(next_wake - now);
-        } else {
-            next_wake = now;
-        }
-        lat.push(
-            Instant::now()
-                .saturating_duration_since(next_wake)
-                .as_nanos() as u64,
+    // The recorder first: it must be subscribed before anything is published.
+    let recorder_stop = Arc::new(AtomicBool::new(false));
+    let (rec_ready_tx, rec_ready) = bounded::<Result<(), String>>(1);
+    let recorder = {
+        let (prefix, stop, scale, progress) = (
+            prefix.clone(),
+            recorder_stop.clone(),
+            spec.time_scale,
+            spec.progress,
         );
+        std::thread::Builder::new()
+            .name("pace-recorder".into())
+            .spawn(move || -> Result<u64, String> {
+                let setup = bus::Bus::open(&prefix, "pace-recorder")
+                    .and_then(|b| recorder::Recorder::new(&b, t0.0, scale, true).map(|r| (b, r)));
+                let (_bus, rec) = match setup {
+                    Ok(x) => {
+                        let _ = rec_ready_tx.send(Ok(()));
+                        x
+                    }
+                    Err(e) => {
+                        let _ = rec_ready_tx.send(Err(e.to_string()));
+                        return Err(e.to_string());
+                    }
+                };
+                recorder::run(rec, trace_file, progress, &stop).map_err(|e| format!("trace: {e}"))
+            })
+            .map_err(|e| e.to_string())?
+    };
+    rec_ready
+        .recv()
+        .map_err(|_| "the recorder thread ended".to_string())??;
 
-        let status = act.poll().map_err(|e| format!("actuator: {e}"))?;
-        // An action finished.
-        if let (
-            ActuatorStatus::Done {
-                outcome,
-                start,
-                end,
-                ..
-            },
-            Some(r),
-        ) = (status, &running)
-        {
-            let (step, action, _pred, grant, tokens, cut, think, rejected, stop_reason, tw) =
-                r.clone();
-            let ok = outcome.is_success();
-            actual = act.world_state().clone();
-            let gap_s = match last_end {
-                Some(le) if start.0 > le.0 => nanos_nom(Nanos(start.0 - le.0)),
-                _ => 0.0,
-            };
-            records.push(StepRecord {
-                step,
-                action: action.clone(),
-                think_s: think,
-                exec_s: nanos_nom(Nanos(end.0.saturating_sub(start.0))),
-                gap_s,
-                gap_cause: (gap_s > gap_eps).then(|| {
-                    if rejected > 0 {
-                        "invalid_action"
-                    } else if mispred_pending {
-                        "misprediction"
+    let (cut_tx, cut_rx) = bounded(1);
+    let reasoning = {
+        let cfg = reasoner::ReasonConfig {
+            problem: p.clone(),
+            method: m.clone(),
+            server: spec.server.clone(),
+            template: spec.template,
+        };
+        let (prefix, rt) = (prefix.clone(), spec.rt);
+        std::thread::Builder::new()
+            .name("pace-reasoning".into())
+            .spawn(move || {
+                let pin = RtConfig {
+                    core: 1,
+                    pin: if rt == RtPolicy::Off {
+                        RtPolicy::Off
                     } else {
-                        "overrun"
+                        RtPolicy::Warn
+                    },
+                    ..RtConfig::default()
+                };
+                let _ = pace_drivers::rt::apply(&pin);
+                let bus = match bus::Bus::open(&prefix, "pace-reasoning") {
+                    Ok(b) => b,
+                    Err(e) => {
+                        let _ = cut_tx.send(Err(e.to_string()));
+                        return Err(e.to_string());
                     }
-                    .to_string()
-                }),
-                tokens,
-                soft: grant.soft,
-                hard: grant.hard,
-                alpha: grant.alpha,
-                cut,
-                stop_reason: stop_reason.clone(),
-                rejected,
-                think_start_s: tw.0,
-                think_end_s: tw.1,
-                start_s: nanos_nom(Nanos(start.0.saturating_sub(mono0.0))),
-                end_s: nanos_nom(Nanos(end.0.saturating_sub(mono0.0))),
-            });
-            if let Some(t) = &spec.trace {
-                let mut v = serde_json::to_value(records.last()).unwrap_or_default();
-                if let Some(o) = v.as_object_mut() {
-                    o.insert("kind".into(), "step".into());
-                }
-                t.emit(v, true);
-            }
-            mispred_pending = false;
-            last_end = Some(end);
-            running = None;
-            alloc.record(ok);
-            if spec.progress {
-                eprintln!(
-                    "step {step:>3}  {action:<40} think {tokens:>5}/{:<5} gap {gap_s:>6.2}s{}",
-                    grant.soft,
-                    if cut {
-                        format!("  cut ({stop_reason})")
-                    } else {
-                        String::new()
-                    }
-                );
-            }
-            if p.is_goal(&actual) {
-                end_reason = "goal".into();
-                break;
-            }
-            if records.len() as u32 >= limit {
-                end_reason = "step limit".into();
-                break;
-            }
-            // Speculation check: the job in flight or the ready proposal was about the
-            // predicted state.
-            let stale = |s: &State| !s.same_observable(&actual);
-            if let Some((_, s, _, _)) = &outstanding
-                && stale(s)
-            {
-                mispred += 1;
-                mispred_pending = true;
-                if let Some(t) = &spec.trace {
-                    t.emit(
-                        serde_json::json!({"kind": "misprediction", "after_step": step}),
-                        false,
-                    );
-                }
-                outstanding = None; // its proposal is dropped when it arrives
-            }
-            if let Some((_, s, _)) = &ready
-                && stale(s)
-            {
-                mispred += 1;
-                mispred_pending = true;
-                ready = None;
-            }
+                };
+                reasoner::run(&cfg, &bus, cut_tx)
+            })
+            .map_err(|e| e.to_string())?
+    };
+    let cutter = match cut_rx.recv() {
+        Ok(Ok(c)) => c,
+        Ok(Err(e)) => {
+            recorder_stop.store(true, Ordering::Relaxed);
+            let _ = join(reasoning, "reasoning");
+            let _ = join(recorder, "recorder");
+            return Err(e);
         }
-        // A proposal arrived.
-        let mut arrived: Option<(Proposal, State, Grant)> = None;
-        match prop_rx.try_recv() {
-            Ok(prop) => {
-                if let Some(e) = &prop.error {
-                    end_reason = format!("server error: {e}");
-                    break;
-                }
-                if let Some((id, s, g, _)) = outstanding.take() {
-                    if id == prop.id {
-                        last_v = prop.live_v.map(|v| v * scale);
-                        arrived = Some((prop, s, g));
-                    } else {
-                        outstanding = Some((id, s, g, false));
+        Err(_) => return Err("the reasoning thread ended at start".into()),
+    };
+
+    let (wd_ready_tx, wd_ready) = bounded::<Result<(), String>>(1);
+    let watchdog = {
+        let prefix = prefix.clone();
+        let cfg = watchdog::WatchdogConfig {
+            stall_limit: Nanos::from_secs_f64(1.0 * spec.time_scale),
+            cut_latency_limit: Nanos::from_millis(1),
+        };
+        std::thread::Builder::new()
+            .name("pace-watchdog".into())
+            .spawn(move || {
+                let bus = bus::Bus::open(&prefix, "pace-watchdog").map_err(|e| e.to_string());
+                let _ = wd_ready_tx.send(bus.as_ref().map(|_| ()).map_err(Clone::clone));
+                watchdog::run(cfg, &bus?, cutter).map_err(|e| e.to_string())
+            })
+            .map_err(|e| e.to_string())?
+    };
+    wd_ready
+        .recv()
+        .map_err(|_| "the watchdog thread ended at start".to_string())??;
+
+    let exec_cfg = ExecConfig {
+        problem: p.clone(),
+        method: m.clone(),
+        time_scale: spec.time_scale,
+        limit,
+        prefix: prefix.clone(),
+        period: Nanos::from_millis(1),
+        time_limit: Nanos::from_secs_f64(36_000.0 * spec.time_scale + 120.0),
+        max_server_errors: MAX_SERVER_ERRORS,
+    };
+    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, String>>(1);
+    let execution = {
+        let (stop, actuator, rt, scale) = (
+            stop.clone(),
+            spec.actuator.clone(),
+            spec.rt,
+            spec.time_scale,
+        );
+        std::thread::Builder::new()
+            .name("pace-exec".into())
+            .spawn(move || {
+                let r = (|| {
+                    let report = pace_drivers::rt::apply(&RtConfig::all(rt, 0, 80))
+                        .map_err(|e| format!("real-time policy (strict): {e}"))?;
+                    if report.degraded() {
+                        tracing::warn!("execution thread runs degraded: {report:?}");
                     }
-                }
-            }
-            Err(TryRecvError::Empty) => {}
-            Err(TryRecvError::Disconnected) => {
-                end_reason = "reasoning thread ended".into();
-                break;
-            }
-        }
-        // Validate a proposal once, when it arrives.
-        if let Some((prop, s, g)) = arrived.take() {
-            let think = to_nom(prop.ended - prop.started);
-            match prompt::parse_answer(&p, &s, &prop.answer) {
-                Ok(a) => {
-                    if prop.cut {
-                        cuts += 1;
-                    }
-                    ready = Some((prop, s, g));
-                    let _ = a;
-                    step_think += think;
-                }
-                Err(e) => {
-                    if let Some(t) = &spec.trace {
-                        t.emit(
-                            serde_json::json!({"kind": "rejected", "answer": prop.answer, "feedback": e.to_string(), "think_s": think, "t_s": to_nom(prop.ended - t0)}),
-                            false,
-                        );
-                    }
-                    invalid += 1;
-                    step_rejected += 1;
-                    step_think += think;
-                    tries += 1;
-                    alloc.record(false);
-                    feedback = Some(e.to_string());
-                    if tries >= m.max_tries_per_step {
-                        exhausted += 1;
-                        tries = 0;
-                        if exhausted >= m.max_exhausted {
-                            end_reason = "proposals exhausted".into();
-                            break;
+                    let bus =
+                        bus::Bus::open(&exec_cfg.prefix, "pace-exec").map_err(|e| e.to_string())?;
+                    match actuator {
+                        ActuatorChoice::Simulated(faults) => {
+                            let world = SimWorld::new(exec_cfg.problem.clone());
+                            let mut initial = exec_cfg.problem.initial_state();
+                            SimWorld::prepare(&mut initial);
+                            let act = SimActuator::new(
+                                world,
+                                initial,
+                                MonotonicClock,
+                                TimelineConfig {
+                                    model: TimeModel::scaled(scale),
+                                    faults,
+                                    ..TimelineConfig::default()
+                                },
+                            );
+                            exec::run(&exec_cfg, act, &stop, &bus).map_err(|e| e.to_string())
+                        }
+                        ActuatorChoice::External {
+                            prefix,
+                            connect_timeout,
+                        } => {
+                            let mut c = ClientConfig::new(&prefix);
+                            c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);
+                            let act = Iceoryx2Actuator::connect(c)
+                                .map_err(|e| format!("external actuator: {e}"))?;
+                            exec::run(&exec_cfg, act, &stop, &bus).map_err(|e| e.to_string())
                         }
                     }
-                }
-            }
-        }
-        // Dispatch when the actuator is ready and a validated proposal is there.
-        if running.is_none()
-            && act.status().is_ready()
-            && let Some((prop, s, g)) = ready.take()
-        {
-            {
-                let a = prompt::parse_answer(&p, &s, &prop.answer).map_err(|e| e.to_string())?;
-                let step = records.len() as u32;
-                let cmd = command_for(&p, step, &a, &model);
-                let acc = act.submit(&cmd).map_err(|e| format!("submit: {e}"))?;
-                let predicted = p.predict(&s, &a).map_err(|e| e.to_string())?;
-                let text = p.action_text(&a);
-                running = Some((
-                    step,
-                    text.clone(),
-                    predicted.clone(),
-                    g,
-                    prop.tokens,
-                    prop.cut,
-                    step_think,
-                    step_rejected,
-                    prop.cut_reason.clone(),
-                    (to_nom(prop.started - t0), to_nom(prop.ended - t0)),
-                ));
-                history = m.history.then(|| History {
-                    reasoning: prop.thinking.clone(),
-                    action: text,
-                });
-                feedback = None;
-                tries = 0;
-                step_think = 0.0;
-                step_rejected = 0;
-                if m.pipelined() && !p.is_goal(&predicted) {
-                    let g = alloc.next(nanos_nom(cmd.nominal), last_v);
-                    let margin = Duration::from_secs_f64(g.answer_margin_s * scale);
-                    let end_wall =
-                        t0 + Duration::from_nanos(acc.expected_end.0.saturating_sub(mono0.0));
-                    if job_tx
-                        .try_send(Job {
-                            id: next_id,
-                            state: predicted.clone(),
-                            grant: g,
-                            deadline: Some(end_wall.checked_sub(margin).unwrap_or(end_wall)),
-                            history: history.clone(),
-                            feedback: None,
-                        })
-                        .is_ok()
-                    {
-                        outstanding = Some((next_id, predicted, g, true));
-                        next_id += 1;
-                    }
-                }
-            }
-        }
-        // Keep the reasoning thread busy: a job on the actual state when none is in
-        // flight and nothing is ready (serial: only while the actuator is idle).
-        if outstanding.is_none() && ready.is_none() && (running.is_none() || m.pipelined()) {
-            let base = match &running {
-                Some(r) => r.2.clone(),
-                None => actual.clone(),
-            };
-            if running.is_none() || !p.is_goal(&base) {
-                let g = if records.is_empty() && running.is_none() {
-                    alloc.first(last_v)
-                } else if let Some(last) = records.last() {
-                    alloc.next(last.exec_s, last_v)
-                } else {
-                    alloc.first(last_v)
-                };
-                // Full channel: the reasoning thread is still busy; try next cycle.
-                if job_tx
-                    .try_send(Job {
-                        id: next_id,
-                        state: base.clone(),
-                        grant: g,
-                        deadline: None,
-                        history: history.clone(),
-                        feedback: feedback.clone(),
-                    })
-                    .is_ok()
-                {
-                    outstanding = Some((next_id, base, g, false));
-                    next_id += 1;
-                }
-            }
-        }
-        if t0.elapsed() > Duration::from_secs_f64(36_000.0 * scale + 120.0) {
-            end_reason = "time limit".into();
-            break;
-        }
-    }
-    let measured = last_end
-        .map(|e| nanos_nom(Nanos(e.0.saturating_sub(mono0.0))))
-        .unwrap_or_else(|| to_nom(t0.elapsed()));
-    // End the thought in flight (it is about a step that will not run), then join.
-    drop(job_tx);
-    if let Ok(c) = cut_rx.try_recv() {
-        c.cut();
-    }
-    let _ = reasoner.join();
+                })();
+                let failed = r.is_err();
+                let _ = exec_tx.send(r);
+                failed
+            })
+            .map_err(|e| e.to_string())?
+    };
 
+    // Supervise: Ctrl-C (iceoryx2 catches SIGINT/SIGTERM; the node reports it) stops the
+    // episode; the execution thread cancels the running action.
+    let outcome = loop {
+        match exec_rx.recv_timeout(Duration::from_millis(10)) {
+            Ok(r) => break r,
+            Err(RecvTimeoutError::Timeout) => {
+                if supervisor.node().wait(Duration::ZERO).is_err() {
+                    tracing::warn!("stop requested: ending the episode");
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                break Err("the execution thread panicked".into());
+            }
+        }
+    };
+    let exec_failed_at_start = join(execution, "execution")?;
+    if exec_failed_at_start {
+        // No stop grant was published: end the others through the bus ourselves.
+        if let Ok(mut g) = supervisor.grant_pub() {
+            let mut msg = bus::GrantMsg::zeroed();
+            msg.reason = bus::GrantReason::Stop as u32;
+            g.send(&mut msg);
+            if let Ok(n) = supervisor.grant_notifier() {
+                let _ = n.notify();
+            }
+            if let Ok(n) = supervisor.wake_notifier() {
+                let _ = n.notify();
+            }
+        }
+        recorder_stop.store(true, Ordering::Relaxed);
+    }
+    let wd = join(watchdog, "watchdog")?;
+    let rs = join(reasoning, "reasoning")?;
+    // The recorder ends after the episode-end record; make sure it does.
+    let rec_deadline = std::time::Instant::now() + Duration::from_secs(2);
+    while !recorder.is_finished() && std::time::Instant::now() < rec_deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    recorder_stop.store(true, Ordering::Relaxed);
+    let trace_lost = join(recorder, "recorder")?;
+    let outcome = outcome?;
+    let wd = wd?;
+    if let Err(e) = rs {
+        tracing::warn!("reasoning thread: {e}");
+    }
+    let s = summarize(
+        spec,
+        &prefix,
+        outcome,
+        &wd,
+        *trace_lost.as_ref().unwrap_or(&0),
+    );
+    if let Some(path) = &spec.trace {
+        let mut v = serde_json::to_value(&s).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("records");
+            o.insert("kind".into(), "summary".into());
+        }
+        use std::io::Write as _;
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .and_then(|mut f| writeln!(f, "{v}"))
+            .map_err(|e| format!("trace {}: {e}", path.display()))?;
+        trace_lost?;
+    }
+    Ok(s)
+}
+
+fn summarize(
+    spec: &RunSpec,
+    prefix: &str,
+    o: ExecOutcome,
+    wd: &watchdog::WatchdogStats,
+    trace_lost: u64,
+) -> Summary {
+    let p = &spec.problem;
+    let m = &spec.method;
+    let scale = spec.time_scale;
+    let nom = |ns: u64| ns as f64 / 1e9 / scale;
+    let since = |ns: u64| nom(ns.saturating_sub(o.t0.0));
+    let gap_eps = GAP_EPS_S.max(0.002 / scale);
+    let records: Vec<StepRecord> = o
+        .records
+        .iter()
+        .map(|slot| {
+            let s = &slot.msg;
+            let gap_s = nom(s.gap_ns);
+            let cause = bus::GapCause::from_code(slot.cause).map(|c| c.name());
+            StepRecord {
+                step: s.step,
+                action: s.action.as_str().to_string(),
+                think_s: nom(s.think_ns),
+                exec_s: if s.end_ns > 0 {
+                    nom(s.end_ns.saturating_sub(s.start_ns))
+                } else {
+                    0.0
+                },
+                gap_s,
+                gap_cause: (gap_s > gap_eps && s.step > 0).then(|| {
+                    cause
+                        .unwrap_or(if m.pipelined() {
+                            "unattributed"
+                        } else {
+                            "serial"
+                        })
+                        .to_string()
+                }),
+                tokens: s.tokens,
+                soft: s.soft,
+                hard: s.hard,
+                alpha: s.alpha,
+                cut: s.cut != 0,
+                stop_reason: bus::stop_name(s.stop).to_string(),
+                rejected: s.rejected,
+                think_start_s: since(s.think_start_ns),
+                think_end_s: since(s.think_end_ns),
+                start_s: since(s.start_ns),
+                end_s: if s.end_ns > 0 { since(s.end_ns) } else { 0.0 },
+                outcome: match s.outcome {
+                    1 => "succeeded",
+                    2 => "failed",
+                    3 => "cancelled",
+                    _ => "running",
+                }
+                .to_string(),
+                handover_us: s.handover_ns as f64 / 1e3,
+            }
+        })
+        .collect();
     let think_s: f64 = records.iter().map(|r| r.think_s).sum();
     let exec_s: f64 = records.iter().map(|r| r.exec_s).sum();
     let gap_s: f64 = records.iter().skip(1).map(|r| r.gap_s).sum();
@@ -691,26 +585,36 @@ fn episode_loop(spec: &RunSpec) -> Result<Summary, String> {
             model_t += r.exec_s;
         }
     }
-    lat.sort_unstable();
-    Ok(Summary {
-        success: p.is_goal(&actual),
+    let lat = o.cycle.latency;
+    Summary {
+        success: o.success,
         steps: records.len() as u32,
         think_s,
         exec_s,
         gap_s,
-        pipeline_measured_s: measured,
+        pipeline_measured_s: since(o.last_end.0),
         pipeline_model_s: model_t,
         serial_model_s: think_s + exec_s,
         hiding_rate: if think_s > 0.0 { hidden / think_s } else { 0.0 },
-        cuts,
-        gap_misses: records.iter().skip(1).filter(|r| r.gap_s > gap_eps).count() as u32,
-        mispredictions: mispred,
-        invalid,
+        cuts: records.iter().filter(|r| r.cut).count() as u32,
+        gap_misses: records.iter().filter(|r| r.gap_cause.is_some()).count() as u32,
+        mispredictions: o.mispredictions,
+        invalid: o.invalid,
         jitter_us: Jitter {
-            p50: percentile(&lat, 0.5),
-            p99: percentile(&lat, 0.99),
-            max: percentile(&lat, 1.0),
+            count: lat.count,
+            p50: lat.p50.as_micros_f64(),
+            p99: lat.p99.as_micros_f64(),
+            max: lat.max.as_micros_f64(),
         },
+        handover_us: Jitter::of(&o.handover),
+        cut_lateness_us: Jitter::of(&wd.cut_lateness),
+        cut_total_us: Jitter::of(&wd.cut_total),
+        deadline_cuts: wd.deadline_cuts,
+        superseded_cuts: wd.superseded_cuts,
+        server_errors: o.server_errors,
+        cycle_overruns: o.cycle.overruns,
+        trace_lost,
+        prefix: prefix.to_string(),
         time_scale: scale,
         method: m.name.clone(),
         instance: format!(
@@ -718,7 +622,10 @@ fn episode_loop(spec: &RunSpec) -> Result<Summary, String> {
             p.task().unwrap_or("?"),
             p.seed().map(|s| s.to_string()).unwrap_or_default()
         ),
-        end: end_reason,
+        end: match &o.end {
+            End::Fatal(e) => e.clone(),
+            e => e.describe(),
+        },
         records,
-    })
+    }
 }
