@@ -1,11 +1,32 @@
-//! The PACE executive: the Interleaved Think-Act loop (threads, channels, Dynamic Budget
-//! Allocator, watchdog, speculation check, traces) and the `pace` command-line tool.
+//! The PACE executive: the Interleaved Think-Act loop (threads on iceoryx2 services,
+//! Dynamic Budget Allocator, watchdog, speculation check, traces) and the `pace`
+//! command-line tool.
 //!
 //! Modules: [`oracle`] (the simulator as the synthetic server's oracle), [`budget`] (the
 //! Dynamic Budget Allocator), [`config`] (methods as configurations, see `METHODS.md`),
-//! [`prompt`] (prompt builder and answer parsing), [`run`] (the loop behind `pace run`),
-//! [`trace`] (JSONL trace, see `TRACE.md`), [`gantt`] (SVG chart) and [`cli`] (the `pace`
-//! command line).
+//! [`prompt`] (prompt builder and answer parsing), [`run`] (the loop behind `pace run`:
+//! execution, reasoning, watchdog and recorder threads; trace schema in `TRACE.md`),
+//! [`gantt`] (SVG chart) and [`cli`] (the `pace` command line).
+//!
+//! One episode against the in-process synthetic reasoning server, 200x faster than
+//! nominal time:
+//!
+//! ```
+//! use std::sync::Arc;
+//! use pace_executive::cli::run::synthetic_server;
+//! use pace_executive::config::MethodConfig;
+//! use pace_executive::run::{RunSpec, run_episode};
+//!
+//! let problem = pace_sim::Problem::load_instance("synchronous/0_cheese_sandwich", Some(42))?;
+//! let scale = 0.005;
+//! let (_server, server) = synthetic_server(&problem, 42, 150.0, scale)?;
+//! let mut spec = RunSpec::new(Arc::new(problem), MethodConfig::preset("pace").unwrap(), server);
+//! spec.time_scale = scale;
+//! let s = run_episode(&spec)?;
+//! assert!(s.steps > 0);
+//! println!("{} after {} steps; {:.0}% of the thinking hidden", s.end, s.steps, 100.0 * s.hiding_rate);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod budget;
 pub mod cli;
@@ -14,4 +35,3 @@ pub mod gantt;
 pub mod oracle;
 pub mod prompt;
 pub mod run;
-pub mod trace;

@@ -96,6 +96,12 @@ pub struct ThinkRequest {
     pub c_output: u32,
     /// Stop sequences of the answer (e.g. `"\n"` after an `Action:` line).
     pub answer_stop: Vec<String>,
+    /// Text the answer request starts with (e.g. `"Action:"`), so even a weak model
+    /// answers in the asked format; it begins [`ThinkOutcome::answer`]. Used by the
+    /// portable answer request (after a natural end, a budget stop or a cut, and for
+    /// non-thinking requests); an in-stream ending (server budget, live control) cannot
+    /// inject it.
+    pub answer_prefix: String,
     /// Sampling parameters.
     pub sampling: Sampling,
     /// Delimiters and early-stopping sentence.
@@ -113,6 +119,7 @@ impl ThinkRequest {
             deadline: None,
             c_output: 30,
             answer_stop: Vec::new(),
+            answer_prefix: String::new(),
             sampling: Sampling::default(),
             delimiters: Delimiters::default(),
         }
@@ -699,6 +706,14 @@ impl Session {
         on_event: &mut dyn FnMut(&ThinkEvent<'_>),
     ) -> Result<(), ThinkError> {
         let start = Instant::now();
+        let with_prefix;
+        let prompt = if req.answer_prefix.is_empty() {
+            prompt
+        } else {
+            with_prefix = format!("{prompt}{}", req.answer_prefix);
+            out.answer.push_str(&req.answer_prefix);
+            &with_prefix
+        };
         let spec = BodySpec {
             prompt,
             max_tokens: req.c_output,

@@ -102,6 +102,29 @@ pub fn run(a: RunArgs) -> ExitCode {
     }
 }
 
+/// Starts the in-process synthetic reasoning server for `problem` (its planner is the
+/// oracle) at `tokens_per_s` per nominal second, with every duration scaled by
+/// `time_scale`; returns it (keep it alive for the run) and the session config for it.
+pub fn synthetic_server(
+    problem: &Problem,
+    seed: u64,
+    tokens_per_s: f64,
+    time_scale: f64,
+) -> Result<(SyntheticServer, ServerConfig), String> {
+    let cfg = SyntheticConfig {
+        seed,
+        tokens_per_s: tokens_per_s / time_scale,
+        ttft_base: Duration::from_secs_f64(0.06 * time_scale),
+        // Prefill scales with time like decoding does.
+        prefill_tokens_per_s: SyntheticConfig::default().prefill_tokens_per_s / time_scale,
+        ..SyntheticConfig::default()
+    };
+    let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
+    let server = SyntheticServer::start(cfg, oracle).map_err(|e| e.to_string())?;
+    let c = ServerConfig::new(server.url(), Dialect::Vllm);
+    Ok((server, c))
+}
+
 /// Loads the instance and method, starts the synthetic server unless `--server` is
 /// given, and runs the episode.
 pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
@@ -140,18 +163,8 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
             (None, c)
         }
         None => {
-            let cfg = SyntheticConfig {
-                seed: a.seed,
-                tokens_per_s: a.synthetic_tokens_per_s / a.time_scale,
-                ttft_base: Duration::from_secs_f64(0.06 * a.time_scale),
-                // Prefill scales with time like decoding does.
-                prefill_tokens_per_s: SyntheticConfig::default().prefill_tokens_per_s
-                    / a.time_scale,
-                ..SyntheticConfig::default()
-            };
-            let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
-            let server = SyntheticServer::start(cfg, oracle).map_err(|e| e.to_string())?;
-            let c = ServerConfig::new(server.url(), Dialect::Vllm);
+            let (server, c) =
+                synthetic_server(&problem, a.seed, a.synthetic_tokens_per_s, a.time_scale)?;
             (Some(server), c)
         }
     };
@@ -186,6 +199,7 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
         rt: a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?,
         prefix: a.prefix.clone(),
         stop: None,
+        exec_hook: None,
     };
     let result = run_episode(&spec);
     let s = result?;

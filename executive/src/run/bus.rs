@@ -258,6 +258,10 @@ pub struct ProposalMsg {
     pub stop: u32,
     /// 1 when the thought was cut (hard budget, deadline or watchdog).
     pub cut: u32,
+    /// 1 when the prompt carried feedback about a rejected answer.
+    pub feedback: u32,
+    /// Padding.
+    pub reserved: u32,
     /// `pace_drivers::world::action_id` of the proposed action (valid proposals).
     pub action_id: u64,
     /// Request sent (ns).
@@ -543,6 +547,11 @@ macro_rules! numbered {
 numbered!(GrantMsg, ProgressMsg, ProposalMsg, WatchdogMsg, StepMsg);
 
 impl<T: core::fmt::Debug + ZeroCopySend + Copy + Numbered + 'static> Pub<T> {
+    /// Samples handed to the port so far (sent or failed).
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+
     /// Numbers and publishes `msg`. Never blocks (safe overflow at the readers); a
     /// refused sample is counted in [`Pub::failed`].
     pub fn send(&mut self, msg: &mut T) -> bool {

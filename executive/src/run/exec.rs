@@ -241,19 +241,44 @@ fn prepare<'a, A: Actuator>(
     })
 }
 
+/// Where the execution thread is, for [`ExecHook`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExecPhase {
+    /// Start-up is over: the first cycle comes next.
+    Started,
+    /// The last cycle ran; `published` samples were sent by the cycles in between.
+    Ended {
+        /// Samples published by the cycles (grants and step records).
+        published: u64,
+    },
+}
+
+/// Called on the execution thread at the [`ExecPhase`] boundaries (e.g. by the
+/// counting-allocator test, which counts this thread's allocations in between).
+pub type ExecHook = fn(ExecPhase);
+
 /// Runs the episode on the calling thread (the execution thread) until it ends.
 pub fn run<A: Actuator>(
     cfg: &ExecConfig,
     act: A,
     stop: &AtomicBool,
     bus: &Bus,
+    hook: Option<ExecHook>,
 ) -> Result<ExecOutcome, BusError> {
     let mut ex = prepare(cfg, act, stop, bus)?;
     let mut engine = CycleEngine::new(MonotonicClock, cfg.period)
         .unwrap_or_else(|_| CycleEngine::new(MonotonicClock, Nanos::from_millis(1)).unwrap());
     ex.t0 = ex.clock.now();
     let never = AtomicBool::new(false);
+    if let Some(h) = hook {
+        h(ExecPhase::Started);
+    }
     engine.run(&never, |tick| ex.cycle(tick));
+    if let Some(h) = hook {
+        h(ExecPhase::Ended {
+            published: ex.grant_pub.sent() + ex.step_pub.sent(),
+        });
+    }
     Ok(ex.finish(engine.stats()))
 }
 

@@ -80,6 +80,8 @@ pub struct RunSpec {
     pub prefix: Option<String>,
     /// Set to stop the episode early (as Ctrl-C does); the running action is cancelled.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Called on the execution thread around its cycles (instrumentation).
+    pub exec_hook: Option<exec::ExecHook>,
 }
 
 impl RunSpec {
@@ -97,6 +99,7 @@ impl RunSpec {
             rt: RtPolicy::Off,
             prefix: None,
             stop: None,
+            exec_hook: None,
         }
     }
 }
@@ -384,11 +387,12 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
     };
     let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, String>>(1);
     let execution = {
-        let (stop, actuator, rt, scale) = (
+        let (stop, actuator, rt, scale, hook) = (
             stop.clone(),
             spec.actuator.clone(),
             spec.rt,
             spec.time_scale,
+            spec.exec_hook,
         );
         std::thread::Builder::new()
             .name("pace-exec".into())
@@ -416,7 +420,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
                                     ..TimelineConfig::default()
                                 },
                             );
-                            exec::run(&exec_cfg, act, &stop, &bus).map_err(|e| e.to_string())
+                            exec::run(&exec_cfg, act, &stop, &bus, hook).map_err(|e| e.to_string())
                         }
                         ActuatorChoice::External {
                             prefix,
@@ -426,7 +430,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
                             c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);
                             let act = Iceoryx2Actuator::connect(c)
                                 .map_err(|e| format!("external actuator: {e}"))?;
-                            exec::run(&exec_cfg, act, &stop, &bus).map_err(|e| e.to_string())
+                            exec::run(&exec_cfg, act, &stop, &bus, hook).map_err(|e| e.to_string())
                         }
                     }
                 })();

@@ -142,6 +142,8 @@ pub fn run(
             hard: grant.hard,
             stop: 0,
             cut: 0,
+            feedback: 0,
+            reserved: 0,
             action_id: 0,
             started_ns: clock.ns(started),
             thinking_end_ns: 0,
@@ -174,6 +176,7 @@ pub fn run(
             }
             _ => None,
         };
+        out.feedback = u32::from(feedback.is_some());
         let req = request(cfg, &state, &grant, hist, feedback, &delims);
 
         // Progress, and the longest wait for a token (time to first token included).
@@ -261,6 +264,14 @@ pub fn run(
                     }
                 }
             }
+            Err(pace_llm_bridge::ThinkError::EmptyAnswer) => {
+                // The model's fault, not the server's: feedback, like any invalid answer.
+                out.kind = bus::PROPOSAL_INVALID;
+                let f = prompt::AnswerError::NoAction.to_string();
+                out.detail = bus::text(&f);
+                out.thinking_end_ns = out.ended_ns;
+                last_invalid = Some((grant.step, f));
+            }
             Err(e) => {
                 out.kind = bus::PROPOSAL_ERROR;
                 out.detail = bus::text(&e.to_string());
@@ -314,7 +325,11 @@ fn request(
     req.thinking = m.thinking && tpl.thinks() && hard > 0;
     req.soft_budget = grant.soft;
     req.c_output = m.budget.c_output;
-    req.answer_stop = vec!["\n".into()];
+    // No stop sequence: a model may open its answer with a newline (SmolLM2 does); the
+    // answer is bounded by c_output and parsed from its `Action:` line.
+    req.answer_stop = Vec::new();
+    // Open the answer line for the model: even a small model then names an action.
+    req.answer_prefix = "Action:".into();
     // The watchdog cuts at the deadline (see watchdog.rs); the bridge's own deadline
     // stays unset so that every deadline cut is measured the same way.
     req.deadline = None;

@@ -122,7 +122,7 @@ impl Recorder {
             let v = json!({
                 "kind": kind, "job": p.job, "step": p.step, "tokens": p.tokens,
                 "soft": p.soft, "hard": p.hard, "stop_reason": bus::stop_name(p.stop),
-                "cut": p.cut != 0, "answer": p.answer.as_str(), "detail": p.detail.as_str(),
+                "cut": p.cut != 0, "feedback_given": p.feedback != 0, "answer": p.answer.as_str(), "detail": p.detail.as_str(),
                 "think_s": self.dur(p.ended_ns.saturating_sub(p.started_ns)),
                 "cut_latency_us": p.cut_latency_ns as f64 / 1e3,
                 "max_token_wait_s": self.dur(p.max_token_wait_ns),

@@ -572,7 +572,13 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         &reply.valid_actions,
     );
     g.right = matches!(choice, Choice::Right(_));
-    g.tail.extend(answer_tokens(choice.action()));
+    let mut answer = answer_tokens(choice.action());
+    // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
+    // only the rest of it.
+    if g.mode == "answer" && prompt.trim_end().ends_with("Action:") {
+        answer.remove(0);
+    }
+    g.tail.extend(answer);
 
     // Time to first token: fixed part + prefill of the uncached prompt suffix.
     let prompt_tokens = (prompt.len() / 4).max(1) as u32;

@@ -1,0 +1,262 @@
+//! Episodes that involve other processes: the executive driving the external
+//! `pace actuator` process over iceoryx2, `pace monitor` attached from outside, and
+//! `pace run` stopped by Ctrl-C (SIGINT): exit code 130, the running action cancelled,
+//! the trace complete up to the interruption.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use pace_executive::cli::run::{RunArgs, run_inner};
+
+/// Set in the child process: the arguments of `pace` (separated by `\x1f`).
+const CHILD_ENV: &str = "PACE_TESTS_EPISODE_CHILD";
+
+/// Not a test of its own: the entry point of the child processes started below (runs
+/// the `pace` command line exactly as the binary does and exits with its code).
+#[test]
+#[ignore = "entry point of the child process, started by the tests below"]
+fn child_pace() {
+    let Ok(args) = std::env::var(CHILD_ENV) else {
+        return;
+    };
+    use clap::Parser as _;
+    let argv = std::iter::once("pace".to_owned()).chain(args.split('\x1f').map(str::to_owned));
+    let code = pace_executive::cli::run(pace_executive::cli::Cli::parse_from(argv));
+    // `ExitCode` has no stable accessor; it compares equal to the `u8` it was made from.
+    let n = (0..=255u8)
+        .find(|n| std::process::ExitCode::from(*n) == code)
+        .unwrap_or(1);
+    std::process::exit(i32::from(n));
+}
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_pace(args: &[&str]) -> Proc {
+    Proc(
+        Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "child_pace", "--ignored", "--nocapture"])
+            .args(["--test-threads", "1", "--quiet"])
+            .env(CHILD_ENV, args.join("\x1f"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn the pace child"),
+    )
+}
+
+fn args(time_scale: f64) -> RunArgs {
+    RunArgs {
+        task: "synchronous/0_cheese_sandwich".into(),
+        seed: 42,
+        instance: None,
+        method: "pace".into(),
+        config: None,
+        time_scale,
+        server: None,
+        dialect: "openai".into(),
+        model: None,
+        json: true,
+        trace: None,
+        gantt: None,
+        fail_steps: Vec::new(),
+        rt: "off".into(),
+        synthetic_tokens_per_s: 150.0,
+        actuator: "sim".into(),
+        actuator_prefix: "pace/actuator".into(),
+        actuator_timeout: 10.0,
+        prefix: None,
+    }
+}
+
+#[test]
+fn an_episode_runs_on_the_external_actuator_process() {
+    let prefix = format!("pace-tests-ext-{}", std::process::id());
+    let scale = "0.02";
+    // The actuator process fails step 2: the executive sees the failure over iceoryx2.
+    let _actuator = spawn_pace(&[
+        "actuator",
+        "--prefix",
+        &prefix,
+        "--time-scale",
+        scale,
+        "--fail-step",
+        "2",
+    ]);
+    let run_prefix = format!("{prefix}-run");
+    let mut monitor = spawn_pace(&[
+        "monitor",
+        "--prefix",
+        &run_prefix,
+        "--json",
+        "--time-scale",
+        scale,
+        "--timeout",
+        "120",
+    ]);
+    // Give the monitor a moment to subscribe (it only sees what is published later).
+    std::thread::sleep(Duration::from_millis(500));
+    let mut a = args(0.02);
+    a.actuator = "iceoryx2".into();
+    a.actuator_prefix = prefix.clone();
+    a.prefix = Some(run_prefix.clone());
+    let s = run_inner(&a).expect("episode on the external actuator");
+    assert!(
+        ["goal", "step limit"].contains(&s.end.as_str()),
+        "ended with {}: {s:?}",
+        s.end
+    );
+    assert!(s.steps >= 3, "{s:?}");
+    assert_eq!(s.records[2].outcome, "failed", "{:?}", s.records[2]);
+    assert!(s.mispredictions >= 1, "{s:?}");
+    assert!(s.records.iter().all(|r| r.exec_s > 0.0), "{s:?}");
+
+    // The monitor, in its own process, saw every step and the episode end.
+    let out = monitor.0.stdout.take().unwrap();
+    let mut steps = 0;
+    let mut ended = false;
+    for line in BufReader::new(out).lines() {
+        let line = line.unwrap();
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
+            continue;
+        };
+        steps += usize::from(v["kind"] == "step");
+        if v["kind"] == "episode_end" {
+            ended = true;
+            break;
+        }
+    }
+    assert!(ended, "the monitor did not see the episode end");
+    assert_eq!(steps as u32, s.steps);
+    let status = monitor.0.wait().unwrap();
+    assert!(status.success(), "monitor exit {status:?}");
+}
+
+#[test]
+fn an_unreachable_external_actuator_is_a_clear_error() {
+    let mut a = args(0.02);
+    a.actuator = "iceoryx2".into();
+    a.actuator_prefix = format!("pace-tests-nobody-{}", std::process::id());
+    a.actuator_timeout = 0.3;
+    let e = run_inner(&a).unwrap_err();
+    assert!(e.contains("external actuator"), "{e}");
+}
+
+#[test]
+fn ctrl_c_stops_the_episode_with_exit_code_130_and_a_complete_trace() {
+    let trace =
+        std::env::temp_dir().join(format!("pace-tests-sigint-{}.jsonl", std::process::id()));
+    let _ = std::fs::remove_file(&trace);
+    let trace_s = trace.display().to_string();
+    let mut child = spawn_pace(&[
+        "run",
+        "--task",
+        "synchronous/9_onion_cheese_burger_and_lettuce_tomato_chicken_sandwich",
+        "--time-scale",
+        "0.05",
+        "--trace",
+        &trace_s,
+        "--json",
+    ]);
+    // Wait for two executed steps in the trace, then interrupt.
+    let until = Instant::now() + Duration::from_secs(120);
+    loop {
+        let steps = std::fs::read_to_string(&trace)
+            .map(|t| {
+                t.lines()
+                    .filter(|l| l.contains("\"kind\":\"step\""))
+                    .count()
+            })
+            .unwrap_or(0);
+        if steps >= 2 {
+            break;
+        }
+        assert!(Instant::now() < until, "no steps in the trace");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on our own child's pid; no memory is involved.
+    let rc = unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
+    assert_eq!(rc, 0);
+    let status = child.0.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "exit status {status:?}");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let recs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    let end = recs
+        .iter()
+        .find(|r| r["kind"] == "episode_end")
+        .expect("episode_end record");
+    assert_eq!(end["end"], "interrupted");
+    let summary = recs.last().unwrap();
+    assert_eq!(summary["kind"], "summary");
+    assert_eq!(summary["end"], "interrupted");
+    let steps = recs.iter().filter(|r| r["kind"] == "step").count();
+    assert!(steps >= 2);
+    // The action running at the interruption was cancelled, not left running.
+    assert!(
+        summary["steps"].as_u64().unwrap() >= steps as u64,
+        "{summary}"
+    );
+    let _ = std::fs::remove_file(&trace);
+}
+
+#[test]
+fn rejected_answers_are_fed_back_to_the_model() {
+    // Over a few seeds the synthetic model gives invalid answers; the retry's prompt
+    // carries the feedback, and the step's rejections count against alpha.
+    let mut seen = false;
+    for seed in [42, 84, 126, 168, 210] {
+        let t =
+            std::env::temp_dir().join(format!("pace-tests-fb-{}-{seed}.jsonl", std::process::id()));
+        let mut a = args(0.01);
+        a.seed = seed;
+        a.trace = Some(t.clone());
+        let s = run_inner(&a).expect("run");
+        let text = std::fs::read_to_string(&t).unwrap();
+        let _ = std::fs::remove_file(&t);
+        if s.invalid == 0 {
+            continue;
+        }
+        let recs: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let rejected: Vec<&serde_json::Value> =
+            recs.iter().filter(|r| r["kind"] == "rejected").collect();
+        assert_eq!(rejected.len() as u32, s.invalid);
+        for r in &rejected {
+            assert!(!r["detail"].as_str().unwrap().is_empty(), "{r}");
+            // The next grant for the same step (by job id: records of different services
+            // may interleave) is a retry, and the answer to it had the feedback in its prompt.
+            let job = r["job"].as_u64().unwrap();
+            let retry = recs
+                .iter()
+                .filter(|x| x["kind"] == "grant" && x["step"] == r["step"])
+                .filter(|x| x["job"].as_u64().unwrap() > job)
+                .min_by_key(|x| x["job"].as_u64().unwrap());
+            if let Some(g) = retry
+                && g["reason"] == "retry_invalid"
+                && let Some(answer) = recs.iter().find(|x| {
+                    (x["kind"] == "proposal" || x["kind"] == "rejected") && x["job"] == g["job"]
+                })
+            {
+                assert_eq!(answer["feedback_given"], true, "{answer}");
+                seen = true;
+            }
+        }
+        assert!(
+            s.records.iter().any(|r| r.rejected > 0),
+            "no step records its rejections: {s:?}"
+        );
+    }
+    assert!(seen, "no invalid answer in five seeds");
+}

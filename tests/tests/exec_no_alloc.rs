@@ -1,0 +1,108 @@
+//! No allocation on the execution thread after start-up: a counting global allocator
+//! counts every allocation the execution thread makes between the end of its start-up
+//! and its last cycle, over whole episodes (pipelined thinking, deadline cuts, a failed
+//! action and the misprediction it causes, invalid proposals) against the synthetic
+//! server and the simulated actuator.
+//!
+//! The one allocation that remains is upstream: iceoryx2 0.10 allocates a small shared
+//! state per loaned sample (`Publisher::loan_uninit` -> `ChunkMutSharedState::new`), so
+//! every published grant or step record costs exactly one allocation. The test pins that
+//! down: allocations == samples published by the cycles. Anything our code allocated
+//! would break the equality.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use pace_executive::cli::run::synthetic_server;
+use pace_executive::config::MethodConfig;
+use pace_executive::run::exec::ExecPhase;
+use pace_executive::run::{ActuatorChoice, RunSpec, run_episode};
+use pace_sim::Problem;
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static PUBLISHED: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if ARMED.try_with(|a| a.get()).unwrap_or(false) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: delegates every operation to the system allocator unchanged; counting has no
+// effect on the returned memory.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn hook(p: ExecPhase) {
+    match p {
+        ExecPhase::Started => ARMED.with(|a| a.set(true)),
+        ExecPhase::Ended { published } => {
+            ARMED.with(|a| a.set(false));
+            PUBLISHED.fetch_add(published, Ordering::Relaxed);
+        }
+    }
+}
+
+#[test]
+fn the_execution_thread_allocates_only_inside_iceoryx2_publication() {
+    let mut steps = 0;
+    let mut mispredictions = 0;
+    for (task, seed) in [
+        ("synchronous/0_cheese_sandwich", 42),
+        ("synchronous/3_burger", 84),
+    ] {
+        let problem = Problem::load_instance(task, Some(seed)).unwrap();
+        let scale = 0.01;
+        let (_server, server_cfg) = synthetic_server(&problem, seed, 150.0, scale).unwrap();
+        let mut spec = RunSpec::new(
+            Arc::new(problem),
+            MethodConfig::preset("pace").unwrap(),
+            server_cfg,
+        );
+        spec.time_scale = scale;
+        spec.actuator =
+            ActuatorChoice::Simulated(pace_drivers::timeline::FaultPlan::fail_steps(&[2]).unwrap());
+        spec.exec_hook = Some(hook);
+        let s = run_episode(&spec).expect("episode");
+        steps += s.steps;
+        mispredictions += s.mispredictions;
+    }
+    assert!(steps >= 10, "too short to mean anything: {steps} steps");
+    assert!(mispredictions >= 1, "the failed step should mispredict");
+    let allocs = ALLOCS.load(Ordering::Relaxed);
+    let published = PUBLISHED.load(Ordering::Relaxed);
+    assert!(published > 0);
+    assert_eq!(
+        allocs, published,
+        "allocations on the execution thread after start-up ({allocs}) != samples it published ({published}, one upstream iceoryx2 allocation each)"
+    );
+}
