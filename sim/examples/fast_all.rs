@@ -1,23 +1,41 @@
-//! Follows the fast planner's next action from the start to the goal on every instance,
-//! timing each query (fresh planner per instance; remembered plans make repeats cheap).
+//! Follows one [`plan::FastPlanner`] (kept for the whole episode, as the oracle does) from
+//! the start to the goal on every instance whose name contains the first argument, timing
+//! each query. The second argument sets the expansions per query.
 use pace_sim::{Problem, plan};
 fn main() {
     let filter = std::env::args().nth(1).unwrap_or_default();
+    let cap: u32 = std::env::args()
+        .nth(2)
+        .map_or(plan::FAST_EXPANSIONS_PER_QUERY, |c| c.parse().unwrap());
+    let evals: u32 = std::env::args()
+        .nth(3)
+        .map_or(plan::FAST_EVALUATIONS_PER_QUERY, |c| c.parse().unwrap());
+    let (mut reached, mut within, mut n, mut worst) = (0, 0, 0, 0.0f64);
     for (task, seed) in Problem::instance_names() {
         if !task.contains(&filter) {
             continue;
         }
+        n += 1;
         let p = Problem::load_instance(&task, Some(seed)).unwrap();
-        let mut fp = plan::FastPlanner::new(&p);
+        let limit = p.step_limit().unwrap();
+        let t = std::time::Instant::now();
+        let mut fp = plan::FastPlanner::with_budget(&p, cap, evals);
+        let build = t.elapsed().as_secs_f64() * 1e3;
         let mut s = p.initial_state();
         let mut times = Vec::new();
-        let mut steps = 0;
+        let (mut steps, mut max_exp, mut max_eval, mut found_at) = (0, 0, 0, None);
         let mut err = None;
-        while !p.is_goal(&s) && steps < 200 {
+        while !p.is_goal(&s) && steps < 3 * limit {
             let t = std::time::Instant::now();
-            match fp.next_action(&s) {
+            let r = fp.next_action(&s);
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            max_exp = max_exp.max(fp.last_query().expanded);
+            max_eval = max_eval.max(fp.last_query().evaluated);
+            if fp.last_query().found_plan && found_at.is_none() {
+                found_at = Some(steps);
+            }
+            match r {
                 Ok(Some(a)) => {
-                    times.push(t.elapsed().as_secs_f64() * 1e3);
                     p.step(&mut s, &a).unwrap();
                     steps += 1;
                 }
@@ -28,15 +46,19 @@ fn main() {
                 }
             }
         }
+        let goal = p.is_goal(&s);
+        reached += goal as u32;
+        within += (goal && steps <= limit) as u32;
         let first = times.first().copied().unwrap_or(0.0);
         times.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let max = times.last().copied().unwrap_or(0.0);
-        let p50 = times.get(times.len() / 2).copied().unwrap_or(0.0);
+        let p99 = times[((times.len() * 99).div_ceil(100)).max(1) - 1];
+        worst = worst.max(p99);
         println!(
-            "{task} {seed} steps={steps} limit={} goal={} first={first:.2}ms p50={p50:.3}ms max={max:.2}ms {}",
-            p.step_limit().unwrap(),
-            p.is_goal(&s),
+            "{task} {seed} steps={steps} limit={limit} goal={goal} plan_at={} max_exp={max_exp} max_eval={max_eval} build={build:.2}ms first={first:.2}ms p99={p99:.2}ms max={max:.2}ms {}",
+            found_at.map_or("-".into(), |x: u32| x.to_string()),
             err.map(|e| e.to_string()).unwrap_or_default()
         );
     }
+    println!("reached {reached}/{n}, within limit {within}, worst p99 {worst:.2} ms");
 }

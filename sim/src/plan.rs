@@ -1,5 +1,6 @@
 //! Planners over the world model: exhaustive breadth-first search, A* with an admissible
-//! kitchen heuristic (optimal), and a fast weighted search for the next good action.
+//! kitchen heuristic (optimal), weighted A*, and a real-time search with a bounded amount of
+//! work per query for the next good action ([`FastPlanner`]).
 //!
 //! Every action costs one step, so a shortest plan is an optimal one.
 
@@ -223,89 +224,305 @@ pub fn fast_plan(problem: &Problem, start: &State, limits: &Limits) -> Result<Pl
     weighted(problem, start, limits, 3, 2, false)
 }
 
-/// The first action of a fast plan from `state`, or `None` when the goal already holds.
-/// A one-off query; [`FastPlanner`] remembers plans across queries.
+/// Weighted A* with f = g + (w_num / w_den)·h; optimal only when the weight is 1.
+pub fn weighted_astar(
+    problem: &Problem,
+    start: &State,
+    limits: &Limits,
+    w_num: u32,
+    w_den: u32,
+) -> Result<Plan, PlanError> {
+    weighted(problem, start, limits, w_num, w_den, w_num == w_den)
+}
+
+/// [`weighted_astar`] over a given heuristic (e.g. [`Heuristic::for_lookahead`]).
+pub fn weighted_astar_with(
+    problem: &Problem,
+    heur: &Heuristic,
+    start: &State,
+    limits: &Limits,
+    w_num: u32,
+    w_den: u32,
+) -> Result<Plan, PlanError> {
+    weighted_with(problem, heur, start, limits, w_num, w_den, false)
+}
+
+/// The first action towards the goal from `state`, or `None` when the goal already holds.
+/// A one-off query: a fresh [`FastPlanner`] answers it, so it learns nothing for the next
+/// call (a real-time lookahead that can revisit states). Keep one [`FastPlanner`] for a
+/// whole episode instead: it remembers plans and learned estimates across queries.
 pub fn next_action(problem: &Problem, state: &State) -> Result<Option<Action>, PlanError> {
     FastPlanner::new(problem).next_action(state)
 }
 
-/// Answers "what next?" from any reachable state: A* with a small budget (optimal, and
-/// usually enough with this heuristic), then enforced hill climbing, then A* with a large
-/// budget, then weighted A* (f = g + 1.5h), then greedy best-first search. Every plan found
-/// is remembered state by state, so following it costs a hash lookup per step; only a state
-/// off every remembered plan costs a search.
+/// A map keyed by states that stores each key's hash beside it, so growing the table
+/// moves entries without hashing a state again (no latency spike on a resize).
+#[derive(Debug)]
+struct StateMap<V> {
+    table: HashTable<(u64, State, V)>,
+}
+
+impl<V: Copy> StateMap<V> {
+    fn new() -> Self {
+        Self {
+            table: HashTable::new(),
+        }
+    }
+
+    fn get(&self, hash: u64, s: &State) -> Option<V> {
+        self.table
+            .find(hash, |e| e.0 == hash && e.1 == *s)
+            .map(|e| e.2)
+    }
+
+    /// Inserts or overwrites.
+    fn insert(&mut self, hash: u64, s: &State, v: V) {
+        match self.table.find_mut(hash, |e| e.0 == hash && e.1 == *s) {
+            Some(e) => e.2 = v,
+            None => {
+                self.table
+                    .insert_unique(hash, (hash, s.clone(), v), |e| e.0);
+            }
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.table.len()
+    }
+
+    fn clear(&mut self) {
+        self.table.clear();
+    }
+}
+
+/// Expansions one [`FastPlanner::next_action`] query may spend (the default).
+pub const FAST_EXPANSIONS_PER_QUERY: u32 = 100;
+
+/// Heuristic evaluations (cache misses) after which a query starts no further expansion
+/// (the default). One expansion evaluates at most its successors, so a query evaluates
+/// at most this many plus one state's successors.
+pub const FAST_EVALUATIONS_PER_QUERY: u32 = 200;
+
+/// What the last [`FastPlanner::next_action`] query did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct QueryStats {
+    /// States expanded by this query's lookahead (0 on a remembered state or at the goal).
+    pub expanded: u32,
+    /// The answer came from a remembered plan.
+    pub remembered: bool,
+    /// The lookahead reached the goal, and the plan to it was remembered.
+    pub found_plan: bool,
+    /// Heuristic evaluations that were not answered from the cache.
+    pub evaluated: u32,
+}
+
+/// Heuristic values the fast planner caches before it starts the cache afresh.
+pub const H_CACHE_STATES: usize = 200_000;
+
+/// Answers "what next?" from any reachable state with a bounded amount of work: a
+/// real-time heuristic search (RTAA*, Koenig and Likhachev 2006).
+///
+/// Each query that is not on a remembered plan runs an A* lookahead from the state, with
+/// at most [`FastPlanner::expansions_per_query`] expansions (and no new expansion once
+/// [`FastPlanner::evaluations_per_query`] heuristic evaluations are spent), over
+/// [`Heuristic::for_lookahead`] raised by what earlier queries learned. When the lookahead
+/// reaches the goal, the path is the shortest under those estimates (optimal when they are
+/// admissible; the lookahead heuristic is not always, so such plans are usually but not
+/// always optimal). It is remembered state by state, so following it costs a hash lookup
+/// per step. Otherwise the answer is the first action towards the most promising frontier
+/// state (least f = g + h, ties to the smaller h), and every expanded state learns
+/// `h(x) = f_best - g(x)`. Learned estimates only grow, which is what lets RTAA* escape
+/// plateaus instead of cycling on them; the work per query is fixed by counts, not by the
+/// clock or the machine's load. The goal is not guaranteed within a step limit.
 #[derive(Debug)]
 pub struct FastPlanner<'p> {
     problem: &'p Problem,
-    memo: std::collections::HashMap<State, Action, FxBuildHasher>,
-    /// The stages: (weight numerator, denominator, stored-state budget).
-    stages: Vec<(u32, u32, usize)>,
+    heur: Heuristic,
+    memo: StateMap<Action>,
+    learned: StateMap<u32>,
+    hcache: StateMap<u32>,
+    cap: u32,
+    eval_cap: u32,
+    last: QueryStats,
 }
 
 impl<'p> FastPlanner<'p> {
     pub fn new(problem: &'p Problem) -> Self {
+        Self::with_expansions(problem, FAST_EXPANSIONS_PER_QUERY)
+    }
+
+    /// A planner whose queries expand at most `cap` states (at least 1).
+    pub fn with_expansions(problem: &'p Problem, cap: u32) -> Self {
+        Self::with_budget(problem, cap, FAST_EVALUATIONS_PER_QUERY)
+    }
+
+    /// A planner whose queries expand at most `expansions` states and start no expansion
+    /// once `evaluations` heuristic evaluations were spent (both at least 1).
+    pub fn with_budget(problem: &'p Problem, expansions: u32, evaluations: u32) -> Self {
         Self {
+            eval_cap: evaluations.max(1),
             problem,
-            memo: std::collections::HashMap::default(),
-            stages: vec![
-                (1, 1, 20_000),
-                (1, 1, 3_000_000),
-                (3, 2, 400_000),
-                (1000, 1, 400_000),
-            ],
+            heur: Heuristic::for_lookahead(problem),
+            memo: StateMap::new(),
+            learned: StateMap::new(),
+            hcache: StateMap::new(),
+            cap: expansions.max(1),
+            last: QueryStats::default(),
         }
+    }
+
+    /// The expansion budget of one query.
+    pub fn expansions_per_query(&self) -> u32 {
+        self.cap
+    }
+
+    /// The heuristic-evaluation budget of one query (see [`FAST_EVALUATIONS_PER_QUERY`]).
+    pub fn evaluations_per_query(&self) -> u32 {
+        self.eval_cap
+    }
+
+    /// What the last query did.
+    pub fn last_query(&self) -> QueryStats {
+        self.last
     }
 
     /// The next action towards the goal, `None` at the goal.
     pub fn next_action(&mut self, state: &State) -> Result<Option<Action>, PlanError> {
+        self.last = QueryStats::default();
         if self.problem.is_goal(state) {
             return Ok(None);
         }
-        if let Some(a) = self.memo.get(state) {
-            return Ok(Some(*a));
+        if let Some(a) = self.memo.get(FxBuildHasher.hash_one(state), state) {
+            self.last.remembered = true;
+            return Ok(Some(a));
         }
-        // Small optimal search first (with this heuristic most states need only hundreds
-        // of expansions), then hill climbing, then the larger searches.
-        let mut last_err = PlanError::NoPlan { expanded: 0 };
-        for (i, &(num, den, budget)) in self.stages.iter().enumerate() {
-            if i == 1
-                && let Some(actions) = enforced_hill_climbing(self.problem, state, 50_000)?
-            {
-                return self.remember(state, actions);
-            }
-            let limits = Limits {
-                // State budgets only: the answer must not depend on machine load.
-                max_states: budget,
-                time: None,
-                max_depth: 400,
+        self.lookahead(state).map(Some)
+    }
+
+    /// The lookahead's estimate for `s`: what an earlier query learned, else the
+    /// heuristic (cached; the cache is dropped when it grows past [`H_CACHE_STATES`]).
+    fn h(&mut self, hash: u64, s: &State) -> u32 {
+        if let Some(l) = self.learned.get(hash, s) {
+            return l;
+        }
+        if let Some(h) = self.hcache.get(hash, s) {
+            return h;
+        }
+        self.last.evaluated += 1;
+        let h = self.heur.estimate(self.problem, s);
+        if self.hcache.len() >= H_CACHE_STATES {
+            self.hcache.clear();
+        }
+        self.hcache.insert(hash, s, h);
+        h
+    }
+
+    fn lookahead(&mut self, start: &State) -> Result<Action, PlanError> {
+        let problem = self.problem;
+        let mut v = Visited::new();
+        let root_hash = v.hash(start);
+        v.insert(
+            root_hash,
+            start.clone(),
+            (
+                ROOT,
+                Action {
+                    def: 0,
+                    args: [0; 6],
+                },
+            ),
+            0,
+        );
+        let h0 = self.h(root_hash, start);
+        if h0 == u32::MAX {
+            return Err(PlanError::NoPlan { expanded: 0 });
+        }
+        let mut hs = vec![h0];
+        let mut open: BinaryHeap<Reverse<(u32, u32, u64, u32)>> = BinaryHeap::new();
+        open.push(Reverse((h0, h0, 0, 0)));
+        let mut seq = 0u64;
+        let mut closed: Vec<u32> = Vec::new();
+        let mut actions = Vec::new();
+        let best = loop {
+            let Some(&Reverse((f, h, _, id))) = open.peek() else {
+                return Err(PlanError::NoPlan {
+                    expanded: closed.len() as u64,
+                });
             };
-            match weighted(self.problem, state, &limits, num, den, num == den) {
-                Ok(plan) => return self.remember(state, plan.actions),
-                Err(e @ (PlanError::StateLimit { .. } | PlanError::TimeLimit { .. })) => {
-                    last_err = e
+            let g = v.g[id as usize];
+            if f != g + h {
+                open.pop();
+                continue; // stale: re-reached with a shorter path
+            }
+            if problem.is_goal(&v.states[id as usize]) {
+                let plan = v.path(id);
+                self.last.expanded = closed.len() as u32;
+                self.last.found_plan = true;
+                let mut s = start.clone();
+                for a in &plan {
+                    self.memo.insert(FxBuildHasher.hash_one(&s), &s, *a);
+                    problem.step(&mut s, a)?;
                 }
-                Err(e) => return Err(e),
+                return Ok(plan[0]);
+            }
+            if closed.len() as u32 >= self.cap || self.last.evaluated >= self.eval_cap {
+                break (f, id);
+            }
+            open.pop();
+            closed.push(id);
+            let state = v.states[id as usize].clone();
+            for (a, next) in successors(problem, &state, &mut actions)? {
+                let hash = v.hash(&next);
+                let ng = g + 1;
+                let nid = match v.find(hash, &next) {
+                    Some(existing) => {
+                        if v.g[existing as usize] <= ng {
+                            continue;
+                        }
+                        v.g[existing as usize] = ng;
+                        v.parent[existing as usize] = (id, a);
+                        existing
+                    }
+                    None => {
+                        let nh = self.h(hash, &next);
+                        let nid = v.insert(hash, next, (id, a), ng);
+                        hs.push(nh);
+                        nid
+                    }
+                };
+                let nh = hs[nid as usize];
+                if nh == u32::MAX {
+                    continue; // dead end
+                }
+                seq += 1;
+                open.push(Reverse((ng + nh, nh, seq, nid)));
+            }
+        };
+        let (f_best, best_id) = best;
+        self.last.expanded = closed.len() as u32;
+        // RTAA* learning: every expanded state is at least f_best - g away from the goal
+        // (with an inconsistent heuristic an expanded state's own f can exceed f_best;
+        // then it keeps what it had).
+        for &id in &closed {
+            let learned = f_best.saturating_sub(v.g[id as usize]);
+            if learned > hs[id as usize] {
+                self.learned
+                    .insert(v.hashes[id as usize], &v.states[id as usize], learned);
             }
         }
-        Err(last_err)
-    }
-
-    fn remember(
-        &mut self,
-        state: &State,
-        actions: Vec<Action>,
-    ) -> Result<Option<Action>, PlanError> {
-        let mut s = state.clone();
-        for a in &actions {
-            self.memo.insert(s.clone(), *a);
-            self.problem.step(&mut s, a)?;
+        let mut id = best_id;
+        while v.parent[id as usize].0 != 0 && v.parent[id as usize].0 != ROOT {
+            id = v.parent[id as usize].0;
         }
-        Ok(actions.first().copied())
+        Ok(v.parent[id as usize].1)
     }
 
-    /// Forgets remembered plans (for a new episode on the same problem).
+    /// Forgets remembered plans and learned estimates (for a new episode on the same
+    /// problem; keeping them is also correct, and makes a repeat faster).
     pub fn clear(&mut self) {
         self.memo.clear();
+        self.learned.clear();
+        self.hcache.clear();
     }
 }
 
@@ -384,8 +601,27 @@ fn weighted(
     w_den: u32,
     optimal: bool,
 ) -> Result<Plan, PlanError> {
+    weighted_with(
+        problem,
+        &Heuristic::new(problem),
+        start,
+        limits,
+        w_num,
+        w_den,
+        optimal,
+    )
+}
+
+fn weighted_with(
+    problem: &Problem,
+    heur: &Heuristic,
+    start: &State,
+    limits: &Limits,
+    w_num: u32,
+    w_den: u32,
+    optimal: bool,
+) -> Result<Plan, PlanError> {
     let t0 = Instant::now();
-    let heur = Heuristic::new(problem);
     let mut v = Visited::new();
     let h0 = v.hash(start);
     v.insert(
@@ -548,9 +784,15 @@ pub struct Heuristic {
     station_vars: Vec<usize>,
     /// Role indices per goal-variable kind group (bound injectively).
     role_groups: Vec<Vec<usize>>,
+    /// Per group, the positions in `station_vars` its roles refer to (its assignment
+    /// depends on the station binding only through these).
+    group_svs: Vec<Vec<usize>>,
     item_ty: u8,
     has_containers: bool,
     fallback_goal: Goal,
+    /// Extra steps counted per item stacked above an item that still has to be picked up
+    /// (0 keeps the bound admissible; see [`Heuristic::for_lookahead`]).
+    burial: u32,
 }
 
 impl Heuristic {
@@ -623,7 +865,7 @@ impl Heuristic {
                 station_vars.push(sv);
             }
         }
-        let role_groups = {
+        let role_groups: Vec<Vec<usize>> = {
             let mut g: Vec<(usize, Vec<usize>)> = Vec::new();
             for (ri, r) in roles.iter().enumerate() {
                 let group = goal.vars[r.var].group;
@@ -634,9 +876,26 @@ impl Heuristic {
             }
             g.into_iter().map(|(_, v)| v).collect()
         };
+        let group_svs: Vec<Vec<usize>> = role_groups
+            .iter()
+            .map(|g| {
+                let mut v: Vec<usize> = Vec::new();
+                for &ri in g {
+                    if let Some(k) = roles[ri]
+                        .station_var
+                        .and_then(|sv| station_vars.iter().position(|&x| x == sv))
+                        && !v.contains(&k)
+                    {
+                        v.push(k);
+                    }
+                }
+                v
+            })
+            .collect();
         let init = problem.initial_state();
         let station_ty = d.type_index("station").unwrap_or(u8::MAX);
         Self {
+            group_svs,
             preds,
             roles,
             other,
@@ -651,6 +910,19 @@ impl Heuristic {
                 .type_index("container")
                 .is_some_and(|t| !problem.type_range[t as usize].is_empty()),
             fallback_goal: goal.clone(),
+            burial: 0,
+        }
+    }
+
+    /// An inadmissible variant for the fast planner's lookahead: an item that still has
+    /// to be picked up but has `n` items stacked on it costs `2n` more steps (each of them
+    /// must be unstacked and put down elsewhere first). The admissible bound ignores this,
+    /// which leaves wide plateaus (a slice stacked on an unfinished base looks nearly
+    /// done) that a bounded lookahead cannot see past.
+    pub fn for_lookahead(problem: &Problem) -> Self {
+        Self {
+            burial: 2,
+            ..Self::new(problem)
         }
     }
 
@@ -695,6 +967,16 @@ impl Heuristic {
                         below[i as usize] = j;
                         break;
                     }
+                }
+            }
+        }
+        let mut n_above = vec![0u32; if self.burial > 0 { n_obj } else { 0 }];
+        if self.burial > 0 {
+            for &i in &self.items {
+                let mut x = below[i as usize];
+                while x != ObjId::MAX {
+                    n_above[x as usize] += 1;
+                    x = below[x as usize];
                 }
             }
         }
@@ -784,6 +1066,11 @@ impl Heuristic {
                 return Some((actions, 0));
             }
             let picks = intervals - u32::from(held);
+            let buried = if self.burial > 0 && !held {
+                self.burial * n_above[oi]
+            } else {
+                0
+            };
             // One move inside each interval, except a held item's first one when the robot
             // already stands at a station of the right kind.
             let mut moves = intervals;
@@ -808,7 +1095,7 @@ impl Heuristic {
                 }
             }
             // The trailing +1 is the move between this object's intervals and another's.
-            Some((actions + picks + intervals + moves + 1, chain))
+            Some((actions + picks + intervals + moves + 1 + buried, chain))
         };
         let match_station = |role: &ItemRole, o: ObjId| {
             if role.on.is_some() {
@@ -932,11 +1219,13 @@ impl Heuristic {
         let mut binding = vec![usize::MAX; self.station_vars.len()];
         let mut best_total = u32::MAX;
         let mut best_chain = 0;
+        let mut group_memo = vec![Vec::new(); self.role_groups.len()];
         self.search_stations(
             &opts,
             &facts,
             0,
             &mut binding,
+            &mut group_memo,
             &mut best_total,
             &mut best_chain,
         );
@@ -1145,28 +1434,41 @@ impl Heuristic {
         facts: &[Vec<StationFacts>],
         k: usize,
         binding: &mut [usize],
+        group_memo: &mut [Vec<(u64, u32, u32)>],
         best_sum: &mut u32,
         best_chain: &mut u32,
     ) {
         if k == facts.len() {
             let mut sum = 0u32;
             let mut chain = 0u32;
-            for group in &self.role_groups {
-                let mut used: Vec<ObjId> = Vec::with_capacity(group.len());
-                let mut g_sum = u32::MAX;
-                let mut g_chain = u32::MAX;
-                self.assign(
-                    opts,
-                    facts,
-                    group,
-                    0,
-                    binding,
-                    &mut used,
-                    0,
-                    0,
-                    &mut g_sum,
-                    &mut g_chain,
-                );
+            for (gi, group) in self.role_groups.iter().enumerate() {
+                // A group's best assignment depends only on the binding of its own
+                // station variables: compute it once per such binding.
+                let key = self.group_svs[gi].iter().fold(0u64, |acc, &sv| {
+                    acc.wrapping_mul(1021) + binding[sv] as u64 + 1
+                });
+                let (g_sum, g_chain) = match group_memo[gi].iter().find(|e| e.0 == key) {
+                    Some(&(_, s, c)) => (s, c),
+                    None => {
+                        let mut used: Vec<ObjId> = Vec::with_capacity(group.len());
+                        let mut g_sum = u32::MAX;
+                        let mut g_chain = u32::MAX;
+                        self.assign(
+                            opts,
+                            facts,
+                            group,
+                            0,
+                            binding,
+                            &mut used,
+                            0,
+                            0,
+                            &mut g_sum,
+                            &mut g_chain,
+                        );
+                        group_memo[gi].push((key, g_sum, g_chain));
+                        (g_sum, g_chain)
+                    }
+                };
                 if g_sum == u32::MAX {
                     return;
                 }
@@ -1187,7 +1489,15 @@ impl Heuristic {
                 continue;
             }
             binding[k] = ci;
-            self.search_stations(opts, facts, k + 1, binding, best_sum, best_chain);
+            self.search_stations(
+                opts,
+                facts,
+                k + 1,
+                binding,
+                group_memo,
+                best_sum,
+                best_chain,
+            );
         }
         binding[k] = usize::MAX;
     }

@@ -23,26 +23,14 @@ fn a_short_episode_runs_against_llama_server() {
     .unwrap();
     let trace = std::env::temp_dir().join(format!("pace-llama-{}.jsonl", std::process::id()));
     let a = RunArgs {
-        task: "synchronous/0_cheese_sandwich".into(),
-        seed: 42,
-        instance: None,
-        method: "pace".into(),
         config: Some(method.clone()),
         // A 3 s move takes 0.75 s: short windows for a CPU model, so thoughts are cut.
         time_scale: 0.25,
         server: Some(server.url()),
         dialect: "llamacpp".into(),
-        model: None,
         json: true,
         trace: Some(trace.clone()),
-        gantt: None,
-        fail_steps: Vec::new(),
-        rt: "off".into(),
-        synthetic_tokens_per_s: 150.0,
-        actuator: "sim".into(),
-        actuator_prefix: "pace/actuator".into(),
-        actuator_timeout: 5.0,
-        prefix: None,
+        ..RunArgs::default()
     };
     let s = run_inner(&a).unwrap_or_else(|e| panic!("episode: {e}\n{}", server.log_tail(20)));
     let text = std::fs::read_to_string(&trace).unwrap();

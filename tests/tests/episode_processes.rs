@@ -54,25 +54,10 @@ fn spawn_pace(args: &[&str]) -> Proc {
 
 fn args(time_scale: f64) -> RunArgs {
     RunArgs {
-        task: "synchronous/0_cheese_sandwich".into(),
-        seed: 42,
-        instance: None,
-        method: "pace".into(),
-        config: None,
         time_scale,
-        server: None,
-        dialect: "openai".into(),
-        model: None,
         json: true,
-        trace: None,
-        gantt: None,
-        fail_steps: Vec::new(),
-        rt: "off".into(),
-        synthetic_tokens_per_s: 150.0,
-        actuator: "sim".into(),
-        actuator_prefix: "pace/actuator".into(),
         actuator_timeout: 10.0,
-        prefix: None,
+        ..RunArgs::default()
     }
 }
 

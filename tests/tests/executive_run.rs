@@ -5,25 +5,10 @@ use pace_executive::cli::run::{RunArgs, run_inner};
 
 fn args(method: &str, time_scale: f64) -> RunArgs {
     RunArgs {
-        task: "synchronous/0_cheese_sandwich".into(),
-        seed: 42,
-        instance: None,
         method: method.into(),
-        config: None,
         time_scale,
-        server: None,
-        dialect: "openai".into(),
-        model: None,
         json: true,
-        trace: None,
-        gantt: None,
-        fail_steps: Vec::new(),
-        rt: "off".into(),
-        synthetic_tokens_per_s: 150.0,
-        actuator: "sim".into(),
-        actuator_prefix: "pace/actuator".into(),
-        actuator_timeout: 5.0,
-        prefix: None,
+        ..RunArgs::default()
     }
 }
 

@@ -70,7 +70,7 @@ enum Cmd {
         #[arg(long)]
         filter: Option<String>,
     },
-    /// Follows `plan::next_action` from the initial state to the goal on every instance.
+    /// Follows one `plan::FastPlanner` from the initial state to the goal on every instance.
     Fast {
         #[arg(long, value_enum, default_value_t = Category::All)]
         category: Category,
@@ -632,20 +632,116 @@ fn astar(category: Category, time_limit: f64, max_states: usize, filter: Option<
 // ---------------------------------------------------------------------------------------
 // (c) Fast planner
 
+/// Optimal plan lengths per task for seeds 42, 84, ..., 420, as A* measured them (section
+/// (b) of bench/SIM.md); 0 where A* hit its limit, so the optimum is unknown.
+const OPTIMAL_LENGTHS: &[(&str, [u32; 10])] = &[
+    (
+        "asynchronous/0_cheese_chicken_sandwich",
+        [19, 19, 20, 17, 17, 15, 17, 19, 19, 22],
+    ),
+    (
+        "asynchronous/1_lettuce_chicken_sandwich",
+        [23, 20, 20, 18, 27, 22, 27, 27, 23, 29],
+    ),
+    (
+        "asynchronous/2_lettuce_tomato_fried_chicken_sandwich",
+        [32, 33, 36, 32, 37, 28, 30, 32, 34, 39],
+    ),
+    (
+        "asynchronous/3_tomato_burger_and_fries",
+        [42, 36, 35, 41, 38, 44, 35, 31, 43, 40],
+    ),
+    (
+        "asynchronous/4_onion_cheese_burger_and_fried_onion",
+        [42, 46, 0, 48, 45, 38, 42, 43, 38, 43],
+    ),
+    (
+        "asynchronous/5_potato_soup",
+        [21, 25, 21, 23, 18, 19, 21, 19, 19, 19],
+    ),
+    (
+        "asynchronous/6_onion_soup",
+        [37, 0, 42, 43, 46, 46, 0, 45, 42, 46],
+    ),
+    (
+        "asynchronous/7_tomato_soup_and_lettuce_chicken_sandwich",
+        [40, 0, 43, 44, 40, 41, 40, 45, 44, 44],
+    ),
+    (
+        "asynchronous/9_onion_potato_soup_and_fried_onion_ring_lettuce_burger_and_onion_cheese_sandwich",
+        [0, 0, 68, 0, 0, 0, 0, 0, 0, 0],
+    ),
+    (
+        "synchronous/0_cheese_sandwich",
+        [7, 8, 10, 11, 8, 14, 8, 8, 8, 5],
+    ),
+    (
+        "synchronous/1_lettuce_sandwich",
+        [14, 14, 20, 12, 13, 13, 14, 18, 11, 16],
+    ),
+    (
+        "synchronous/2_lettuce_tomato_sandwich",
+        [24, 24, 21, 19, 23, 26, 24, 28, 21, 30],
+    ),
+    ("synchronous/3_burger", [8, 12, 14, 8, 8, 10, 8, 8, 8, 8]),
+    (
+        "synchronous/4_cheeseburger",
+        [12, 12, 18, 18, 12, 13, 12, 12, 12, 10],
+    ),
+    (
+        "synchronous/5_double_cheeseburger",
+        [20, 20, 26, 22, 20, 30, 20, 26, 23, 25],
+    ),
+    (
+        "synchronous/6_lettuce_tomato_cheeseburger",
+        [36, 32, 37, 34, 26, 31, 29, 34, 33, 34],
+    ),
+    (
+        "synchronous/7_two_lettuce_chicken_sandwich",
+        [33, 37, 38, 34, 36, 38, 33, 35, 41, 37],
+    ),
+    (
+        "synchronous/8_two_lettuce_tomato_burger",
+        [33, 40, 41, 41, 36, 37, 41, 39, 41, 45],
+    ),
+    (
+        "synchronous/9_onion_cheese_burger_and_lettuce_tomato_chicken_sandwich",
+        [47, 54, 48, 55, 50, 51, 51, 53, 44, 49],
+    ),
+];
+
+fn optimal_length(task: &str, seed: u64) -> Option<u32> {
+    let i = (seed / 42).checked_sub(1)? as usize;
+    OPTIMAL_LENGTHS
+        .iter()
+        .find(|(t, _)| *t == task)
+        .and_then(|(_, l)| l.get(i).copied())
+        .filter(|&l| l > 0)
+}
+
 fn fast(category: Category, filter: Option<&str>) -> Value {
     let instances = category.instances(filter);
     println!(
-        "\n== fast planner: follow plan::next_action from the initial state on {} instances ==",
+        "\n== fast planner: one FastPlanner per instance (as the oracle keeps it), next_action from the initial state to the goal on {} instances ==",
         instances.len()
     );
     println!(
-        "{:<58} {:>5} {:>5} {:>5} {:>10} {:>10} {:>10}",
-        "instance", "steps", "limit", "goal", "p50", "p99", "max"
+        "budget per query: {} expansions, {} heuristic evaluations; the first sample includes FastPlanner::new",
+        plan::FAST_EXPANSIONS_PER_QUERY,
+        plan::FAST_EVALUATIONS_PER_QUERY
+    );
+    println!(
+        "{:<58} {:>5} {:>5} {:>4} {:>5} {:>10} {:>10} {:>10} {:>10}",
+        "instance", "steps", "limit", "opt", "goal", "first", "p50", "p99", "max"
     );
     let mut all = Vec::new();
+    let mut firsts = Vec::new();
     let mut rows = Vec::new();
     let mut worst_p99 = (0u64, String::new());
-    let (mut reached, mut within_limit) = (0usize, 0usize);
+    let (mut reached, mut within_limit, mut p99_ok) = (0usize, 0usize, 0usize);
+    let mut ratios = Vec::new();
+    let mut per_cat: std::collections::BTreeMap<&str, [usize; 4]> = Default::default();
+    let (mut max_expanded, mut max_evaluated) = (0u32, 0u32);
     for (task, seed) in &instances {
         let problem = Problem::load_instance(task, Some(*seed)).expect("instance loads");
         let limit = problem.step_limit();
@@ -657,10 +753,16 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         let mut steps = 0usize;
         let mut outcome = "goal";
         let mut note = String::new();
+        let t0 = Instant::now();
+        let mut planner = plan::FastPlanner::new(&problem);
+        let mut construct_ns = Some(t0.elapsed().as_nanos() as u64);
         loop {
             let t0 = Instant::now();
-            let r = plan::next_action(&problem, &state);
-            samples.push(t0.elapsed().as_nanos() as u64);
+            let r = planner.next_action(&state);
+            let ns = t0.elapsed().as_nanos() as u64 + construct_ns.take().unwrap_or(0);
+            samples.push(ns);
+            max_expanded = max_expanded.max(planner.last_query().expanded);
+            max_evaluated = max_evaluated.max(planner.last_query().evaluated);
             match r {
                 Ok(None) => break,
                 Ok(Some(a)) => {
@@ -682,17 +784,37 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         reached += goal as usize;
         let ok_limit = goal && limit.is_none_or(|l| steps as u32 <= l);
         within_limit += ok_limit as usize;
+        let optimal = optimal_length(task, *seed);
+        if goal && let Some(o) = optimal {
+            ratios.push(steps as f64 / f64::from(o));
+        }
+        let first = samples[0];
+        firsts.push(first);
         all.extend_from_slice(&samples);
         let s = summary_ns(&mut samples);
         let p99 = s["p99_ns"].as_u64().unwrap_or(0);
+        p99_ok += (p99 < 5_000_000) as usize;
+        let c = per_cat
+            .entry(if task.starts_with("synchronous/") {
+                "synchronous"
+            } else {
+                "asynchronous"
+            })
+            .or_default();
+        c[0] += goal as usize;
+        c[1] += ok_limit as usize;
+        c[2] += (p99 < 5_000_000) as usize;
+        c[3] += 1;
         let name = format!("{task}_{seed}");
         if p99 > worst_p99.0 {
             worst_p99 = (p99, name.clone());
         }
         println!(
-            "{name:<58} {steps:>5} {:>5} {:>5} {:>10} {:>10} {:>10}{}",
+            "{name:<58} {steps:>5} {:>5} {:>4} {:>5} {:>10} {:>10} {:>10} {:>10}{}",
             limit.map(|l| l.to_string()).unwrap_or_default(),
+            optimal.map(|l| l.to_string()).unwrap_or_else(|| "?".into()),
             if goal { "yes" } else { "NO" },
+            fmt_ns(first),
             fmt_ns(s["p50_ns"].as_u64().unwrap_or(0)),
             fmt_ns(p99),
             fmt_ns(s["max_ns"].as_u64().unwrap_or(0)),
@@ -704,17 +826,36 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         );
         rows.push(
             json!({"instance": name, "steps": steps, "step_limit": limit,
-                         "outcome": outcome, "within_step_limit": ok_limit,
-                         "error": if note.is_empty() { Value::Null } else { json!(note) },
-                         "calls": s}),
+                   "optimal_length": optimal, "outcome": outcome,
+                   "within_step_limit": ok_limit, "first_call_ns": first,
+                   "error": if note.is_empty() { Value::Null } else { json!(note) },
+                   "calls": s}),
         );
     }
     let overall = summary_ns(&mut all);
+    let first_calls = summary_ns(&mut firsts);
     println!(
-        "fast planner: {reached}/{} reached the goal, {within_limit} within the step limit",
+        "fast planner: {reached}/{} reached the goal, {within_limit} within the step limit, {p99_ok} with next-action p99 < 5 ms",
         instances.len()
     );
+    for (cat, c) in &per_cat {
+        println!(
+            "  {cat}: {}/{} reached, {} within the step limit, {} with p99 < 5 ms",
+            c[0], c[3], c[1], c[2]
+        );
+    }
+    ratios.sort_by(|a, b| a.total_cmp(b));
+    let mean_ratio = ratios.iter().sum::<f64>() / ratios.len().max(1) as f64;
+    println!(
+        "plan length / optimal over {} instances with a known optimum that reached the goal: mean {mean_ratio:.3}, median {:.3}, max {:.3}; {} optimal",
+        ratios.len(),
+        ratios.get(ratios.len() / 2).copied().unwrap_or(0.0),
+        ratios.last().copied().unwrap_or(0.0),
+        ratios.iter().filter(|&&r| r <= 1.0).count()
+    );
+    println!("largest query: {max_expanded} expansions, {max_evaluated} heuristic evaluations");
     print_ns_line("next_action per call, all instances", &overall);
+    print_ns_line("first call (incl. FastPlanner::new)", &first_calls);
     println!(
         "worst per-instance p99: {} ({}) | target p99 < 5 ms on every instance: {}",
         fmt_ns(worst_p99.0),
@@ -734,6 +875,14 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         "overall_calls": overall,
         "worst_instance_p99_ns": worst_p99.0,
         "worst_instance": worst_p99.1,
+        "instances_p99_under_5ms": p99_ok,
+        "first_calls": first_calls,
+        "length_ratio_mean": mean_ratio,
+        "length_ratio_max": ratios.last().copied(),
+        "max_expanded_per_query": max_expanded,
+        "max_evaluated_per_query": max_evaluated,
+        "expansions_per_query": plan::FAST_EXPANSIONS_PER_QUERY,
+        "evaluations_per_query": plan::FAST_EVALUATIONS_PER_QUERY,
         "rows": rows,
     })
 }

@@ -75,6 +75,18 @@ pub struct RunArgs {
     pub prefix: Option<String>,
 }
 
+impl Default for RunArgs {
+    /// The documented defaults of `pace run` (as if run with no options).
+    fn default() -> Self {
+        use clap::{Args as _, FromArgMatches as _};
+        let cmd = RunArgs::augment_args(clap::Command::new("run"));
+        let m = cmd
+            .try_get_matches_from(["run"])
+            .expect("pace run parses with no arguments");
+        RunArgs::from_arg_matches(&m).expect("defaults are valid")
+    }
+}
+
 /// Exit code of an episode stopped by Ctrl-C (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;
 
@@ -248,6 +260,10 @@ fn print_table(s: &Summary) {
         );
     }
     println!("invalid proposals   {}", s.invalid);
+    println!(
+        "actuator end        p50 {:.0} us, p99 {:.0} us after the expected end ({} late by more than a cycle)",
+        s.end_lateness_us.p50, s.end_lateness_us.p99, s.actuator_late_ends
+    );
     println!("mispredictions      {}", s.mispredictions);
     println!(
         "wake-up latency     p50 {:.0} us, p99 {:.0} us, max {:.0} us",

@@ -272,7 +272,8 @@ pub struct ProposalMsg {
     pub ended_ns: u64,
     /// Bridge cut latency: `cut()` to stream closed (ns; 0 = not cut).
     pub cut_latency_ns: u64,
-    /// Longest wait for a token of the thought, time to first token included (ns).
+    /// Longest wait between two thinking tokens, or from the last one to a cut (ns; the
+    /// time to first token is not included).
     pub max_token_wait_ns: u64,
     /// Live decode rate of the server, tokens per wall second (0 = unknown).
     pub live_tokens_per_s: f64,

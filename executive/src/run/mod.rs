@@ -8,7 +8,8 @@
 //!   hand-over, dispatches validated proposals and publishes budget grants. No allocation
 //!   after start-up; never waits for another thread.
 //! - **reasoning** ([`reasoner`], core 1): the bridge session; grant in, proposal out.
-//! - **watchdog** ([`watchdog`]): deadline cuts, superseded-thought cuts, gap misses.
+//! - **watchdog** ([`watchdog`], core 0 one `SCHED_FIFO` priority below execution): deadline
+//!   cuts, superseded-thought cuts, gap misses.
 //! - **recorder** ([`recorder`]): the JSONL trace and the progress lines.
 //! - the calling thread supervises: it turns Ctrl-C (SIGINT/SIGTERM, caught by iceoryx2)
 //!   into a stop request, joins everything and builds the [`Summary`].
@@ -193,6 +194,11 @@ pub struct Summary {
     pub server_errors: u32,
     /// Execution cycles that overran their period.
     pub cycle_overruns: u64,
+    /// Actions that ended more than one execution period after their expected end
+    /// (actuator deadline misses).
+    pub actuator_late_ends: u32,
+    /// How late actions ended (actual minus expected end), microseconds.
+    pub end_lateness_us: Jitter,
     /// Trace samples lost to overflow (0 expected).
     pub trace_lost: u64,
     /// The run's iceoryx2 service prefix.
@@ -238,12 +244,43 @@ impl Jitter {
 /// hand-over latency, not a gap miss.
 pub const GAP_EPS_S: f64 = 0.01;
 
+/// The execution thread's cycle period (1 kHz).
+pub const PERIOD: Nanos = Nanos::from_millis(1);
+
+/// `SCHED_FIFO` priority of the execution thread (the watchdog runs one below it).
+pub const EXEC_FIFO_PRIORITY: i32 = 80;
+/// `SCHED_FIFO` priority of the watchdog.
+pub const WATCHDOG_FIFO_PRIORITY: i32 = 79;
+
+/// A wait between two thinking tokens longer than this (nominal s) is a server stall:
+/// about 40 tokens' time at the paper's 150 tokens/s.
+pub const STALL_LIMIT_S: f64 = 0.25;
+
 /// Consecutive server errors after which the episode ends (each is retried with a fresh
 /// request before).
 pub const MAX_SERVER_ERRORS: u32 = 3;
 
 fn join<T>(h: std::thread::JoinHandle<T>, what: &str) -> Result<T, String> {
     h.join().map_err(|_| format!("the {what} thread panicked"))
+}
+
+/// How long the supervisor waits for a thread to stop after the episode ended.
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Joins `h` if it stops within [`STOP_TIMEOUT`]; a thread that does not is reported
+/// (and left to the process's exit) instead of hanging the caller.
+fn join_within<T>(h: std::thread::JoinHandle<T>, what: &str) -> Result<T, String> {
+    let until = std::time::Instant::now() + STOP_TIMEOUT;
+    while !h.is_finished() {
+        if std::time::Instant::now() > until {
+            return Err(format!(
+                "the {what} thread did not stop within {} s of the episode's end",
+                STOP_TIMEOUT.as_secs()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    join(h, what)
 }
 
 /// Runs one episode: starts the recorder, reasoning, watchdog and execution threads on
@@ -269,6 +306,9 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
         .clone()
         .unwrap_or_else(|| Arc::new(AtomicBool::new(false)));
     let supervisor = bus::Bus::open(&prefix, "pace-supervisor").map_err(|e| e.to_string())?;
+    // Held for the whole run: a stop grant published here must outlive its readers' reads.
+    let mut stop_pub = supervisor.grant_pub().map_err(|e| e.to_string())?;
+    let stop_notifier = supervisor.grant_notifier().map_err(|e| e.to_string())?;
     let t0 = MonotonicClock.now();
     let trace_file = match &spec.trace {
         Some(path) => Some(std::io::BufWriter::new(
@@ -357,17 +397,35 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
 
     let (wd_ready_tx, wd_ready) = bounded::<Result<(), String>>(1);
     let watchdog = {
-        let prefix = prefix.clone();
+        let (prefix, rt) = (prefix.clone(), spec.rt);
         let cfg = watchdog::WatchdogConfig {
-            stall_limit: Nanos::from_secs_f64(1.0 * spec.time_scale),
+            stall_limit: Nanos::from_secs_f64(STALL_LIMIT_S * spec.time_scale),
             cut_latency_limit: Nanos::from_millis(1),
         };
         std::thread::Builder::new()
             .name("pace-watchdog".into())
             .spawn(move || {
-                let bus = bus::Bus::open(&prefix, "pace-watchdog").map_err(|e| e.to_string());
-                let _ = wd_ready_tx.send(bus.as_ref().map(|_| ()).map_err(Clone::clone));
-                watchdog::run(cfg, &bus?, cutter).map_err(|e| e.to_string())
+                // The watchdog shares the execution thread's core, one priority below it:
+                // a cut must not wait behind ordinary threads under load.
+                let rt_cfg = RtConfig {
+                    core: 0,
+                    pin: rt,
+                    fifo: rt,
+                    fifo_priority: WATCHDOG_FIFO_PRIORITY,
+                    mlockall: RtPolicy::Off,
+                };
+                let bus = pace_drivers::rt::apply(&rt_cfg)
+                    .map_err(|e| format!("watchdog real-time policy (strict): {e}"))
+                    .and_then(|_| {
+                        bus::Bus::open(&prefix, "pace-watchdog").map_err(|e| e.to_string())
+                    });
+                match bus {
+                    Ok(b) => watchdog::run(cfg, &b, cutter, wd_ready_tx).map_err(|e| e.to_string()),
+                    Err(e) => {
+                        let _ = wd_ready_tx.send(Err(e.clone()));
+                        Err(e)
+                    }
+                }
             })
             .map_err(|e| e.to_string())?
     };
@@ -381,7 +439,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
         time_scale: spec.time_scale,
         limit,
         prefix: prefix.clone(),
-        period: Nanos::from_millis(1),
+        period: PERIOD,
         time_limit: Nanos::from_secs_f64(36_000.0 * spec.time_scale + 120.0),
         max_server_errors: MAX_SERVER_ERRORS,
     };
@@ -398,7 +456,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
             .name("pace-exec".into())
             .spawn(move || {
                 let r = (|| {
-                    let report = pace_drivers::rt::apply(&RtConfig::all(rt, 0, 80))
+                    let report = pace_drivers::rt::apply(&RtConfig::all(rt, 0, EXEC_FIFO_PRIORITY))
                         .map_err(|e| format!("real-time policy (strict): {e}"))?;
                     if report.degraded() {
                         tracing::warn!("execution thread runs degraded: {report:?}");
@@ -460,21 +518,14 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
     let exec_failed_at_start = join(execution, "execution")?;
     if exec_failed_at_start {
         // No stop grant was published: end the others through the bus ourselves.
-        if let Ok(mut g) = supervisor.grant_pub() {
-            let mut msg = bus::GrantMsg::zeroed();
-            msg.reason = bus::GrantReason::Stop as u32;
-            g.send(&mut msg);
-            if let Ok(n) = supervisor.grant_notifier() {
-                let _ = n.notify();
-            }
-            if let Ok(n) = supervisor.wake_notifier() {
-                let _ = n.notify();
-            }
-        }
+        let mut msg = bus::GrantMsg::zeroed();
+        msg.reason = bus::GrantReason::Stop as u32;
+        stop_pub.send(&mut msg);
+        let _ = stop_notifier.notify();
         recorder_stop.store(true, Ordering::Relaxed);
     }
-    let wd = join(watchdog, "watchdog")?;
-    let rs = join(reasoning, "reasoning")?;
+    let wd = join_within(watchdog, "watchdog")?;
+    let rs = join_within(reasoning, "reasoning")?;
     // The recorder ends after the episode-end record; make sure it does.
     let rec_deadline = std::time::Instant::now() + Duration::from_secs(2);
     while !recorder.is_finished() && std::time::Instant::now() < rec_deadline {
@@ -590,6 +641,15 @@ fn summarize(
         }
     }
     let lat = o.cycle.latency;
+    let mut lateness = LatencyHistogram::new();
+    let mut late_ends = 0u32;
+    for slot in o.records.iter().filter(|r| r.msg.end_ns > 0) {
+        let late = slot.msg.end_ns.saturating_sub(slot.msg.expected_end_ns);
+        lateness.record(Nanos(late));
+        if late > PERIOD.0 {
+            late_ends += 1;
+        }
+    }
     Summary {
         success: o.success,
         steps: records.len() as u32,
@@ -617,6 +677,8 @@ fn summarize(
         superseded_cuts: wd.superseded_cuts,
         server_errors: o.server_errors,
         cycle_overruns: o.cycle.overruns,
+        actuator_late_ends: late_ends,
+        end_lateness_us: Jitter::of(&lateness),
         trace_lost,
         prefix: prefix.to_string(),
         time_scale: scale,

@@ -200,11 +200,14 @@ pub fn run(
                 EventKind::Answer => bus::PHASE_ANSWER,
             };
             if phase == bus::PHASE_THINKING {
-                max_wait = max_wait.max(ev.at.saturating_duration_since(last_at));
+                // Waits between tokens; the time to first token (prefill) is not a stall.
+                if ev.tokens > 1 {
+                    max_wait = max_wait.max(ev.at.saturating_duration_since(last_at));
+                }
+                last_at = ev.at;
             } else if thinking_end.is_none() {
                 thinking_end = Some(ev.at);
             }
-            last_at = ev.at;
             if phase != last_phase || ev.tokens % PROGRESS_EVERY == 0 {
                 last_phase = phase;
                 pm.phase = phase;
@@ -238,8 +241,12 @@ pub fn run(
                     .cut_latency_us
                     .map(|us| (us * 1000.0) as u64)
                     .unwrap_or(0);
-                out.thinking_end_ns = clock
-                    .ns(started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0));
+                let think_end =
+                    started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
+                out.thinking_end_ns = clock.ns(think_end);
+                // A thought cut while the server was silent: that silence counts too.
+                let tail = think_end.saturating_duration_since(last_at);
+                out.max_token_wait_ns = out.max_token_wait_ns.max(tail.as_nanos() as u64);
                 out.answer = bus::text(&o.answer);
                 match prompt::parse_answer(p, &state, &o.answer) {
                     Ok(a) => {

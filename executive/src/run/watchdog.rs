@@ -5,10 +5,11 @@
 //!
 //! Cause, in this order: `misprediction` (the step was re-thought after the speculation
 //! check failed), `invalid_action` (a proposal of the step was rejected), `server_error`,
-//! `server_stall` (a token wait over the stall limit), `cut_latency` (deadline to stream
+//! `server_stall` (a wait between thinking tokens over the stall limit), `cut_latency` (deadline to stream
 //! closed over the limit), else `overrun` (the thought and its answer did not fit the
 //! window).
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use pace_drivers::histogram::LatencyHistogram;
@@ -51,6 +52,7 @@ struct JobWatch {
     step: u32,
     cut_at: MonoTime,
     cut_called: Option<MonoTime>,
+    answered: bool,
 }
 
 struct StepWatch {
@@ -61,13 +63,36 @@ struct StepWatch {
     error: bool,
 }
 
-/// Runs until a stop grant.
-pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogStats, BusError> {
-    let mut grants = bus.grant_sub()?;
-    let mut proposals = bus.proposal_sub()?;
-    let mut progress = bus.progress_sub()?;
-    let mut out = bus.gap_pub()?;
-    let wake = bus.wake_listener()?;
+/// Jobs and steps remembered: a proposal may arrive after the grants of later jobs
+/// (the execution thread grants the next job in the cycle that takes the proposal).
+const KEPT: usize = 8;
+
+fn keep<T>(q: &mut VecDeque<T>, v: T) {
+    if q.len() == KEPT {
+        q.pop_front();
+    }
+    q.push_back(v);
+}
+
+/// Runs until a stop grant; `ready` is told once the watchdog's ports exist (so nothing
+/// published after that is missed) or why they could not be created.
+pub fn run(
+    cfg: WatchdogConfig,
+    bus: &Bus,
+    cutter: Cutter,
+    ready: crossbeam_channel::Sender<Result<(), String>>,
+) -> Result<WatchdogStats, BusError> {
+    let ports = (|| {
+        Ok::<_, BusError>((
+            bus.grant_sub()?,
+            bus.proposal_sub()?,
+            bus.progress_sub()?,
+            bus.gap_pub()?,
+            bus.wake_listener()?,
+        ))
+    })();
+    let _ = ready.send(ports.as_ref().map(|_| ()).map_err(|e| e.to_string()));
+    let (mut grants, mut proposals, mut progress, mut out, wake) = ports?;
     let clock = MonotonicClock;
     let mut stats = WatchdogStats {
         deadline_cuts: 0,
@@ -76,8 +101,8 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
         cut_lateness: Box::new(LatencyHistogram::new()),
         cut_total: Box::new(LatencyHistogram::new()),
     };
-    let mut job: Option<JobWatch> = None;
-    let mut step: Option<StepWatch> = None;
+    let mut jobs: VecDeque<JobWatch> = VecDeque::with_capacity(KEPT);
+    let mut steps: VecDeque<StepWatch> = VecDeque::with_capacity(KEPT);
     let mut running_job = 0u64;
     let mut msg = WatchdogMsg {
         version: bus::BUS_VERSION,
@@ -98,8 +123,9 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
         while let Some(g) = grants.take() {
             let reason = g.grant_reason();
             // A newer grant supersedes the thought in flight.
-            if let Some(j) = &job
+            if let Some(j) = jobs.back()
                 && j.job != g.job
+                && !j.answered
                 && running_job == j.job
                 && cutter.cut()
             {
@@ -120,17 +146,20 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
             }
             if reason == Some(GrantReason::Stop) {
                 stop = true;
-                job = None;
                 continue;
             }
-            job = Some(JobWatch {
-                job: g.job,
-                step: g.step,
-                cut_at: MonoTime(g.cut_at_ns),
-                cut_called: None,
-            });
-            match &mut step {
-                Some(s) if s.step == g.step => {
+            keep(
+                &mut jobs,
+                JobWatch {
+                    job: g.job,
+                    step: g.step,
+                    cut_at: MonoTime(g.cut_at_ns),
+                    cut_called: None,
+                    answered: false,
+                },
+            );
+            match steps.iter_mut().find(|s| s.step == g.step) {
+                Some(s) => {
                     if s.action_end == MonoTime::ZERO {
                         s.action_end = MonoTime(g.action_end_ns);
                     }
@@ -140,27 +169,29 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
                         _ => {}
                     }
                 }
-                _ => {
-                    step = Some(StepWatch {
+                None => keep(
+                    &mut steps,
+                    StepWatch {
                         step: g.step,
                         action_end: MonoTime(g.action_end_ns),
                         misprediction: reason == Some(GrantReason::Misprediction),
                         invalid: reason == Some(GrantReason::RetryInvalid),
                         error: false,
-                    })
-                }
+                    },
+                ),
             }
         }
         while let Some(p) = proposals.take() {
-            let Some(j) = job.take_if(|j| j.job == p.job) else {
+            let Some(j) = jobs.iter_mut().find(|j| j.job == p.job && !j.answered) else {
                 continue;
             };
+            j.answered = true;
             if let Some(c) = j.cut_called {
                 stats
                     .cut_total
                     .record(Nanos(c.saturating_since(j.cut_at).0 + p.cut_latency_ns));
             }
-            let Some(s) = step.as_mut().filter(|s| s.step == p.step) else {
+            let Some(s) = steps.iter_mut().find(|s| s.step == p.step) else {
                 continue;
             };
             match p.kind {
@@ -198,10 +229,11 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
                 _ => s.error = true,
             }
         }
-        // The deadline cut, once the thought of this job is the one streaming.
+        // The deadline cut of the newest job, once its thought is the one streaming.
         let now = clock.now();
         let mut wait = Duration::from_millis(20);
-        if let Some(j) = &mut job
+        if let Some(j) = jobs.back_mut()
+            && !j.answered
             && j.cut_at != MonoTime::ZERO
             && j.cut_called.is_none()
         {
@@ -233,7 +265,8 @@ pub fn run(cfg: WatchdogConfig, bus: &Bus, cutter: Cutter) -> Result<WatchdogSta
             }
         }
         if !stop {
-            let _ = wake.timed_wait(|_| {}, wait);
+            // Never a zero timeout (a socket timeout of 0 means "wait forever").
+            let _ = wake.timed_wait(|_| {}, wait.max(Duration::from_micros(100)));
         }
     }
     Ok(stats)

@@ -1,0 +1,98 @@
+//! The loop against a misbehaving reasoning server (the synthetic server's fault
+//! injection, and a port nobody listens on): a stalling server produces gaps with cause
+//! `server_stall`; persistent HTTP 500s, malformed SSE or a server that is down end the
+//! episode with a clear error after the retries, and no action is ever dispatched that
+//! was not validated (here: none at all).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use pace_executive::config::MethodConfig;
+use pace_executive::oracle::RobotouilleOracle;
+use pace_executive::run::{RunSpec, Summary, run_episode};
+use pace_llm_bridge::synthetic::{Faults, SyntheticConfig, SyntheticServer};
+use pace_llm_bridge::{Dialect, ServerConfig};
+use pace_sim::Problem;
+
+const SCALE: f64 = 0.02;
+
+fn run_with(faults: Faults) -> Summary {
+    let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let cfg = SyntheticConfig {
+        tokens_per_s: 150.0 / SCALE,
+        ttft_base: Duration::from_secs_f64(0.06 * SCALE),
+        prefill_tokens_per_s: 20_000.0 / SCALE,
+        faults,
+        ..SyntheticConfig::default()
+    };
+    let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
+    let server = SyntheticServer::start(cfg, oracle).unwrap();
+    let mut sc = ServerConfig::new(server.url(), Dialect::Vllm);
+    sc.stall_timeout = Duration::from_secs(5);
+    let mut spec = RunSpec::new(Arc::new(problem), MethodConfig::preset("pace").unwrap(), sc);
+    spec.time_scale = SCALE;
+    run_episode(&spec).expect("the run itself starts")
+}
+
+#[test]
+fn a_stalling_server_makes_gaps_with_cause_server_stall() {
+    // Every thought stalls for 2 nominal s after 20 tokens: over the 1 s stall limit.
+    let s = run_with(Faults {
+        stall: Some((20, Duration::from_secs_f64(2.0 * SCALE))),
+        ..Faults::default()
+    });
+    assert!(s.steps >= 2, "{s:?}");
+    assert!(
+        s.records
+            .iter()
+            .any(|r| r.gap_cause.as_deref() == Some("server_stall")),
+        "no server_stall gap: {:?}",
+        s.records
+            .iter()
+            .map(|r| (&r.gap_cause, r.gap_s))
+            .collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn persistent_http_500_ends_the_episode_with_a_clear_error_and_nothing_dispatched() {
+    let s = run_with(Faults {
+        http_status: Some(500),
+        ..Faults::default()
+    });
+    assert_eq!(s.steps, 0, "{s:?}");
+    assert!(!s.success);
+    assert!(s.end.contains("server error (3 in a row)"), "{}", s.end);
+    assert!(s.end.contains("500"), "{}", s.end);
+    assert_eq!(s.server_errors, 3);
+}
+
+#[test]
+fn malformed_sse_is_reported_with_its_line() {
+    let s = run_with(Faults {
+        malformed_after: Some(5),
+        ..Faults::default()
+    });
+    assert_eq!(s.steps, 0, "{s:?}");
+    assert!(s.end.contains("server error"), "{}", s.end);
+    assert!(s.end.to_lowercase().contains("malformed"), "{}", s.end);
+}
+
+#[test]
+fn a_server_that_is_down_is_a_clear_error() {
+    let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let port = pace_llm_bridge::real_server::free_port().unwrap();
+    let mut sc = ServerConfig::new(format!("http://127.0.0.1:{port}"), Dialect::OpenAi);
+    sc.connect_retries = 1;
+    sc.retry_backoff = Duration::from_millis(10);
+    let mut spec = RunSpec::new(Arc::new(problem), MethodConfig::preset("pace").unwrap(), sc);
+    spec.time_scale = SCALE;
+    let s = run_episode(&spec).expect("the run itself starts");
+    assert_eq!(s.steps, 0);
+    assert!(s.end.contains("server error"), "{}", s.end);
+    assert!(
+        s.end.to_lowercase().contains("connect") || s.end.to_lowercase().contains("refused"),
+        "{}",
+        s.end
+    );
+}
