@@ -13,7 +13,8 @@
 //! - [`protocol`] (wire format, see `drivers/PROTOCOL.md`) and [`ipc`]: the iceoryx2
 //!   transport, [`ipc::Iceoryx2Actuator`] (executive side) and [`ipc::ActuatorServer`]
 //!   (robot side); [`serve`]: `pace actuator`.
-//! - [`conformance`]: the suite every actuator implementation must pass.
+//! - [`conformance`]: the suite every actuator implementation must pass;
+//!   [`alloc_count`]: the counting allocator of the no-allocation tests.
 //!
 //! ```
 //! use pace_drivers::api::{Actuator, ActuatorStatus};
@@ -35,6 +36,7 @@
 //! assert!(matches!(actuator.poll().unwrap(), ActuatorStatus::Done { .. }));
 //! ```
 
+pub mod alloc_count;
 pub mod api;
 pub mod conformance;
 pub mod cycle;

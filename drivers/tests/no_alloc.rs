@@ -12,11 +12,10 @@
 //! allocates; `submit` / `cancel` allocate once per command inside iceoryx2 (ignored test
 //! below says where).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::ops::ControlFlow;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 
+use pace_drivers::alloc_count::{self, CountingAllocator};
 use pace_drivers::api::{
     ActionCategory, ActionCommand, ActionId, Actuator, ActuatorStatus, WorldFingerprint,
 };
@@ -26,46 +25,8 @@ use pace_drivers::time::{Clock, MockClock, MonotonicClock, Nanos};
 use pace_drivers::timeline::{DurationNoise, FaultPlan, TimeModel, TimelineConfig};
 use pace_drivers::world::{SimWorld, command_for};
 
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    // `try_with`: the thread-local may already be gone during thread teardown.
-    if ARMED.try_with(|a| a.get()).unwrap_or(false) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: delegates every operation to the system allocator unchanged; counting has no
-// effect on the returned memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 struct Run {
     cycles: u64,
@@ -111,8 +72,8 @@ fn run_plan<C: Clock + Clone>(clock: C, time_scale: f64, max_cycles: u64) -> Run
     let mut failures = 0usize;
     let mut done = 0usize;
 
-    ALLOCS.store(0, Ordering::SeqCst);
-    ARMED.with(|a| a.set(true));
+    alloc_count::reset();
+    alloc_count::arm();
     engine.run_for(max_cycles, |_tick| {
         let st = act.poll().unwrap();
         if let ActuatorStatus::Done { outcome, .. } = st
@@ -132,8 +93,8 @@ fn run_plan<C: Clock + Clone>(clock: C, time_scale: f64, max_cycles: u64) -> Run
         }
         ControlFlow::Continue(())
     });
-    ARMED.with(|a| a.set(false));
-    let allocations = ALLOCS.load(Ordering::SeqCst);
+    alloc_count::disarm();
+    let allocations = alloc_count::count();
     assert!(p.is_goal(act.world_state()), "the plan reached the goal");
     Run {
         cycles: engine.stats().cycles,
@@ -213,8 +174,8 @@ fn the_cycle_with_the_simulated_actuator_never_allocates() {
     );
     let mut engine = CycleEngine::new(clock, Nanos::from_millis(1)).unwrap();
     let (mut next, mut done, mut failures) = (0usize, 0usize, 0usize);
-    ALLOCS.store(0, Ordering::SeqCst);
-    ARMED.with(|a| a.set(true));
+    alloc_count::reset();
+    alloc_count::arm();
     engine.run_for(10_000_000, |tick| {
         if tick.index % 997 == 0 {
             // An occasional overrun: the body takes 2.5 periods.
@@ -238,7 +199,7 @@ fn the_cycle_with_the_simulated_actuator_never_allocates() {
         }
         ControlFlow::Continue(())
     });
-    ARMED.with(|a| a.set(false));
+    alloc_count::disarm();
     let stats = engine.stats();
     assert!(stats.cycles > 10_000, "{} cycles", stats.cycles);
     assert!(stats.missed > 0);
@@ -246,7 +207,7 @@ fn the_cycle_with_the_simulated_actuator_never_allocates() {
     assert!(failures >= 1);
     assert_eq!(act.end_jitter().count() as usize, 40);
     assert_eq!(
-        ALLOCS.load(Ordering::SeqCst),
+        alloc_count::count(),
         0,
         "allocations on the cycle after start-up"
     );
@@ -275,13 +236,13 @@ fn the_real_clock_cycle_with_the_pace_sim_world_never_allocates() {
 #[test]
 fn the_counter_does_count() {
     // The instrument itself works: an allocation while armed is seen.
-    ALLOCS.store(0, Ordering::SeqCst);
-    ARMED.with(|a| a.set(true));
+    alloc_count::reset();
+    alloc_count::arm();
     let v: Vec<u8> = Vec::with_capacity(16);
     std::hint::black_box(&v);
-    ARMED.with(|a| a.set(false));
+    alloc_count::disarm();
     drop(v);
-    assert!(ALLOCS.load(Ordering::SeqCst) >= 1);
+    assert!(alloc_count::count() >= 1);
 }
 
 #[test]
@@ -325,15 +286,15 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         a.poll().unwrap();
         ControlFlow::Continue(())
     });
-    ALLOCS.store(0, Ordering::SeqCst);
-    ARMED.with(|x| x.set(true));
+    alloc_count::reset();
+    alloc_count::arm();
     // 300 cycles: about 30 heartbeats received and drained.
     engine.run_for(300, |_| {
         a.poll().unwrap();
         ControlFlow::Continue(())
     });
-    ARMED.with(|x| x.set(false));
-    let n = ALLOCS.load(Ordering::SeqCst);
+    alloc_count::disarm();
+    let n = alloc_count::count();
     if !with_commands {
         stop.store(true, Ordering::Relaxed);
         server.join().unwrap();
@@ -353,8 +314,8 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         .collect();
     a.submit(&cmds[0]).unwrap();
     a.cancel(0).unwrap();
-    ALLOCS.store(0, Ordering::SeqCst);
-    ARMED.with(|x| x.set(true));
+    alloc_count::reset();
+    alloc_count::arm();
     let mut i = 1;
     engine.run_for(49, |_| {
         a.submit(&cmds[i]).unwrap();
@@ -362,8 +323,8 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         i += 1;
         ControlFlow::Continue(())
     });
-    ARMED.with(|x| x.set(false));
-    let n_commands = ALLOCS.load(Ordering::SeqCst);
+    alloc_count::disarm();
+    let n_commands = alloc_count::count();
     stop.store(true, Ordering::Relaxed);
     server.join().unwrap();
     assert_eq!(n, 0, "allocations while polling the iceoryx2 actuator");

@@ -10,63 +10,26 @@
 //! down: allocations == samples published by the cycles. Anything our code allocated
 //! would break the equality.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use pace_drivers::alloc_count::{self, CountingAllocator};
 use pace_executive::cli::run::synthetic_server;
 use pace_executive::config::MethodConfig;
 use pace_executive::run::exec::ExecPhase;
 use pace_executive::run::{ActuatorChoice, RunSpec, run_episode};
 use pace_sim::Problem;
 
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static PUBLISHED: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    if ARMED.try_with(|a| a.get()).unwrap_or(false) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: delegates every operation to the system allocator unchanged; counting has no
-// effect on the returned memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+static PUBLISHED: AtomicU64 = AtomicU64::new(0);
 
 fn hook(p: ExecPhase) {
     match p {
-        ExecPhase::Started => ARMED.with(|a| a.set(true)),
+        ExecPhase::Started => alloc_count::arm(),
         ExecPhase::Ended { published } => {
-            ARMED.with(|a| a.set(false));
+            alloc_count::disarm();
             PUBLISHED.fetch_add(published, Ordering::Relaxed);
         }
     }
@@ -98,7 +61,7 @@ fn the_execution_thread_allocates_only_inside_iceoryx2_publication() {
     }
     assert!(steps >= 10, "too short to mean anything: {steps} steps");
     assert!(mispredictions >= 1, "the failed step should mispredict");
-    let allocs = ALLOCS.load(Ordering::Relaxed);
+    let allocs = alloc_count::count();
     let published = PUBLISHED.load(Ordering::Relaxed);
     assert!(published > 0);
     assert_eq!(
