@@ -127,7 +127,6 @@ pub struct ExecOutcome {
 
 struct Outstanding {
     job: u64,
-    step: u32,
     grant: Grant,
     reason: GrantReason,
 }
@@ -395,10 +394,7 @@ impl<A: Actuator> Exec<'_, A> {
         }
         // Speculation check: the thought in flight, or the ready proposal, was about the
         // predicted state.
-        if let Some(o) = &self.outstanding
-            && !self.job_state.same_observable(&self.actual)
-        {
-            let _ = o;
+        if self.outstanding.is_some() && !self.job_state.same_observable(&self.actual) {
             self.mispredictions += 1;
             self.outstanding = None; // superseded: the watchdog cuts it on the next grant
             self.pending_reason = Some(GrantReason::Misprediction);
@@ -646,7 +642,6 @@ impl<A: Actuator> Exec<'_, A> {
         let _ = self.wake_notifier.notify();
         self.outstanding = Some(Outstanding {
             job,
-            step: next_step,
             grant: g,
             reason,
         });
@@ -680,7 +675,6 @@ impl<A: Actuator> Exec<'_, A> {
         self.grant_pub.send(gm);
         let _ = self.grant_notifier.notify();
         let _ = self.wake_notifier.notify();
-        let _ = self.outstanding.as_ref().map(|o| o.step);
         ExecOutcome {
             success: self.p.is_goal(&self.actual),
             last_end: self.last_end.unwrap_or(now),
