@@ -469,38 +469,9 @@ pub fn text<const N: usize>(s: &str) -> StaticString<N> {
     t
 }
 
-/// Why the bus could not be opened.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum BusError {
-    /// A node or service name is not valid for iceoryx2.
-    #[error("invalid iceoryx2 name {0:?}")]
-    InvalidName(String),
-    /// The node could not be created.
-    #[error("cannot create iceoryx2 node {name}: {reason}")]
-    Node {
-        /// Node name.
-        name: String,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// A service could not be opened or created (e.g. incompatible settings of another
-    /// run with the same prefix).
-    #[error("cannot open iceoryx2 service {name}: {reason}")]
-    Service {
-        /// Full service name.
-        name: String,
-        /// iceoryx2's error.
-        reason: String,
-    },
-    /// A port could not be created (e.g. too many subscribers).
-    #[error("cannot create a port on {name}: {reason}")]
-    Port {
-        /// Full service name.
-        name: String,
-        /// iceoryx2's error.
-        reason: String,
-    },
-}
+/// Why the bus could not be opened: the drivers' iceoryx2 setup error (invalid name,
+/// node, service with incompatible settings, port).
+pub type BusError = pace_drivers::ipc::SetupError;
 
 type Ps<T> = ps_factory::PortFactory<Svc, T, ()>;
 type Ev = event_factory::PortFactory<Svc>;
@@ -616,10 +587,7 @@ impl Bus {
         let node = NodeBuilder::new()
             .name(&name)
             .create::<Svc>()
-            .map_err(|e| BusError::Node {
-                name: node_name.to_owned(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| BusError::Node(format!("{node_name}: {e:?}")))?;
         let cleanup = node.try_cleanup_dead_nodes();
         if cleanup.cleanups > 0 {
             tracing::info!("iceoryx2: removed {} dead nodes", cleanup.cleanups);
