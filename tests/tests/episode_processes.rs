@@ -100,7 +100,12 @@ fn an_episode_runs_on_the_external_actuator_process() {
     );
     assert!(s.steps >= 3, "{s:?}");
     assert_eq!(s.records[2].outcome, "failed", "{:?}", s.records[2]);
-    assert!(s.mispredictions >= 1, "{s:?}");
+    // The next thought was about the world after step 2; the failure left the world as it
+    // was, so that thought is a misprediction, unless step 2 changes nothing anyway (the
+    // synthetic model sometimes picks "Do nothing").
+    if s.records[2].action != "Do nothing" {
+        assert!(s.mispredictions >= 1, "{s:?}");
+    }
     assert!(s.records.iter().all(|r| r.exec_s > 0.0), "{s:?}");
 
     // The monitor, in its own process, saw every step and the episode end.
