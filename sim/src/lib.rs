@@ -27,6 +27,7 @@ mod goal;
 mod json;
 pub mod plan;
 mod problem;
+pub mod recipe;
 mod text;
 mod trace;
 

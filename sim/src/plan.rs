@@ -16,6 +16,7 @@ use crate::domain::EffectKind;
 use crate::error::PlanError;
 use crate::goal::Goal;
 use crate::problem::{Action, ObjId, Problem, State};
+use crate::recipe::Recipe;
 
 /// Bounds on a search. Hitting one is a [`PlanError`], never a wrong answer.
 #[derive(Debug, Clone)]
@@ -314,15 +315,27 @@ pub struct QueryStats {
     pub found_plan: bool,
     /// Heuristic evaluations that were not answered from the cache.
     pub evaluated: u32,
+    /// The answer starts a plan [`Recipe`] made (and that is now remembered).
+    pub recipe: bool,
 }
+
+/// Longest plan the fast planner accepts from [`Recipe`].
+pub const RECIPE_MAX_STEPS: u32 = 400;
+
+/// After [`Recipe`] failed, the fast planner asks it again after this many queries.
+pub const RECIPE_RETRY_INTERVAL: u32 = 8;
 
 /// Heuristic values the fast planner caches before it starts the cache afresh.
 pub const H_CACHE_STATES: usize = 200_000;
 
-/// Answers "what next?" from any reachable state with a bounded amount of work: a
-/// real-time heuristic search (RTAA*, Koenig and Likhachev 2006).
+/// Answers "what next?" from any reachable state with a bounded amount of work: the
+/// kitchen [`Recipe`] first, a real-time heuristic search (RTAA*, Koenig and Likhachev
+/// 2006) where the recipe gets stuck.
 ///
-/// Each query that is not on a remembered plan runs an A* lookahead from the state, with
+/// A query on a state that is not on a remembered plan asks the recipe for a whole plan
+/// (a bounded number of simulated decisions); the plan is remembered state by state, so
+/// following it costs a hash lookup per step. Where the recipe finds none, the query runs
+/// an A* lookahead from the state, with
 /// at most [`FastPlanner::expansions_per_query`] expansions (and no new expansion once
 /// [`FastPlanner::evaluations_per_query`] heuristic evaluations are spent), over
 /// [`Heuristic::for_lookahead`] raised by what earlier queries learned. When the lookahead
@@ -337,6 +350,10 @@ pub const H_CACHE_STATES: usize = 200_000;
 #[derive(Debug)]
 pub struct FastPlanner<'p> {
     problem: &'p Problem,
+    recipe: Recipe,
+    use_recipe: bool,
+    /// Queries since the recipe last failed to reach the goal (`None`: it never failed).
+    since_recipe_failed: Option<u32>,
     heur: Heuristic,
     memo: StateMap<Action>,
     learned: StateMap<u32>,
@@ -356,12 +373,24 @@ impl<'p> FastPlanner<'p> {
         Self::with_budget(problem, cap, FAST_EVALUATIONS_PER_QUERY)
     }
 
+    /// A planner that never asks the [`Recipe`]: every query not on a remembered plan runs
+    /// the lookahead (to measure the lookahead on its own).
+    pub fn without_recipe(problem: &'p Problem) -> Self {
+        Self {
+            use_recipe: false,
+            ..Self::new(problem)
+        }
+    }
+
     /// A planner whose queries expand at most `expansions` states and start no expansion
     /// once `evaluations` heuristic evaluations were spent (both at least 1).
     pub fn with_budget(problem: &'p Problem, expansions: u32, evaluations: u32) -> Self {
         Self {
+            use_recipe: true,
             eval_cap: evaluations.max(1),
             problem,
+            recipe: Recipe::new(problem),
+            since_recipe_failed: None,
             heur: Heuristic::for_lookahead(problem),
             memo: StateMap::new(),
             learned: StateMap::new(),
@@ -395,6 +424,28 @@ impl<'p> FastPlanner<'p> {
         if let Some(a) = self.memo.get(FxBuildHasher.hash_one(state), state) {
             self.last.remembered = true;
             return Ok(Some(a));
+        }
+        // Once the recipe has failed in this kitchen, ask it again only now and then, so
+        // queries that fall back to the lookahead do not pay for both every time.
+        let try_recipe = self.use_recipe
+            && self
+                .since_recipe_failed
+                .is_none_or(|n| n >= RECIPE_RETRY_INTERVAL);
+        if try_recipe {
+            match self.recipe.plan(self.problem, state, RECIPE_MAX_STEPS) {
+                Some(plan) if !plan.is_empty() => {
+                    let mut s = state.clone();
+                    for a in &plan {
+                        self.memo.insert(FxBuildHasher.hash_one(&s), &s, *a);
+                        self.problem.step(&mut s, a)?;
+                    }
+                    self.last.recipe = true;
+                    return Ok(Some(plan[0]));
+                }
+                _ => self.since_recipe_failed = Some(0),
+            }
+        } else if let Some(n) = &mut self.since_recipe_failed {
+            *n += 1;
         }
         self.lookahead(state).map(Some)
     }

@@ -4,6 +4,7 @@
 
 use std::time::Duration;
 
+use pace_sim::recipe::{Recipe, Stop};
 use pace_sim::{Problem, plan};
 
 fn bfs_limits() -> plan::Limits {
@@ -141,17 +142,14 @@ fn astar_finds_the_golden_optimal_lengths() {
     }
 }
 
-/// Synchronous instances on which following the fast planner reaches the goal within the
-/// step limit, as measured with the default per-query budget (the planner is
-/// deterministic, so this count is exact; raise it when the planner improves).
-const SYNC_WITHIN_LIMIT_FLOOR: usize = 87;
+/// Asynchronous instances on which following the fast planner reaches the goal within the
+/// step limit, as measured (the planner is deterministic, so the count is exact; raise it
+/// when the planner improves). Every synchronous instance must.
+const ASYNC_WITHIN_LIMIT_FLOOR: usize = 96;
 
 #[test]
-fn fast_planner_queries_stay_within_their_budget_and_mostly_reach_the_goal() {
-    let names: Vec<(String, u64)> = Problem::instance_names()
-        .into_iter()
-        .filter(|(t, _)| t.starts_with("synchronous/"))
-        .collect();
+fn fast_planner_reaches_the_goal_within_the_step_limit_with_bounded_queries() {
+    let names: Vec<(String, u64)> = Problem::instance_names();
     let outcomes = par_map(&names, |(task, seed)| {
         let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let limit = problem.step_limit().unwrap();
@@ -191,25 +189,108 @@ fn fast_planner_queries_stay_within_their_budget_and_mostly_reach_the_goal() {
         }
         (format!("{task}_{seed}"), goal && steps <= limit)
     });
+    for (category, floor) in [
+        ("synchronous/", 100),
+        ("asynchronous/", ASYNC_WITHIN_LIMIT_FLOOR),
+    ] {
+        let ours: Vec<&(String, bool)> = outcomes
+            .iter()
+            .filter(|(n, _)| n.starts_with(category))
+            .collect();
+        let within = ours.iter().filter(|(_, ok)| *ok).count();
+        let missed: Vec<&String> = ours.iter().filter(|(_, ok)| !*ok).map(|(n, _)| n).collect();
+        eprintln!(
+            "{category}: fast planner within the step limit on {within}/{}; missed: {missed:?}",
+            ours.len()
+        );
+        assert!(
+            within >= floor,
+            "{category}: fast planner within the step limit on only {within}/{} (floor {floor}); missed: {missed:?}",
+            ours.len()
+        );
+    }
+}
+
+#[test]
+fn recipe_plans_are_valid_and_reach_the_goal() {
+    let names = Problem::instance_names();
+    let outcomes = par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
+        let limit = problem.step_limit().unwrap();
+        let Some(plan) = Recipe::new(&problem).plan(&problem, &problem.initial_state(), 3 * limit)
+        else {
+            return (format!("{task}_{seed}"), false);
+        };
+        // Replayed through the simulator, every step is valid and the last reaches the goal.
+        let mut state = problem.initial_state();
+        for (i, a) in plan.iter().enumerate() {
+            assert!(
+                !problem.is_goal(&state),
+                "{task} {seed}: goal before step {i}"
+            );
+            problem
+                .step(&mut state, a)
+                .unwrap_or_else(|e| panic!("{task} {seed} step {i}: {e}"));
+        }
+        assert!(
+            problem.is_goal(&state),
+            "{task} {seed}: the plan ends short of the goal"
+        );
+        (format!("{task}_{seed}"), plan.len() as u32 <= limit)
+    });
     let within = outcomes.iter().filter(|(_, ok)| *ok).count();
     let missed: Vec<&String> = outcomes
         .iter()
         .filter(|(_, ok)| !*ok)
         .map(|(n, _)| n)
         .collect();
-    eprintln!("fast planner within the step limit on {within}/100; missed: {missed:?}");
+    eprintln!("recipe within the step limit on {within}/200; missed: {missed:?}");
+    // Measured: 192 (the rest are left to the fast planner's lookahead).
     assert!(
-        within >= SYNC_WITHIN_LIMIT_FLOOR,
-        "fast planner within the step limit on only {within}/100 synchronous instances (floor {SYNC_WITHIN_LIMIT_FLOOR}); missed: {missed:?}"
+        within >= 192,
+        "recipe within the step limit on only {within}/200; missed: {missed:?}"
     );
 }
 
 #[test]
-fn fast_planner_plans_a_small_instance_in_one_query_and_optimally() {
+fn recipe_tries_say_why_they_stopped() {
+    let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let tries = Recipe::new(&problem).tries(&problem, &problem.initial_state(), 40);
+    assert!(!tries.is_empty());
+    assert!(tries.iter().any(|t| t.stop == Stop::Goal));
+    // With no steps to spend, every try stops at the cap.
+    let none = Recipe::new(&problem).tries(&problem, &problem.initial_state(), 0);
+    assert!(
+        none.iter()
+            .all(|t| t.stop == Stop::StepCap && t.actions.is_empty())
+    );
+}
+
+#[test]
+fn fast_planner_plans_a_small_instance_in_one_query() {
+    // The first query makes a whole plan (the recipe's), every later one follows it.
+    let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let mut planner = plan::FastPlanner::new(&problem);
+    let mut state = problem.initial_state();
+    let mut steps = 0;
+    while let Some(a) = planner.next_action(&state).unwrap() {
+        if steps == 0 {
+            assert!(planner.last_query().recipe);
+        } else {
+            assert!(planner.last_query().remembered);
+        }
+        problem.step(&mut state, &a).unwrap();
+        steps += 1;
+    }
+    assert!(steps <= problem.step_limit().unwrap());
+}
+
+#[test]
+fn fast_planner_lookahead_alone_plans_a_small_instance_optimally() {
     // 0_cheese_sandwich_42 is small: the first lookahead reaches the goal, the plan is
     // remembered, and it has the instance's optimal length.
     let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
-    let mut planner = plan::FastPlanner::new(&problem);
+    let mut planner = plan::FastPlanner::without_recipe(&problem);
     let mut state = problem.initial_state();
     let mut steps = 0;
     while let Some(a) = planner.next_action(&state).unwrap() {

@@ -1,0 +1,1440 @@
+//! A constructive planner for Robotouille kitchens: it follows the recipe the goal spells
+//! out (stack by stack from the bottom, each ingredient cut, cooked or fried first; soups
+//! filled, boiled, seasoned and poured), deciding each step from the state alone, and
+//! simulates itself to the goal. It answers in microseconds with a complete plan; plans
+//! are good, not optimal. [`crate::plan::FastPlanner`] uses it first and searches only
+//! where it gets stuck.
+
+use std::collections::HashSet;
+use std::hash::BuildHasher;
+
+use rustc_hash::FxBuildHasher;
+
+use crate::goal::Goal;
+use crate::problem::{Action, ObjId, Problem, State};
+
+const NO: ObjId = ObjId::MAX;
+
+/// Bindings of the goal's variables [`Recipe::plan`] tries.
+pub const RECIPE_BINDINGS: usize = 4;
+
+/// Decisions (simulated steps) one [`Recipe::plan`] call may spend over all its tries.
+pub const RECIPE_DECISIONS: u32 = 600;
+
+/// Predicate ids the recipe reads.
+#[derive(Debug, Clone, Copy)]
+struct Preds {
+    item_at: u16,
+    item_on: u16,
+    atop: u16,
+    clear: u16,
+    has_item: u16,
+    loc: u16,
+    iscut: u16,
+    iscooked: u16,
+    iscooking: u16,
+    isfried: u16,
+    isfryable: u16,
+    isfryableifcut: u16,
+    isboard: u16,
+    isstove: u16,
+    isfryer: u16,
+    issink: u16,
+    addedto: u16,
+    in_: u16,
+    isboiling: u16,
+    container_at: u16,
+    has_container: u16,
+    container_empty: u16,
+    ispot: u16,
+}
+
+/// One goal item variable: what it must become and where it must end up.
+#[derive(Debug, Clone, Default)]
+struct Role {
+    var: usize,
+    /// Station variable of its `item_on` / `item_at`.
+    station: Option<usize>,
+    /// `item_on`: the bottom of its stack.
+    bottom: bool,
+    /// `atop(v, w)`: the variable directly below.
+    below: Option<usize>,
+    /// `clear(v)`: the top of its stack.
+    top: bool,
+    /// `addedto(v, m)`: the meal variable it goes into.
+    meal: Option<usize>,
+    cut: bool,
+    cooked: bool,
+    fried: bool,
+}
+
+/// A soup: a meal variable, the bowl it must end in and the table the bowl must stand on.
+#[derive(Debug, Clone, Default)]
+struct Soup {
+    meal: usize,
+    bowl: Option<usize>,
+    table: Option<usize>,
+    boiling: bool,
+}
+
+/// Why one try of the recipe ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// It reached the goal.
+    Goal,
+    /// It used up its steps.
+    StepCap,
+    /// It came back to a state it had been in (decisions depend on the state only, so it
+    /// would go round forever).
+    Cycle,
+    /// It found nothing to do (a goal or a kitchen it cannot read, or a dead end).
+    Stuck,
+    /// The simulator refused its action (a bug in the recipe; the try is dropped).
+    Refused,
+}
+
+/// One binding and variant of the recipe, followed to its end ([`Recipe::tries`]).
+#[derive(Debug, Clone)]
+pub struct RecipeTry {
+    /// The object bound to each goal variable, `-` where the recipe needs none.
+    pub binding: Vec<String>,
+    pub variant: u8,
+    pub actions: Vec<Action>,
+    pub stop: Stop,
+}
+
+/// The constructive planner of one problem (see the module docs).
+#[derive(Debug)]
+pub struct Recipe {
+    preds: Option<Preds>,
+    roles: Vec<Role>,
+    soups: Vec<Soup>,
+    /// Per station variable, the roles that stand on it, bottom first.
+    stacks: Vec<(usize, Vec<usize>)>,
+    stations: Vec<ObjId>,
+    items: Vec<ObjId>,
+    containers: Vec<ObjId>,
+    meal_ty: u8,
+}
+
+/// Where everything is in one state.
+struct World {
+    robot: ObjId,
+    at: ObjId,
+    held: ObjId,
+    held_container: ObjId,
+    /// Per object slot: the station an item is at, the item below it, the item above it.
+    station_of: Vec<ObjId>,
+    below: Vec<ObjId>,
+    above: Vec<ObjId>,
+    /// Per object slot: the station a container stands on.
+    container_at: Vec<ObjId>,
+    /// Items the goal binding uses (a parked item must not bury them).
+    needed: Vec<ObjId>,
+    /// Which of the recipe's variants decides (see [`Recipe::plan`]).
+    variant: u8,
+    /// Station kinds (board, stove, fryer) some goal item still has to be processed on.
+    kinds_needed: Vec<u16>,
+}
+
+impl Recipe {
+    pub fn new(problem: &Problem) -> Self {
+        let d = problem.domain();
+        let p = |n: &str| d.pred_by_name.get(n).copied();
+        let preds = (|| {
+            Some(Preds {
+                item_at: p("item_at")?,
+                item_on: p("item_on")?,
+                atop: p("atop")?,
+                clear: p("clear")?,
+                has_item: p("has_item")?,
+                loc: p("loc")?,
+                iscut: p("iscut")?,
+                iscooked: p("iscooked")?,
+                iscooking: p("iscooking")?,
+                isfried: p("isfried")?,
+                isfryable: p("isfryable")?,
+                isfryableifcut: p("isfryableifcut")?,
+                isboard: p("isboard")?,
+                isstove: p("isstove")?,
+                isfryer: p("isfryer")?,
+                issink: p("issink")?,
+                addedto: p("addedto")?,
+                in_: p("in")?,
+                isboiling: p("isboiling")?,
+                container_at: p("container_at")?,
+                has_container: p("has_container")?,
+                container_empty: p("container_empty")?,
+                ispot: p("ispot")?,
+            })
+        })();
+        let ty = |n: &str| d.type_index(n).unwrap_or(u8::MAX);
+        let (item_ty, station_ty, container_ty, meal_ty) =
+            (ty("item"), ty("station"), ty("container"), ty("meal"));
+        let goal: &Goal = &problem.goal;
+        let kind_of = |v: usize| {
+            goal.vars[v]
+                .candidates
+                .first()
+                .map_or(u8::MAX, |&o| problem.objects[o as usize].ty)
+        };
+        let mut roles: Vec<Role> = Vec::new();
+        let mut soups: Vec<Soup> = Vec::new();
+        if let Some(pr) = preds {
+            for (v, _) in goal.vars.iter().enumerate() {
+                if kind_of(v) == item_ty {
+                    roles.push(Role {
+                        var: v,
+                        ..Default::default()
+                    });
+                }
+            }
+            let soup_of = |soups: &mut Vec<Soup>, m: usize| -> usize {
+                match soups.iter().position(|s| s.meal == m) {
+                    Some(i) => i,
+                    None => {
+                        soups.push(Soup {
+                            meal: m,
+                            ..Default::default()
+                        });
+                        soups.len() - 1
+                    }
+                }
+            };
+            for lit in &goal.lits {
+                let v0 = lit.vars[0];
+                if let Some(r) = roles.iter_mut().find(|r| r.var == v0) {
+                    match lit.pred {
+                        x if x == pr.item_on => {
+                            r.station = Some(lit.vars[1]);
+                            r.bottom = true;
+                        }
+                        x if x == pr.item_at => r.station = r.station.or(Some(lit.vars[1])),
+                        x if x == pr.atop => r.below = Some(lit.vars[1]),
+                        x if x == pr.clear => r.top = true,
+                        x if x == pr.addedto => r.meal = Some(lit.vars[1]),
+                        x if x == pr.iscut => r.cut = true,
+                        x if x == pr.iscooked => r.cooked = true,
+                        x if x == pr.isfried => r.fried = true,
+                        _ => {}
+                    }
+                } else if lit.pred == pr.in_ && kind_of(v0) == meal_ty {
+                    let i = soup_of(&mut soups, v0);
+                    soups[i].bowl = Some(lit.vars[1]);
+                } else if lit.pred == pr.isboiling {
+                    let i = soup_of(&mut soups, v0);
+                    soups[i].boiling = true;
+                }
+            }
+            // A bowl's table literal may come before the bowl is known.
+            for lit in &goal.lits {
+                if lit.pred == pr.container_at
+                    && let Some(s) = soups.iter_mut().find(|s| s.bowl == Some(lit.vars[0]))
+                {
+                    s.table = Some(lit.vars[1]);
+                }
+            }
+        }
+        // A role known only as `atop` another stands in that one's stack.
+        for _ in 0..roles.len() {
+            for i in 0..roles.len() {
+                if roles[i].station.is_none()
+                    && let Some(w) = roles[i].below
+                    && let Some(st) = roles.iter().find(|r| r.var == w).and_then(|r| r.station)
+                {
+                    roles[i].station = Some(st);
+                }
+            }
+        }
+        // Stack order per station variable: the bottom, then `atop` chains, then the
+        // unordered middle in goal order, the top last.
+        let mut stacks: Vec<(usize, Vec<usize>)> = Vec::new();
+        for (ri, r) in roles.iter().enumerate() {
+            if let Some(sv) = r.station {
+                match stacks.iter_mut().find(|(s, _)| *s == sv) {
+                    Some((_, v)) => v.push(ri),
+                    None => stacks.push((sv, vec![ri])),
+                }
+            }
+        }
+        for (_, members) in &mut stacks {
+            let mut order: Vec<usize> = Vec::new();
+            let mut rest = members.clone();
+            let take = |rest: &mut Vec<usize>, i: usize| rest.remove(i);
+            if let Some(i) = rest.iter().position(|&ri| roles[ri].bottom) {
+                order.push(take(&mut rest, i));
+            }
+            while !rest.is_empty() {
+                let last_var = order.last().map(|&ri| roles[ri].var);
+                let next = rest
+                    .iter()
+                    .position(|&ri| last_var.is_some() && roles[ri].below == last_var)
+                    .or_else(|| {
+                        rest.iter()
+                            .position(|&ri| !roles[ri].top && roles[ri].below.is_none())
+                    })
+                    .or_else(|| rest.iter().position(|&ri| !roles[ri].top))
+                    .unwrap_or(0);
+                order.push(take(&mut rest, next));
+            }
+            *members = order;
+        }
+        let init = problem.initial_state();
+        Self {
+            preds,
+            roles,
+            soups,
+            stacks,
+            stations: problem.objects_of_type(&init, station_ty).collect(),
+            items: problem.objects_of_type(&init, item_ty).collect(),
+            containers: problem.objects_of_type(&init, container_ty).collect(),
+            meal_ty,
+        }
+    }
+
+    /// A plan from `state` to the goal of at most `max_steps` steps, or `None` when the
+    /// recipe does not get there (a goal it cannot read, a dead end, or going in circles).
+    /// It tries up to [`RECIPE_BINDINGS`] bindings of the goal's tables and ingredients,
+    /// each with both variants, and keeps the shortest plan, within a budget of
+    /// [`RECIPE_DECISIONS`] decisions in all (a count, so the answer does not depend on
+    /// the machine's speed).
+    pub fn plan(&self, problem: &Problem, state: &State, max_steps: u32) -> Option<Vec<Action>> {
+        let pr = self.preds?;
+        let mut best: Option<Vec<Action>> = None;
+        let mut budget = RECIPE_DECISIONS;
+        for binding in self.bindings(problem, state, pr) {
+            for variant in 0..2 {
+                let cap = best
+                    .as_ref()
+                    .map_or(max_steps, |b| (b.len() as u32).saturating_sub(1))
+                    .min(budget);
+                let (plan, spent) = self.follow(problem, state, &binding, variant, pr, cap);
+                budget -= spent;
+                if plan.is_some() {
+                    best = plan;
+                }
+                if budget == 0 {
+                    return best;
+                }
+            }
+        }
+        best
+    }
+
+    /// Every try [`Recipe::plan`] would make, each followed to its end (for diagnosis:
+    /// which binding, which variant, how far it got and why it stopped).
+    pub fn tries(&self, problem: &Problem, state: &State, max_steps: u32) -> Vec<RecipeTry> {
+        let Some(pr) = self.preds else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for binding in self.bindings(problem, state, pr) {
+            for variant in 0..2 {
+                let mut actions = Vec::new();
+                let stop = self.run(
+                    problem,
+                    state,
+                    &binding,
+                    variant,
+                    pr,
+                    max_steps,
+                    &mut actions,
+                );
+                out.push(RecipeTry {
+                    binding: binding
+                        .iter()
+                        .map(|&o| {
+                            if o == NO {
+                                "-".into()
+                            } else {
+                                problem.object_name(o).to_owned()
+                            }
+                        })
+                        .collect(),
+                    variant,
+                    actions,
+                    stop,
+                });
+            }
+        }
+        out
+    }
+
+    /// The plan the recipe makes under one binding and variant, and the decisions spent.
+    fn follow(
+        &self,
+        problem: &Problem,
+        start: &State,
+        binding: &[ObjId],
+        variant: u8,
+        pr: Preds,
+        max_steps: u32,
+    ) -> (Option<Vec<Action>>, u32) {
+        let mut plan = Vec::new();
+        match self.run(problem, start, binding, variant, pr, max_steps, &mut plan) {
+            Stop::Goal => {
+                let n = plan.len() as u32;
+                (Some(plan), n)
+            }
+            Stop::StepCap | Stop::Cycle => (None, plan.len() as u32),
+            Stop::Stuck | Stop::Refused => (None, plan.len() as u32 + 1),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        problem: &Problem,
+        start: &State,
+        binding: &[ObjId],
+        variant: u8,
+        pr: Preds,
+        max_steps: u32,
+        plan: &mut Vec<Action>,
+    ) -> Stop {
+        let mut s = start.clone();
+        let mut seen: HashSet<u64, FxBuildHasher> = HashSet::default();
+        while !problem.is_goal(&s) {
+            if plan.len() as u32 >= max_steps {
+                return Stop::StepCap;
+            }
+            // Every decision is a function of the state: a state seen before is a cycle.
+            if !seen.insert(FxBuildHasher.hash_one(&s)) {
+                return Stop::Cycle;
+            }
+            let Some(a) = self.decide(problem, &s, binding, variant, pr) else {
+                return Stop::Stuck;
+            };
+            if problem.step(&mut s, &a).is_err() {
+                return Stop::Refused;
+            }
+            plan.push(a);
+        }
+        Stop::Goal
+    }
+
+    /// Candidate bindings of goal variables to objects (`NO` where the recipe does not
+    /// need one): for each choice of tables, ingredients picked greedily per role.
+    fn bindings(&self, problem: &Problem, state: &State, pr: Preds) -> Vec<Vec<ObjId>> {
+        let goal = &problem.goal;
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let w = self.world(problem, state, pr);
+        // Station variables that hold stacks: rank their candidates by how much of the
+        // stack already stands there; empty stations next.
+        let svs: Vec<usize> = self.stacks.iter().map(|(sv, _)| *sv).collect();
+        let mut ranked: Vec<Vec<ObjId>> = Vec::new();
+        for (sv, members) in &self.stacks {
+            let mut c: Vec<(u32, ObjId)> = goal.vars[*sv]
+                .candidates
+                .iter()
+                .map(|&t| {
+                    let bottom = self
+                        .items
+                        .iter()
+                        .copied()
+                        .find(|&i| get(pr.item_on, &[i, t]));
+                    let score = match bottom {
+                        None => 1,
+                        Some(x)
+                            if goal.vars[self.roles[members[0]].var]
+                                .candidates
+                                .contains(&x) =>
+                        {
+                            0
+                        }
+                        Some(x) => 2 + self.pile_above(&w, x),
+                    };
+                    (score, t)
+                })
+                .collect();
+            c.sort_by_key(|&(s, _)| s);
+            ranked.push(c.into_iter().map(|(_, t)| t).take(3).collect());
+        }
+        let mut out = Vec::new();
+        let mut choice = vec![0usize; svs.len()];
+        loop {
+            let tables: Vec<ObjId> = choice
+                .iter()
+                .enumerate()
+                .map(|(k, &i)| ranked[k].get(i).copied().unwrap_or(NO))
+                .collect();
+            let distinct = tables
+                .iter()
+                .enumerate()
+                .all(|(i, t)| *t == NO || !tables[..i].contains(t));
+            if distinct && !tables.contains(&NO) || svs.is_empty() {
+                out.push(self.bind_items(problem, state, &w, pr, &svs, &tables));
+            }
+            // Next combination (odometer), at most 4 bindings.
+            let mut k = 0;
+            while k < choice.len() {
+                choice[k] += 1;
+                if choice[k] < ranked[k].len() {
+                    break;
+                }
+                choice[k] = 0;
+                k += 1;
+            }
+            if k == choice.len() || out.len() >= RECIPE_BINDINGS {
+                break;
+            }
+        }
+        out
+    }
+
+    fn bind_items(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        svs: &[usize],
+        tables: &[ObjId],
+    ) -> Vec<ObjId> {
+        let goal = &problem.goal;
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let mut b = vec![NO; goal.vars.len()];
+        for (k, &sv) in svs.iter().enumerate() {
+            b[sv] = tables[k];
+        }
+        let mut used: Vec<ObjId> = Vec::new();
+        // Stacks bottom-up first, so an item already in place keeps its place.
+        let mut order: Vec<usize> = self
+            .stacks
+            .iter()
+            .flat_map(|(_, m)| m.iter().copied())
+            .collect();
+        for ri in 0..self.roles.len() {
+            if !order.contains(&ri) {
+                order.push(ri);
+            }
+        }
+        for ri in order {
+            let r = &self.roles[ri];
+            let table = r.station.map_or(NO, |sv| b[sv]);
+            let below = r.below.map_or(NO, |v| b[v]);
+            let best = goal.vars[r.var]
+                .candidates
+                .iter()
+                .copied()
+                .filter(|&o| problem.exists(state, o) && !used.contains(&o))
+                .filter(|&o| w.station_of[o as usize] != NO || w.held == o)
+                .min_by_key(|&o| {
+                    let oi = o as usize;
+                    let mut cost = 0u32;
+                    let placed = table != NO
+                        && w.station_of[oi] == table
+                        && (below == NO || w.below[oi] == below);
+                    if !placed {
+                        cost += 4;
+                    }
+                    if r.cut && !get(pr.iscut, &[o]) {
+                        cost += 3;
+                    }
+                    if r.cooked && !get(pr.iscooked, &[o]) {
+                        cost += if get(pr.iscooking, &[o]) { 1 } else { 3 };
+                    }
+                    if r.fried && !get(pr.isfried, &[o]) {
+                        cost += 3;
+                    }
+                    if w.held != o {
+                        cost += 2 * self.pile_above(w, o);
+                    }
+                    cost
+                });
+            if let Some(o) = best {
+                used.push(o);
+                b[r.var] = o;
+            }
+        }
+        // Soups: a bowl, and a table for it (where it stands if that is a table no stack
+        // uses, else a free one).
+        let get_free = |t: ObjId| self.station_free(w, t);
+        for soup in &self.soups {
+            if let Some(bv) = soup.bowl {
+                b[bv] = goal.vars[bv]
+                    .candidates
+                    .iter()
+                    .copied()
+                    .find(|&c| problem.exists(state, c) && !used.contains(&c))
+                    .unwrap_or(NO);
+                used.push(b[bv]);
+            }
+            if let Some(tv) = soup.table {
+                let bowl_at = soup.bowl.map_or(NO, |bv| {
+                    if b[bv] == NO {
+                        NO
+                    } else {
+                        w.container_at[b[bv] as usize]
+                    }
+                });
+                let cands = &goal.vars[tv].candidates;
+                b[tv] = if cands.contains(&bowl_at) && !b.contains(&bowl_at) {
+                    bowl_at
+                } else {
+                    cands
+                        .iter()
+                        .copied()
+                        .find(|&t| !b.contains(&t) && get_free(t))
+                        .or_else(|| cands.iter().copied().find(|&t| !b.contains(&t)))
+                        .unwrap_or(NO)
+                };
+            }
+        }
+        b
+    }
+
+    fn world(&self, problem: &Problem, state: &State, pr: Preds) -> World {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let n = problem.objects.len();
+        let robot = problem.objects_of_type(state, 2).next().unwrap_or(NO);
+        let mut w = World {
+            robot,
+            at: NO,
+            held: NO,
+            held_container: NO,
+            station_of: vec![NO; n],
+            below: vec![NO; n],
+            above: vec![NO; n],
+            container_at: vec![NO; n],
+            needed: Vec::new(),
+            variant: 0,
+            kinds_needed: Vec::new(),
+        };
+        if robot == NO {
+            return w;
+        }
+        w.at = self
+            .stations
+            .iter()
+            .copied()
+            .find(|&s| get(pr.loc, &[robot, s]))
+            .unwrap_or(NO);
+        for &i in &self.items {
+            if get(pr.has_item, &[robot, i]) {
+                w.held = i;
+                continue;
+            }
+            if let Some(s) = self
+                .stations
+                .iter()
+                .copied()
+                .find(|&s| get(pr.item_at, &[i, s]))
+            {
+                w.station_of[i as usize] = s;
+                if !get(pr.item_on, &[i, s])
+                    && let Some(j) = self
+                        .items
+                        .iter()
+                        .copied()
+                        .find(|&j| j != i && get(pr.atop, &[i, j]))
+                {
+                    w.below[i as usize] = j;
+                    w.above[j as usize] = i;
+                }
+            }
+        }
+        for &c in &self.containers {
+            if get(pr.has_container, &[robot, c]) {
+                w.held_container = c;
+            } else if let Some(s) = self
+                .stations
+                .iter()
+                .copied()
+                .find(|&s| get(pr.container_at, &[c, s]))
+            {
+                w.container_at[c as usize] = s;
+            }
+        }
+        w
+    }
+
+    /// Whether a timed effect of action `name` on `obj` is under way (repeating the action
+    /// would start it over).
+    fn running(&self, problem: &Problem, state: &State, name: &str, obj: ObjId) -> bool {
+        state.effects.iter().any(|e| {
+            problem.domain.actions[e.action as usize].name == name && e.bind.contains(&obj)
+        })
+    }
+
+    /// Items stacked above `x`.
+    fn pile_above(&self, w: &World, x: ObjId) -> u32 {
+        let mut n = 0;
+        let mut y = w.above[x as usize];
+        while y != NO {
+            n += 1;
+            y = w.above[y as usize];
+        }
+        n
+    }
+
+    /// The item directly on station `s` (the bottom of its pile).
+    fn bottom_at(&self, w: &World, s: ObjId) -> ObjId {
+        self.items
+            .iter()
+            .copied()
+            .find(|&i| w.station_of[i as usize] == s && w.below[i as usize] == NO)
+            .unwrap_or(NO)
+    }
+
+    fn top_of_pile(&self, w: &World, x: ObjId) -> ObjId {
+        let mut t = x;
+        while w.above[t as usize] != NO {
+            t = w.above[t as usize];
+        }
+        t
+    }
+
+    fn station_free(&self, w: &World, s: ObjId) -> bool {
+        self.bottom_at(w, s) == NO
+            && !self
+                .containers
+                .iter()
+                .any(|&c| w.container_at[c as usize] == s)
+    }
+
+    /// The valid action named `name` whose objects include all of `objs`.
+    fn find(&self, problem: &Problem, state: &State, name: &str, objs: &[ObjId]) -> Option<Action> {
+        let mut found = None;
+        problem.for_each_valid_action(state, |a| {
+            if found.is_none()
+                && problem.action_name(&a) == name
+                && objs.iter().all(|o| problem.action_objects(&a).contains(o))
+            {
+                found = Some(a);
+            }
+        });
+        found
+    }
+
+    fn move_to(&self, problem: &Problem, state: &State, w: &World, s: ObjId) -> Option<Action> {
+        self.find(problem, state, "move", &[w.at, s])
+    }
+
+    /// The next step of the recipe under `b` (goal variable → object).
+    fn decide(
+        &self,
+        problem: &Problem,
+        state: &State,
+        b: &[ObjId],
+        variant: u8,
+        pr: Preds,
+    ) -> Option<Action> {
+        let mut w = self.world(problem, state, pr);
+        w.variant = variant;
+        w.needed = self
+            .roles
+            .iter()
+            .map(|r| b[r.var])
+            .filter(|&o| o != NO)
+            .collect();
+        if w.robot == NO || w.at == NO {
+            return None;
+        }
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let reserved: Vec<ObjId> = self
+            .stacks
+            .iter()
+            .map(|(sv, _)| b[*sv])
+            .chain(self.soups.iter().filter_map(|s| s.table.map(|t| b[t])))
+            .collect();
+        // What each role still needs before it can go to its place.
+        let needs_cut = |r: &Role, o: ObjId| {
+            (r.cut && !get(pr.iscut, &[o]))
+                || (r.fried
+                    && !get(pr.isfried, &[o])
+                    && !get(pr.isfryable, &[o])
+                    && get(pr.isfryableifcut, &[o])
+                    && !get(pr.iscut, &[o]))
+        };
+        let needs_cook =
+            |r: &Role, o: ObjId| r.cooked && !get(pr.iscooked, &[o]) && !get(pr.iscooking, &[o]);
+        let cooking =
+            |r: &Role, o: ObjId| r.cooked && !get(pr.iscooked, &[o]) && get(pr.iscooking, &[o]);
+        let frying = |r: &Role, o: ObjId| {
+            r.fried && !get(pr.isfried, &[o]) && self.running(problem, state, "fry", o)
+        };
+        let needs_fry = |r: &Role, o: ObjId| r.fried && !get(pr.isfried, &[o]) && !frying(r, o);
+        let ready = |r: &Role, o: ObjId| {
+            !needs_cut(r, o)
+                && (!r.cooked || get(pr.iscooked, &[o]))
+                && (!r.fried || get(pr.isfried, &[o]))
+        };
+        let role_of = |o: ObjId| self.roles.iter().find(|r| b[r.var] == o);
+        for r in &self.roles {
+            let o = b[r.var];
+            if o == NO {
+                continue;
+            }
+            for (need, kind) in [
+                (needs_cut(r, o), pr.isboard),
+                (needs_cook(r, o), pr.isstove),
+                (needs_fry(r, o), pr.isfryer),
+            ] {
+                if need && !w.kinds_needed.contains(&kind) {
+                    w.kinds_needed.push(kind);
+                }
+            }
+        }
+
+        // Stacks: how far each stands correctly; the next role to place.
+        struct Next {
+            role: usize,
+            onto: ObjId,
+            table: ObjId,
+        }
+        let mut next_levels: Vec<Next> = Vec::new();
+        let mut wrong_on_stack: Option<ObjId> = None;
+        for (sv, members) in &self.stacks {
+            let t = b[*sv];
+            if t == NO {
+                return None;
+            }
+            let mut cur = self.bottom_at(&w, t);
+            let mut below = NO;
+            let mut k = 0;
+            while k < members.len() && cur != NO {
+                let r = &self.roles[members[k]];
+                if b[r.var] != cur || !ready(r, cur) {
+                    break;
+                }
+                below = cur;
+                cur = w.above[cur as usize];
+                k += 1;
+            }
+            if cur != NO {
+                // Something wrong stands on the correct part: take it off, top first.
+                wrong_on_stack.get_or_insert(self.top_of_pile(&w, cur));
+            } else if k < members.len() {
+                next_levels.push(Next {
+                    role: members[k],
+                    onto: below,
+                    table: t,
+                });
+            }
+        }
+
+        // 1. The hand is full: finish what that item is for.
+        if w.held != NO {
+            let x = w.held;
+            if let Some(r) = role_of(x) {
+                if let Some(m) = r.meal
+                    && ready(r, x)
+                    && !self.added(problem, state, pr, x)
+                    && let Some(a) = self.add_to_soup(problem, state, &w, pr, b, m, x)
+                {
+                    return Some(a);
+                }
+                if needs_cut(r, x) {
+                    return self.bring_alone(problem, state, &w, pr, x, pr.isboard, &reserved);
+                }
+                if needs_cook(r, x) {
+                    return self.bring_alone(problem, state, &w, pr, x, pr.isstove, &reserved);
+                }
+                if needs_fry(r, x) {
+                    return self.bring_alone(problem, state, &w, pr, x, pr.isfryer, &reserved);
+                }
+                if let Some(n) = next_levels.iter().find(|n| b[self.roles[n.role].var] == x) {
+                    if w.at != n.table {
+                        return self.move_to(problem, state, &w, n.table);
+                    }
+                    return if n.onto == NO {
+                        self.find(problem, state, "place-item", &[x, n.table])
+                    } else {
+                        self.find(problem, state, "stack", &[x, n.onto])
+                    };
+                }
+            }
+            return self.park(problem, state, &w, &reserved);
+        }
+        if w.held_container != NO {
+            return self.container_step(problem, state, &w, pr, b, &reserved);
+        }
+        // 2. Clear a stack of what does not belong there.
+        if let Some(x) = wrong_on_stack {
+            return self.fetch(problem, state, &w, x);
+        }
+        // 3. Soups: get the pot filled and boiling early.
+        if let Some(a) = self.soup_step(problem, state, &w, pr, b, &reserved, false) {
+            return Some(a);
+        }
+        // 4-6. Processing: first what is already set up (an item alone on the station it
+        // needs), then cooking and frying (they take time), then cutting.
+        let job = |r: &Role, o: ObjId| -> Option<(u16, &'static str)> {
+            if needs_cut(r, o) {
+                Some((pr.isboard, "cut"))
+            } else if needs_cook(r, o) {
+                Some((pr.isstove, "cook"))
+            } else if needs_fry(r, o) && get(pr.isfryable, &[o]) {
+                Some((pr.isfryer, "fry"))
+            } else {
+                None
+            }
+        };
+        let alone_on = |o: ObjId, kind: u16| {
+            let s = w.station_of[o as usize];
+            s != NO && get(kind, &[s]) && w.below[o as usize] == NO && w.above[o as usize] == NO
+        };
+        for pass in 0..3 {
+            for r in &self.roles {
+                let o = b[r.var];
+                if o == NO {
+                    continue;
+                }
+                let Some((kind, action)) = job(r, o) else {
+                    continue;
+                };
+                let now = match pass {
+                    0 => alone_on(o, kind),
+                    1 => kind != pr.isboard,
+                    _ => true,
+                };
+                if now
+                    && let Some(a) =
+                        self.process(problem, state, &w, pr, o, kind, action, &reserved)
+                {
+                    return Some(a);
+                }
+            }
+        }
+        // 7. Soup ingredients, then pour.
+        if let Some(a) = self.soup_step(problem, state, &w, pr, b, &reserved, true) {
+            return Some(a);
+        }
+        // 8. The next level of a stack whose item is ready.
+        for n in &next_levels {
+            let r = &self.roles[n.role];
+            let o = b[r.var];
+            if o != NO && ready(r, o) {
+                return self.fetch(problem, state, &w, o);
+            }
+        }
+        // 9. Something is cooking, frying or boiling: wait for it.
+        let busy = self
+            .roles
+            .iter()
+            .any(|r| b[r.var] != NO && cooking(r, b[r.var]))
+            || self
+                .roles
+                .iter()
+                .any(|r| b[r.var] != NO && frying(r, b[r.var]))
+            || !state.effects.is_empty();
+        if busy {
+            return self.find(problem, state, "wait", &[]);
+        }
+        None
+    }
+
+    /// One step towards holding `x`: free the hand, go there, clear what lies on it, take it.
+    fn fetch(&self, problem: &Problem, state: &State, w: &World, x: ObjId) -> Option<Action> {
+        if x == NO {
+            return None;
+        }
+        let s = w.station_of[x as usize];
+        if s == NO {
+            return None;
+        }
+        if w.at != s {
+            return self.move_to(problem, state, w, s);
+        }
+        let top = self.top_of_pile(w, x);
+        if w.below[top as usize] == NO {
+            self.find(problem, state, "pick-up-item", &[top, s])
+        } else {
+            self.find(problem, state, "unstack", &[top, w.below[top as usize]])
+        }
+    }
+
+    /// Puts the held item down where it is in nobody's way: a free plain table that no
+    /// goal needs (here if possible), else any free station but this one.
+    fn park(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        let pr = self.preds?;
+        let x = w.held;
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let plain = |s: ObjId| {
+            !get(pr.isboard, &[s])
+                && !get(pr.isstove, &[s])
+                && !get(pr.isfryer, &[s])
+                && !get(pr.issink, &[s])
+        };
+        let parkable = |s: ObjId| !reserved.contains(&s) && self.station_free(w, s) && plain(s);
+        if parkable(w.at) {
+            return self.find(problem, state, "place-item", &[x, w.at]);
+        }
+        if let Some(s) = self.stations.iter().copied().find(|&s| parkable(s)) {
+            return self.move_to(problem, state, w, s);
+        }
+        // No free plain table: pile it onto something on a plain table no goal needs.
+        let harmless = |s: ObjId| {
+            let mut y = self.bottom_at(w, s);
+            while y != NO {
+                if w.needed.contains(&y) {
+                    return false;
+                }
+                y = w.above[y as usize];
+            }
+            true
+        };
+        let pile = |s: ObjId| {
+            !reserved.contains(&s) && plain(s) && self.bottom_at(w, s) != NO && harmless(s)
+        };
+        if pile(w.at) {
+            let top = self.top_of_pile(w, self.bottom_at(w, w.at));
+            return self.find(problem, state, "stack", &[x, top]);
+        }
+        if let Some(s) = self.stations.iter().copied().find(|&s| pile(s)) {
+            return self.move_to(problem, state, w, s);
+        }
+        // A crowded kitchen: any other free station, or on top of the first pile no goal
+        // stack stands on (which first is the variant's choice: each one gets some
+        // kitchens wrong).
+        let any_pile = |s: ObjId| !reserved.contains(&s) && self.bottom_at(w, s) != NO;
+        let onto_pile = || {
+            let s = self.stations.iter().copied().find(|&s| any_pile(s))?;
+            if s == w.at {
+                let top = self.top_of_pile(w, self.bottom_at(w, w.at));
+                return self.find(problem, state, "stack", &[x, top]);
+            }
+            self.move_to(problem, state, w, s)
+        };
+        // The first free station of a kind no role still needs (the same choice wherever
+        // the robot stands, so it cannot go back and forth).
+        let onto_free = || {
+            let s = self.stations.iter().copied().find(|&s| {
+                !reserved.contains(&s)
+                    && self.station_free(w, s)
+                    && !w.kinds_needed.iter().any(|&k| get(k, &[s]))
+            })?;
+            if s == w.at {
+                return self.find(problem, state, "place-item", &[x, s]);
+            }
+            self.move_to(problem, state, w, s)
+        };
+        let first = if w.variant == 1 {
+            onto_pile()
+        } else {
+            onto_free()
+        };
+        first
+            .or_else(|| {
+                if w.variant == 1 {
+                    onto_free()
+                } else {
+                    onto_pile()
+                }
+            })
+            .or_else(|| {
+                let s =
+                    self.stations.iter().copied().find(|&s| {
+                        s != w.at && !reserved.contains(&s) && self.station_free(w, s)
+                    })?;
+                self.move_to(problem, state, w, s)
+            })
+    }
+
+    /// One step towards `x` standing alone on a station of `kind` with the robot there.
+    #[allow(clippy::too_many_arguments)]
+    fn bring_alone(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        x: ObjId,
+        kind: u16,
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let free: Vec<ObjId> = self
+            .stations
+            .iter()
+            .copied()
+            .filter(|&s| get(kind, &[s]) && self.station_free(w, s))
+            .collect();
+        if w.held == x {
+            if free.contains(&w.at) {
+                return self.find(problem, state, "place-item", &[x, w.at]);
+            }
+            if let Some(&s) = free.first() {
+                return self.move_to(problem, state, w, s);
+            }
+            return self.park(problem, state, w, reserved);
+        }
+        if w.held != NO || w.held_container != NO {
+            return self.park(problem, state, w, reserved);
+        }
+        if free.is_empty() {
+            // Clear the station of that kind with the least on it, or take away a
+            // container that has done its work.
+            if let Some(s) = self
+                .stations
+                .iter()
+                .copied()
+                .filter(|&s| get(kind, &[s]) && self.bottom_at(w, s) != NO)
+                .min_by_key(|&s| self.pile_above(w, self.bottom_at(w, s)))
+            {
+                return self.fetch(problem, state, w, self.bottom_at(w, s));
+            }
+            let spent = self.containers.iter().copied().find(|&c| {
+                let s = w.container_at[c as usize];
+                s != NO && get(kind, &[s]) && get(pr.container_empty, &[c])
+            })?;
+            return self.fetch_container(problem, state, w, spent, reserved);
+        }
+        self.fetch(problem, state, w, x)
+    }
+
+    /// One step towards processing `x` with `action` (`cut`, `cook`, `fry`).
+    #[allow(clippy::too_many_arguments)]
+    fn process(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        x: ObjId,
+        kind: u16,
+        action: &str,
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let s = w.station_of[x as usize];
+        let alone =
+            s != NO && get(kind, &[s]) && w.below[x as usize] == NO && w.above[x as usize] == NO;
+        if alone {
+            if w.held != NO || w.held_container != NO {
+                return self.park(problem, state, w, reserved);
+            }
+            if w.at != s {
+                return self.move_to(problem, state, w, s);
+            }
+            return self.find(problem, state, action, &[x, s]);
+        }
+        self.bring_alone(problem, state, w, pr, x, kind, reserved)
+    }
+
+    fn pot_of(
+        &self,
+        problem: &Problem,
+        state: &State,
+        pr: Preds,
+        m: usize,
+        b: &[ObjId],
+    ) -> (ObjId, ObjId) {
+        let _ = m;
+        let _ = b;
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let pots: Vec<ObjId> = self
+            .containers
+            .iter()
+            .copied()
+            .filter(|&c| get(pr.ispot, &[c]))
+            .collect();
+        for &c in &pots {
+            if let Some(water) = problem
+                .objects_of_type(state, self.meal_ty)
+                .find(|&mw| get(pr.in_, &[mw, c]))
+            {
+                return (c, water);
+            }
+        }
+        (pots.first().copied().unwrap_or(NO), NO)
+    }
+
+    fn added(&self, problem: &Problem, state: &State, pr: Preds, x: ObjId) -> bool {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        problem
+            .objects_of_type(state, self.meal_ty)
+            .any(|m| get(pr.addedto, &[x, m]))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn add_to_soup(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        b: &[ObjId],
+        m: usize,
+        x: ObjId,
+    ) -> Option<Action> {
+        let (pot, water) = self.pot_of(problem, state, pr, m, b);
+        if pot == NO || water == NO {
+            return None;
+        }
+        let s = w.container_at[pot as usize];
+        if s == NO {
+            return None;
+        }
+        if w.at != s {
+            return self.move_to(problem, state, w, s);
+        }
+        self.find(problem, state, "add-to", &[x, water, pot])
+    }
+
+    /// The soup's next step. Early (`late == false`): fill and boil. Late: add the
+    /// ingredients, put the bowl on its table, pour.
+    #[allow(clippy::too_many_arguments)]
+    fn soup_step(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        b: &[ObjId],
+        reserved: &[ObjId],
+        late: bool,
+    ) -> Option<Action> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        for soup in &self.soups {
+            let bowl = soup.bowl.map_or(NO, |v| b[v]);
+            let table = soup.table.map_or(NO, |v| b[v]);
+            if bowl != NO
+                && problem
+                    .objects_of_type(state, self.meal_ty)
+                    .any(|m| get(pr.in_, &[m, bowl]))
+            {
+                // Poured: the bowl may still have to reach its table.
+                if table != NO && w.container_at[bowl as usize] != table {
+                    return self.carry_container(problem, state, w, bowl, table, reserved);
+                }
+                continue;
+            }
+            let (pot, water) = self.pot_of(problem, state, pr, soup.meal, b);
+            if pot == NO {
+                return None;
+            }
+            let pot_at = w.container_at[pot as usize];
+            if water == NO {
+                // Fill it at a sink.
+                if pot_at != NO && get(pr.issink, &[pot_at]) {
+                    if self.running(problem, state, "fill-pot", pot) {
+                        continue; // filling: do something else meanwhile
+                    }
+                    if w.at != pot_at {
+                        return self.move_to(problem, state, w, pot_at);
+                    }
+                    return self.find(problem, state, "fill-pot", &[pot, pot_at]);
+                }
+                let sink = self.station_for(problem, state, w, pr.issink)?;
+                return self.carry_container(problem, state, w, pot, sink, reserved);
+            }
+            let boiling = get(pr.isboiling, &[water]);
+            if !boiling {
+                if pot_at != NO && get(pr.isstove, &[pot_at]) {
+                    if !late && !self.running(problem, state, "boil-water", water) {
+                        if w.at != pot_at {
+                            return self.move_to(problem, state, w, pot_at);
+                        }
+                        if let Some(a) = self.find(problem, state, "boil-water", &[water, pot]) {
+                            return Some(a);
+                        }
+                    }
+                } else {
+                    let stove = self.station_for(problem, state, w, pr.isstove)?;
+                    return self.carry_container(problem, state, w, pot, stove, reserved);
+                }
+            }
+            if !late {
+                continue;
+            }
+            // Ingredients in.
+            for r in &self.roles {
+                if r.meal != Some(soup.meal) {
+                    continue;
+                }
+                let o = b[r.var];
+                if o == NO || self.added(problem, state, pr, o) {
+                    continue;
+                }
+                let cut_needed = r.cut && !get(pr.iscut, &[o]);
+                if cut_needed {
+                    continue; // step 5 cuts it first
+                }
+                return self.fetch(problem, state, w, o);
+            }
+            // The bowl to its table, then pour once boiling.
+            if table != NO && bowl != NO && w.container_at[bowl as usize] != table {
+                return self.carry_container(problem, state, w, bowl, table, reserved);
+            }
+            if boiling && bowl != NO {
+                return self.fetch_container(problem, state, w, pot, reserved);
+            }
+        }
+        None
+    }
+
+    fn fetch_container(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        c: ObjId,
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        if w.held != NO {
+            return self.park(problem, state, w, reserved);
+        }
+        let s = w.container_at[c as usize];
+        if s == NO {
+            return None;
+        }
+        if w.at != s {
+            return self.move_to(problem, state, w, s);
+        }
+        self.find(problem, state, "pick-up-container", &[c, s])
+    }
+
+    /// A station of `kind` for a container: a free one, else the one with the smallest
+    /// pile of items (to be cleared) and no container on it.
+    fn station_for(&self, problem: &Problem, state: &State, w: &World, kind: u16) -> Option<ObjId> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let of_kind = || {
+            self.stations
+                .iter()
+                .copied()
+                .filter(move |&s| get(kind, &[s]))
+        };
+        // A station where a goal item stands alone is at work (or about to be).
+        let sink = self.preds.is_some_and(|pr| kind == pr.issink);
+        let at_work = |s: ObjId| {
+            if sink {
+                return false; // nothing is processed on a sink
+            }
+            let x = self.bottom_at(w, s);
+            x != NO && w.above[x as usize] == NO && w.needed.contains(&x)
+        };
+        of_kind()
+            .find(|&s| self.station_free(w, s))
+            .or_else(|| {
+                of_kind()
+                    .filter(|&s| !at_work(s))
+                    .filter(|&s| {
+                        !self
+                            .containers
+                            .iter()
+                            .any(|&c| w.container_at[c as usize] == s)
+                    })
+                    .min_by_key(|&s| self.pile_above(w, self.bottom_at(w, s)))
+            })
+            .or_else(|| of_kind().find(|&s| !at_work(s)))
+    }
+
+    fn carry_container(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        c: ObjId,
+        to: ObjId,
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        if w.held_container == c && !self.station_free(w, to) && w.at != to {
+            // The way is not clear yet: put the container down to free the hand.
+            if self.station_free(w, w.at) && !reserved.contains(&w.at) {
+                return self.find(problem, state, "place-container", &[c, w.at]);
+            }
+            let s = self
+                .stations
+                .iter()
+                .copied()
+                .find(|&s| self.station_free(w, s) && !reserved.contains(&s))?;
+            return self.move_to(problem, state, w, s);
+        }
+        if w.held_container == c {
+            if w.at != to {
+                return self.move_to(problem, state, w, to);
+            }
+            return self.find(problem, state, "place-container", &[c, to]);
+        }
+        if let Some(&other) = self
+            .containers
+            .iter()
+            .find(|&&o| o != c && w.container_at[o as usize] == to)
+        {
+            // Another container stands there: move it first.
+            return self.fetch_container(problem, state, w, other, reserved);
+        }
+        if !self.station_free(w, to) {
+            let x = self.bottom_at(w, to);
+            if x != NO {
+                return if w.held != NO {
+                    self.park(problem, state, w, reserved)
+                } else {
+                    self.fetch(problem, state, w, x)
+                };
+            }
+            return None;
+        }
+        self.fetch_container(problem, state, w, c, reserved)
+    }
+
+    /// The robot holds a container: pour (a boiling pot at the bowl), or put it where the
+    /// soup needs it.
+    fn container_step(
+        &self,
+        problem: &Problem,
+        state: &State,
+        w: &World,
+        pr: Preds,
+        b: &[ObjId],
+        reserved: &[ObjId],
+    ) -> Option<Action> {
+        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+        let c = w.held_container;
+        for soup in &self.soups {
+            let bowl = soup.bowl.map_or(NO, |v| b[v]);
+            let table = soup.table.map_or(NO, |v| b[v]);
+            if c == bowl {
+                let to = if table != NO { table } else { w.at };
+                return self.carry_container(problem, state, w, c, to, reserved);
+            }
+            let poured = bowl != NO
+                && problem
+                    .objects_of_type(state, self.meal_ty)
+                    .any(|m| get(pr.in_, &[m, bowl]));
+            let (pot, water) = self.pot_of(problem, state, pr, soup.meal, b);
+            if c != pot || poured {
+                continue;
+            }
+            if water == NO {
+                let sink = self.station_for(problem, state, w, pr.issink)?;
+                return self.carry_container(problem, state, w, c, sink, reserved);
+            }
+            let all_added = self
+                .roles
+                .iter()
+                .filter(|r| r.meal == Some(soup.meal))
+                .all(|r| b[r.var] != NO && self.added(problem, state, pr, b[r.var]));
+            if get(pr.isboiling, &[water]) && all_added && bowl != NO {
+                let bs = w.container_at[bowl as usize];
+                if bs == NO {
+                    return None;
+                }
+                if w.at != bs {
+                    return self.move_to(problem, state, w, bs);
+                }
+                return self.find(problem, state, "fill-bowl", &[bowl, pot, water]);
+            }
+            let stove = self.station_for(problem, state, w, pr.isstove)?;
+            return self.carry_container(problem, state, w, c, stove, reserved);
+        }
+        // Not needed: put it down.
+        if self.station_free(w, w.at) && !reserved.contains(&w.at) {
+            return self.find(problem, state, "place-container", &[c, w.at]);
+        }
+        let s = self
+            .stations
+            .iter()
+            .copied()
+            .find(|&s| self.station_free(w, s) && !reserved.contains(&s))?;
+        self.move_to(problem, state, w, s)
+    }
+}
