@@ -7,12 +7,13 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::hash::BuildHasher;
+use std::sync::{Mutex, TryLockError};
 use std::time::{Duration, Instant};
 
 use hashbrown::HashTable;
 use rustc_hash::FxBuildHasher;
 
-use crate::domain::EffectKind;
+use crate::domain::{EffectKind, TypeIdx};
 use crate::error::PlanError;
 use crate::goal::Goal;
 use crate::problem::{Action, ObjId, Problem, State};
@@ -811,6 +812,48 @@ struct StationFacts {
     blocked: Vec<ObjId>,
 }
 
+/// A role's option with its cost for one binding of the role's station variable.
+#[derive(Debug, Clone, Copy)]
+struct Cand {
+    obj: ObjId,
+    cost: u32,
+}
+
+/// What the binding search reads.
+struct Tables<'a> {
+    facts: &'a [Vec<StationFacts>],
+    /// Per role, one row of [`Cand`]s per choice of its station variable (one row when
+    /// it has none), the rows of a role next to each other.
+    rows: &'a [Cand],
+    /// Per role: its first row's start and the row length.
+    row_at: &'a [(usize, usize)],
+    /// Per station variable, (bound, choice) in increasing order, where the bound sums
+    /// the cheapest option under that choice of each role referring to the variable.
+    choice_lb: &'a [Vec<(u32, usize)>],
+}
+
+/// Buffers [`Heuristic::estimate`] reuses between calls (each call overwrites them), so
+/// that an evaluation does not allocate.
+#[derive(Debug, Default)]
+struct Scratch {
+    station_of: Vec<ObjId>,
+    below: Vec<ObjId>,
+    bottom_on: Vec<ObjId>,
+    n_above: Vec<u32>,
+    cuts_done: Vec<u8>,
+    opts: Vec<Vec<RoleOption>>,
+    sv_choices: Vec<Vec<ObjId>>,
+    facts: Vec<Vec<StationFacts>>,
+    rows: Vec<Cand>,
+    row_at: Vec<(usize, usize)>,
+    /// Per role group, per binding of its station variables: its least cost once computed.
+    memo: Vec<Vec<Option<u32>>>,
+    choice_lb: Vec<Vec<(u32, usize)>>,
+    binding: Vec<usize>,
+    /// Objects in use by the assignment being built.
+    taken: Vec<bool>,
+}
+
 /// An admissible lower bound on the steps to the goal for Robotouille kitchens.
 ///
 /// For each item the goal mentions, it counts the picks, placements and processing
@@ -844,6 +887,17 @@ pub struct Heuristic {
     /// Extra steps counted per item stacked above an item that still has to be picked up
     /// (0 keeps the bound admissible; see [`Heuristic::for_lookahead`]).
     burial: u32,
+    /// Per role, the position of its station variable in `station_vars`.
+    role_sv: Vec<Option<usize>>,
+    /// Per station variable (as in `station_vars`), the roles referring to it.
+    sv_roles: Vec<Vec<usize>>,
+    /// Atom bits of `item_at(i, s)` and `item_on(i, s)`, row `i` of `items`, column `s`
+    /// of `stations`; of `atop(i, j)`, row `i` and column `j` of `items`.
+    item_at_bit: Vec<usize>,
+    item_on_bit: Vec<usize>,
+    atop_bit: Vec<usize>,
+    container_ty: Option<TypeIdx>,
+    scratch: Mutex<Scratch>,
 }
 
 impl Heuristic {
@@ -943,16 +997,52 @@ impl Heuristic {
                 v
             })
             .collect();
+        let role_sv: Vec<Option<usize>> = roles
+            .iter()
+            .map(|r| {
+                r.station_var
+                    .and_then(|sv| station_vars.iter().position(|&x| x == sv))
+            })
+            .collect();
+        let sv_roles = station_vars
+            .iter()
+            .map(|&sv| {
+                (0..roles.len())
+                    .filter(|&ri| roles[ri].station_var == Some(sv))
+                    .collect()
+            })
+            .collect();
         let init = problem.initial_state();
         let station_ty = d.type_index("station").unwrap_or(u8::MAX);
+        let items: Vec<ObjId> = problem.objects_of_type(&init, item_ty).collect();
+        let stations: Vec<ObjId> = problem.objects_of_type(&init, station_ty).collect();
+        let (mut item_at_bit, mut item_on_bit, mut atop_bit) = (Vec::new(), Vec::new(), Vec::new());
+        if let Some(pr) = preds {
+            for &i in &items {
+                for &s in &stations {
+                    item_at_bit.push(problem.atom(pr.item_at, &[i, s]));
+                    item_on_bit.push(problem.atom(pr.item_on, &[i, s]));
+                }
+                for &j in &items {
+                    atop_bit.push(problem.atom(pr.atop, &[i, j]));
+                }
+            }
+        }
         Self {
+            role_sv,
+            sv_roles,
+            item_at_bit,
+            item_on_bit,
+            atop_bit,
+            container_ty: d.type_index("container"),
+            scratch: Mutex::default(),
             group_svs,
             preds,
             roles,
             other,
             cands: goal.vars.iter().map(|v| v.candidates.clone()).collect(),
-            items: problem.objects_of_type(&init, item_ty).collect(),
-            stations: problem.objects_of_type(&init, station_ty).collect(),
+            items,
+            stations,
             role_groups,
             station_vars,
             item_ty,
@@ -977,11 +1067,26 @@ impl Heuristic {
         }
     }
 
-    /// The lower bound for `state` (0 at the goal).
+    /// The lower bound for `state` (0 at the goal). `problem` must be the one the
+    /// heuristic was built for.
     pub fn estimate(&self, problem: &Problem, state: &State) -> u32 {
         let Some(pr) = self.preds else {
             return u32::from(!self.fallback_goal.holds(problem, state));
         };
+        // Every call overwrites the buffers, so a poisoned lock's contents are fine; a
+        // concurrent call (the lock is busy) just uses buffers of its own.
+        match self.scratch.try_lock() {
+            Ok(mut sc) => self.estimate_with(problem, state, pr, &mut sc),
+            Err(TryLockError::Poisoned(p)) => {
+                self.estimate_with(problem, state, pr, &mut p.into_inner())
+            }
+            Err(TryLockError::WouldBlock) => {
+                self.estimate_with(problem, state, pr, &mut Scratch::default())
+            }
+        }
+    }
+
+    fn estimate_with(&self, problem: &Problem, state: &State, pr: Preds, sc: &mut Scratch) -> u32 {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let player = problem.objects_of_type(state, 2).next();
         let robot_at = player.and_then(|pl| {
@@ -996,33 +1101,56 @@ impl Heuristic {
                 .copied()
                 .find(|&i| get(pr.has_item, &[pl, i]))
         });
+        let Scratch {
+            station_of,
+            below,
+            bottom_on,
+            n_above,
+            cuts_done,
+            opts,
+            sv_choices,
+            facts,
+            rows,
+            row_at,
+            memo,
+            choice_lb,
+            binding,
+            taken,
+        } = sc;
 
-        // Per-item facts.
+        // Per-item facts, read through the atom bits precomputed per (item, station) and
+        // (item, item).
         let n_obj = problem.objects.len();
-        let mut station_of = vec![ObjId::MAX; n_obj];
-        let mut below = vec![ObjId::MAX; n_obj];
-        let mut bottom_on = vec![ObjId::MAX; n_obj];
-        for &i in &self.items {
-            for &s in &self.stations {
-                if get(pr.item_at, &[i, s]) {
+        let (ns, ni) = (self.stations.len(), self.items.len());
+        for v in [&mut *station_of, &mut *below, &mut *bottom_on] {
+            v.clear();
+            v.resize(n_obj, ObjId::MAX);
+        }
+        for (ii, &i) in self.items.iter().enumerate() {
+            let row = ii * ns..(ii + 1) * ns;
+            let on_row = &self.item_on_bit[row.clone()];
+            for ((&s, &at), &on) in self.stations.iter().zip(&self.item_at_bit[row]).zip(on_row) {
+                if state.get(at) {
                     station_of[i as usize] = s;
-                    if get(pr.item_on, &[i, s]) {
+                    if state.get(on) {
                         bottom_on[i as usize] = s;
                     }
                     break;
                 }
             }
             if station_of[i as usize] != ObjId::MAX && bottom_on[i as usize] == ObjId::MAX {
-                for &j in &self.items {
-                    if j != i && get(pr.atop, &[i, j]) {
+                let atop_row = &self.atop_bit[ii * ni..(ii + 1) * ni];
+                for (&j, &bit) in self.items.iter().zip(atop_row) {
+                    if j != i && state.get(bit) {
                         below[i as usize] = j;
                         break;
                     }
                 }
             }
         }
-        let mut n_above = vec![0u32; if self.burial > 0 { n_obj } else { 0 }];
+        n_above.clear();
         if self.burial > 0 {
+            n_above.resize(n_obj, 0);
             for &i in &self.items {
                 let mut x = below[i as usize];
                 while x != ObjId::MAX {
@@ -1031,8 +1159,11 @@ impl Heuristic {
                 }
             }
         }
+        let (station_of, below, bottom_on, n_above) =
+            (&*station_of, &*below, &*bottom_on, &*n_above);
         // Progress of running timers: cuts done per item, cook/fry ticks per item.
-        let mut cuts_done = vec![0u8; n_obj];
+        cuts_done.clear();
+        cuts_done.resize(n_obj, 0);
         for e in &state.effects {
             let tree = &problem.domain.actions[e.action as usize].effects[e.tree as usize];
             let root = &tree.nodes[0];
@@ -1043,12 +1174,14 @@ impl Heuristic {
                 }
             }
         }
+        let cuts_done = &*cuts_done;
 
         let is_station_kind = |s: ObjId, kind: u16| s != ObjId::MAX && get(kind, &[s]);
-        // Cost of bringing object `o` into `role`; `at_target` says whether its station
-        // literal (item_on / item_at) holds for the station the goal variable is bound to.
-        // Returns (cost, timing chain), or None when `o` can no longer play the role.
-        let cost_of = |role: &ItemRole, o: ObjId, at_target: bool| -> Option<(u32, u32)> {
+        // Cost of bringing object `o` into `role` when its station literal (item_on /
+        // item_at) holds for the station the goal variable is bound to ("at") and when it
+        // does not ("away"), and the timing chain (of the "at" case). None when `o` can no
+        // longer play the role.
+        let cost_of = |role: &ItemRole, o: ObjId| -> Option<(u32, u32, u32)> {
             let oi = o as usize;
             let held = held_item == Some(o);
             let st = station_of[oi];
@@ -1057,17 +1190,18 @@ impl Heuristic {
                     .iter()
                     .any(|&w| problem.exists(state, w) && get(pr.addedto, &[o, w]));
                 if done {
-                    return Some((0, 0));
+                    return Some((0, 0, 0));
                 }
             }
             if !held && st == ObjId::MAX {
                 return None; // inside a pot: it never comes out
             }
-            let mut final_ok = role.added.is_none() && st != ObjId::MAX && at_target;
+            // Away from the target the final placement is always still needed.
+            let mut final_ok = role.added.is_none() && st != ObjId::MAX;
             for &w in &role.atop {
                 final_ok &= below[oi] != ObjId::MAX && self.cands[w].contains(&below[oi]);
             }
-            let needs_final = role.added.is_some() || !final_ok;
+            let needs_final_at = role.added.is_some() || !final_ok;
             let mut actions = 0u32;
             let mut stops = 0u32;
             let mut first_stop_kind = None;
@@ -1112,11 +1246,6 @@ impl Heuristic {
                 }
                 chain = chain.max(u32::from(!on_fryer) * (u32::from(!held) + 2) + 1 + 3 + 3);
             }
-            let intervals = stops + u32::from(needs_final);
-            if intervals == 0 {
-                return Some((actions, 0));
-            }
-            let picks = intervals - u32::from(held);
             let buried = if self.burial > 0 && !held {
                 self.burial * n_above[oi]
             } else {
@@ -1124,13 +1253,12 @@ impl Heuristic {
             };
             // One move inside each interval, except a held item's first one when the robot
             // already stands at a station of the right kind.
-            let mut moves = intervals;
-            if held {
-                let compatible = match (first_stop_kind, robot_at) {
+            let compatible = held
+                && match (first_stop_kind, robot_at) {
                     (Some(kind), Some(r)) => get(kind, &[r]),
                     (None, Some(r)) if role.added.is_some() => {
                         // Adding happens where a pot stands.
-                        problem.domain().type_index("container").is_some_and(|t| {
+                        self.container_ty.is_some_and(|t| {
                             problem
                                 .objects_of_type(state, t)
                                 .any(|c| get(pr.container_at, &[c, r]))
@@ -1141,12 +1269,18 @@ impl Heuristic {
                         .is_none_or(|sv| self.cands[sv].contains(&r)),
                     _ => false,
                 };
-                if compatible {
-                    moves -= 1;
+            let cost = |intervals: u32| {
+                if intervals == 0 {
+                    return actions;
                 }
-            }
-            // The trailing +1 is the move between this object's intervals and another's.
-            Some((actions + picks + intervals + moves + 1 + buried, chain))
+                let picks = intervals - u32::from(held);
+                let moves = intervals - u32::from(compatible);
+                // The trailing +1 is the move between this object's intervals and another's.
+                actions + picks + intervals + moves + 1 + buried
+            };
+            let intervals_at = stops + u32::from(needs_final_at);
+            let chain_at = if intervals_at == 0 { 0 } else { chain };
+            Some((cost(intervals_at), cost(stops + 1), chain_at))
         };
         let match_station = |role: &ItemRole, o: ObjId| {
             if role.on.is_some() {
@@ -1157,19 +1291,18 @@ impl Heuristic {
         };
         // Per role and candidate: cost when its station literal holds for the bound
         // station, cost when it does not, the station that would make it hold, the chain.
-        let mut opts: Vec<Vec<RoleOption>> = Vec::with_capacity(self.roles.len());
-        for role in &self.roles {
-            let mut v = Vec::new();
+        opts.resize_with(self.roles.len(), Vec::new);
+        for (role, v) in self.roles.iter().zip(opts.iter_mut()) {
+            v.clear();
             for &o in &self.cands[role.var] {
                 if problem.objects[o as usize].ty != self.item_ty || !problem.exists(state, o) {
                     continue;
                 }
-                let Some((at, chain)) = cost_of(role, o, true) else {
+                let Some((at, away, chain)) = cost_of(role, o) else {
                     continue;
                 };
                 let (away, station) = if role.station_var.is_some() {
-                    let (c, _) = cost_of(role, o, false).unwrap_or((at, chain));
-                    (c, match_station(role, o))
+                    (away, match_station(role, o))
                 } else {
                     (at, ObjId::MAX)
                 };
@@ -1184,107 +1317,186 @@ impl Heuristic {
             if v.is_empty() {
                 return u32::MAX;
             }
-            opts.push(v);
         }
+        let opts = &*opts;
         // Station variables: only stations where some candidate already sits can make a
         // difference; every other station is one representative `ObjId::MAX`.
-        let mut sv_choices: Vec<Vec<ObjId>> = Vec::with_capacity(self.station_vars.len());
-        for &sv in &self.station_vars {
-            let mut c: Vec<ObjId> = Vec::new();
-            for (ri, role) in self.roles.iter().enumerate() {
-                if role.station_var == Some(sv) {
-                    for o in &opts[ri] {
-                        if o.station != ObjId::MAX
-                            && self.cands[sv].contains(&o.station)
-                            && !c.contains(&o.station)
-                        {
-                            c.push(o.station);
-                        }
+        sv_choices.resize_with(self.station_vars.len(), Vec::new);
+        for ((&sv, on_roles), c) in self
+            .station_vars
+            .iter()
+            .zip(&self.sv_roles)
+            .zip(sv_choices.iter_mut())
+        {
+            c.clear();
+            for &ri in on_roles {
+                for o in &opts[ri] {
+                    if o.station != ObjId::MAX
+                        && self.cands[sv].contains(&o.station)
+                        && !c.contains(&o.station)
+                    {
+                        c.push(o.station);
                     }
                 }
             }
             if self.cands[sv].len() > c.len() {
                 c.push(ObjId::MAX);
             }
-            sv_choices.push(c);
         }
         // What each possible binding of each station variable implies.
-        let mut facts: Vec<Vec<StationFacts>> = Vec::with_capacity(sv_choices.len());
-        for (k, &sv) in self.station_vars.iter().enumerate() {
-            let mut per = Vec::new();
-            for &t in &sv_choices[k] {
-                let mut f = StationFacts {
-                    station: t,
-                    well_founded: true,
-                    ..Default::default()
-                };
-                if t != ObjId::MAX {
-                    let on_roles: Vec<usize> = (0..self.roles.len())
-                        .filter(|&ri| self.roles[ri].station_var == Some(sv))
-                        .collect();
-                    let bottom = self
-                        .items
-                        .iter()
-                        .copied()
-                        .find(|&i| bottom_on[i as usize] == t);
-                    if let Some(bi) = on_roles.iter().find(|&&ri| self.roles[ri].on == Some(sv)) {
-                        f.well_founded =
-                            bottom.is_none_or(|b| opts[*bi].iter().any(|o| o.obj == b));
-                    }
-                    // An item must leave t when every binding uses it (its kind has no
-                    // spare candidates) and no role can leave it at t as it is.
-                    let settled = |x: ObjId| {
-                        let must_be_used = self.role_groups.iter().any(|g| {
-                            opts[g[0]].iter().any(|o| o.obj == x) && opts[g[0]].len() <= g.len()
-                        });
-                        if !must_be_used {
-                            return true;
-                        }
-                        on_roles.iter().any(|&ri| {
-                            opts[ri]
-                                .iter()
-                                .any(|o| o.obj == x && o.station == t && o.at == 0)
-                        })
-                    };
-                    for &i in &self.items {
-                        if station_of[i as usize] != t {
-                            continue;
-                        }
-                        let mut x = below[i as usize];
-                        while x != ObjId::MAX {
-                            if !settled(x) {
-                                f.blocked.push(i);
-                                break;
-                            }
-                            x = below[x as usize];
-                        }
-                    }
-                    f.needs_arrival = on_roles.iter().any(|&ri| {
-                        !self.roles[ri].top && !opts[ri].iter().any(|o| o.station == t && o.at == 0)
-                    });
+        facts.resize_with(self.station_vars.len(), Vec::new);
+        for (((&sv, on_roles), choices), per) in self
+            .station_vars
+            .iter()
+            .zip(&self.sv_roles)
+            .zip(sv_choices.iter())
+            .zip(facts.iter_mut())
+        {
+            per.resize_with(choices.len(), Default::default);
+            for (f, &t) in per.iter_mut().zip(choices) {
+                f.station = t;
+                f.well_founded = true;
+                f.needs_arrival = false;
+                f.blocked.clear();
+                if t == ObjId::MAX {
+                    continue;
                 }
-                per.push(f);
+                let bottom = self
+                    .items
+                    .iter()
+                    .copied()
+                    .find(|&i| bottom_on[i as usize] == t);
+                if let Some(bi) = on_roles.iter().find(|&&ri| self.roles[ri].on == Some(sv)) {
+                    f.well_founded = bottom.is_none_or(|b| opts[*bi].iter().any(|o| o.obj == b));
+                }
+                // An item must leave t when every binding uses it (its kind has no
+                // spare candidates) and no role can leave it at t as it is.
+                let settled = |x: ObjId| {
+                    let must_be_used = self.role_groups.iter().any(|g| {
+                        opts[g[0]].iter().any(|o| o.obj == x) && opts[g[0]].len() <= g.len()
+                    });
+                    if !must_be_used {
+                        return true;
+                    }
+                    on_roles.iter().any(|&ri| {
+                        opts[ri]
+                            .iter()
+                            .any(|o| o.obj == x && o.station == t && o.at == 0)
+                    })
+                };
+                for &i in &self.items {
+                    if station_of[i as usize] != t {
+                        continue;
+                    }
+                    let mut x = below[i as usize];
+                    while x != ObjId::MAX {
+                        if !settled(x) {
+                            f.blocked.push(i);
+                            break;
+                        }
+                        x = below[x as usize];
+                    }
+                }
+                f.needs_arrival = on_roles.iter().any(|&ri| {
+                    !self.roles[ri].top && !opts[ri].iter().any(|o| o.station == t && o.at == 0)
+                });
             }
-            facts.push(per);
         }
-        let mut binding = vec![usize::MAX; self.station_vars.len()];
+        let facts = &*facts;
+        // The binding search reads, per role and choice of its station variable, each
+        // option's cost with the station literal already decided.
+        rows.clear();
+        row_at.clear();
+        for ((role, o), sv) in self.roles.iter().zip(opts).zip(&self.role_sv) {
+            row_at.push((rows.len(), o.len()));
+            let Some(k) = *sv else {
+                rows.extend(o.iter().map(|o| Cand {
+                    obj: o.obj,
+                    cost: o.at,
+                }));
+                continue;
+            };
+            for f in &facts[k] {
+                rows.extend(o.iter().map(|o| {
+                    let at_target = f.station != ObjId::MAX
+                        && o.station == f.station
+                        && (f.well_founded || role.on.is_some())
+                        && !(role.top && f.needs_arrival)
+                        && !f.blocked.contains(&o.obj);
+                    Cand {
+                        obj: o.obj,
+                        cost: if at_target { o.at } else { o.away },
+                    }
+                }));
+            }
+        }
+        // Cheapest first, for the assignment search's pruning.
+        for (ri, &(start, len)) in row_at.iter().enumerate() {
+            let n_rows = self.role_sv[ri].map_or(1, |k| facts[k].len());
+            for r in rows[start..start + n_rows * len].chunks_mut(len) {
+                r.sort_unstable_by_key(|c| c.cost);
+            }
+        }
+        // One memo slot per binding of a group's station variables (mixed radix), for the
+        // groups that do not depend on every station variable.
+        memo.resize_with(self.role_groups.len(), Vec::new);
+        for (m, svs) in memo.iter_mut().zip(&self.group_svs) {
+            m.clear();
+            if svs.len() < self.station_vars.len() {
+                m.resize(svs.iter().map(|&k| facts[k].len()).product(), None);
+            }
+        }
+        binding.clear();
+        binding.resize(self.station_vars.len(), usize::MAX);
+        taken.clear();
+        taken.resize(n_obj, false);
+        // The timing chain: the least over bindings of the largest over groups, where a
+        // group's least chain does not depend on the binding.
+        let mut chain_max = 0;
+        for group in &self.role_groups {
+            let mut g_chain = u32::MAX;
+            self.group_chain(opts, group, taken, 0, &mut g_chain);
+            if g_chain == u32::MAX {
+                return u32::MAX; // no assignment under any binding
+            }
+            chain_max = chain_max.max(g_chain);
+        }
+        // The binding search's bound: each role's cheapest option under the choice of
+        // its station variable (roles without one add a constant).
+        let row_min = |ri: usize, ci: usize| {
+            let (start, len) = row_at[ri];
+            rows[start + ci * len].cost
+        };
+        let mut lb = 0;
+        for (ri, sv) in self.role_sv.iter().enumerate() {
+            if sv.is_none() {
+                lb += row_min(ri, 0);
+            }
+        }
+        choice_lb.resize_with(self.station_vars.len(), Vec::new);
+        for ((c, on_roles), per) in choice_lb.iter_mut().zip(&self.sv_roles).zip(facts) {
+            c.clear();
+            c.extend(
+                (0..per.len()).map(|ci| (on_roles.iter().map(|&ri| row_min(ri, ci)).sum(), ci)),
+            );
+            c.sort_unstable();
+            let Some(&(least, _)) = c.first() else {
+                return u32::MAX; // a station variable without candidates
+            };
+            lb += least;
+        }
+        let tables = Tables {
+            facts,
+            rows,
+            row_at,
+            choice_lb,
+        };
         let mut best_total = u32::MAX;
-        let mut best_chain = 0;
-        let mut group_memo = vec![Vec::new(); self.role_groups.len()];
-        self.search_stations(
-            &opts,
-            &facts,
-            0,
-            &mut binding,
-            &mut group_memo,
-            &mut best_total,
-            &mut best_chain,
-        );
+        self.search_stations(&tables, 0, lb, binding, memo, taken, &mut best_total);
         if best_total == u32::MAX {
             return u32::MAX;
         }
         let mut total = best_total;
-        let chain_max = best_chain;
         if total > 0 {
             total -= 1;
             // The first interval starts with a pick at the robot's station, or a move.
@@ -1478,140 +1690,153 @@ impl Heuristic {
         })
     }
 
+    /// Branch and bound over the bindings of the station variables from `k` on for the
+    /// least sum of the groups' cheapest assignments. `lb` is the bound of the binding so
+    /// far: every role's cheapest option summed, for the unbound variables the least
+    /// over their choices (`best` stays `u32::MAX` when there is no binding).
     #[allow(clippy::too_many_arguments)]
     fn search_stations(
         &self,
-        opts: &[Vec<RoleOption>],
-        facts: &[Vec<StationFacts>],
+        t: &Tables<'_>,
         k: usize,
+        lb: u32,
         binding: &mut [usize],
-        group_memo: &mut [Vec<(u64, u32, u32)>],
-        best_sum: &mut u32,
-        best_chain: &mut u32,
+        memo: &mut [Vec<Option<u32>>],
+        taken: &mut [bool],
+        best: &mut u32,
     ) {
-        if k == facts.len() {
-            let mut sum = 0u32;
-            let mut chain = 0u32;
+        if k == t.facts.len() {
+            // The exact cost is the bound plus what injectivity adds, group by group.
+            let mut sum = lb;
             for (gi, group) in self.role_groups.iter().enumerate() {
-                // A group's best assignment depends only on the binding of its own
-                // station variables: compute it once per such binding.
-                let key = self.group_svs[gi].iter().fold(0u64, |acc, &sv| {
-                    acc.wrapping_mul(1021) + binding[sv] as u64 + 1
-                });
-                let (g_sum, g_chain) = match group_memo[gi].iter().find(|e| e.0 == key) {
-                    Some(&(_, s, c)) => (s, c),
-                    None => {
-                        let mut used: Vec<ObjId> = Vec::with_capacity(group.len());
-                        let mut g_sum = u32::MAX;
-                        let mut g_chain = u32::MAX;
-                        self.assign(
-                            opts,
-                            facts,
-                            group,
-                            0,
-                            binding,
-                            &mut used,
-                            0,
-                            0,
-                            &mut g_sum,
-                            &mut g_chain,
-                        );
-                        group_memo[gi].push((key, g_sum, g_chain));
-                        (g_sum, g_chain)
-                    }
+                let svs = &self.group_svs[gi];
+                let excess = if svs.len() == binding.len() {
+                    // Depends on the whole binding: no other leaf can reuse it.
+                    self.group_excess(t, group, binding, taken)
+                } else {
+                    // Depends only on the binding of its own station variables: compute
+                    // it once per such binding.
+                    let key = svs
+                        .iter()
+                        .fold(0, |acc, &sv| acc * t.facts[sv].len() + binding[sv]);
+                    *memo[gi][key]
+                        .get_or_insert_with(|| self.group_excess(t, group, binding, taken))
                 };
-                if g_sum == u32::MAX {
+                sum += excess;
+                if sum >= *best {
                     return;
                 }
-                sum += g_sum;
-                chain = chain.max(g_chain);
             }
-            if *best_sum == u32::MAX {
-                *best_chain = chain;
-            } else {
-                *best_chain = (*best_chain).min(chain);
-            }
-            *best_sum = (*best_sum).min(sum);
+            *best = sum;
             return;
         }
-        for (ci, f) in facts[k].iter().enumerate() {
-            let taken = (0..k).any(|j| facts[j][binding[j]].station == f.station);
-            if f.station != ObjId::MAX && taken {
+        // Without the least choice of this variable, the bound of the rest.
+        let lb = lb - t.choice_lb[k][0].0;
+        for &(c_lb, ci) in &t.choice_lb[k] {
+            if lb + c_lb >= *best {
+                break; // the choices are in increasing order of their bounds
+            }
+            let station = t.facts[k][ci].station;
+            if station != ObjId::MAX && (0..k).any(|j| t.facts[j][binding[j]].station == station) {
                 continue;
             }
             binding[k] = ci;
-            self.search_stations(
-                opts,
-                facts,
-                k + 1,
-                binding,
-                group_memo,
-                best_sum,
-                best_chain,
-            );
+            self.search_stations(t, k + 1, lb + c_lb, binding, memo, taken, best);
         }
         binding[k] = usize::MAX;
     }
 
-    /// Cheapest injective assignment of the group's roles to objects (and, separately, the
-    /// smallest timing chain over assignments).
+    /// The role's options with their costs under `binding`, cheapest first.
+    fn row<'t>(&self, t: &Tables<'t>, ri: usize, binding: &[usize]) -> &'t [Cand] {
+        let (start, len) = t.row_at[ri];
+        let start = start + self.role_sv[ri].map_or(0, |sv| binding[sv] * len);
+        &t.rows[start..start + len]
+    }
+
+    /// What injectivity adds to the group's cost under `binding`: the cheapest injective
+    /// assignment of its roles to objects (one exists, see `group_chain`) less the sum of
+    /// every role's cheapest option.
+    fn group_excess(
+        &self,
+        t: &Tables<'_>,
+        group: &[usize],
+        binding: &[usize],
+        taken: &mut [bool],
+    ) -> u32 {
+        // Nothing when the cheapest options are different objects.
+        let mut lb = 0;
+        let mut distinct = true;
+        for &ri in group {
+            let c = self.row(t, ri, binding)[0];
+            lb += c.cost;
+            distinct &= !std::mem::replace(&mut taken[c.obj as usize], true);
+        }
+        for &ri in group {
+            taken[self.row(t, ri, binding)[0].obj as usize] = false;
+        }
+        if distinct {
+            return 0;
+        }
+        let mut best = u32::MAX;
+        self.assign_sum(t, group, binding, taken, 0, lb, &mut best);
+        best - lb
+    }
+
+    /// Branch and bound over the roles of `group` in order; `rest` sums the cheapest
+    /// options of these roles.
     #[allow(clippy::too_many_arguments)]
-    fn assign(
+    fn assign_sum(
+        &self,
+        t: &Tables<'_>,
+        group: &[usize],
+        binding: &[usize],
+        taken: &mut [bool],
+        sum: u32,
+        rest: u32,
+        best: &mut u32,
+    ) {
+        let Some((&ri, group)) = group.split_first() else {
+            *best = (*best).min(sum);
+            return;
+        };
+        let row = self.row(t, ri, binding);
+        let rest = rest - row[0].cost;
+        for c in row {
+            if sum + c.cost + rest >= *best {
+                break; // the rest of the row costs no less
+            }
+            if taken[c.obj as usize] {
+                continue;
+            }
+            taken[c.obj as usize] = true;
+            self.assign_sum(t, group, binding, taken, sum + c.cost, rest, best);
+            taken[c.obj as usize] = false;
+        }
+    }
+
+    /// The smallest timing chain over the injective assignments of the group's roles to
+    /// objects (`u32::MAX` when there is none). Unlike the cost it does not depend on the
+    /// station binding.
+    fn group_chain(
         &self,
         opts: &[Vec<RoleOption>],
-        facts: &[Vec<StationFacts>],
         group: &[usize],
-        k: usize,
-        binding: &[usize],
-        used: &mut Vec<ObjId>,
-        sum: u32,
+        taken: &mut [bool],
         chain: u32,
-        best_sum: &mut u32,
-        best_chain: &mut u32,
+        best: &mut u32,
     ) {
-        if k == group.len() {
-            *best_sum = (*best_sum).min(sum);
-            *best_chain = (*best_chain).min(chain);
+        let Some((&ri, rest)) = group.split_first() else {
+            *best = (*best).min(chain);
             return;
-        }
-        let ri = group[k];
-        let role = &self.roles[ri];
-        let bound = role
-            .station_var
-            .and_then(|sv| self.station_vars.iter().position(|&x| x == sv))
-            .map(|i| &facts[i][binding[i]]);
+        };
         for o in &opts[ri] {
-            if used.contains(&o.obj) {
+            let c = chain.max(o.chain);
+            if c >= *best || taken[o.obj as usize] {
                 continue;
             }
-            let at_target = match bound {
-                None => true,
-                Some(f) => {
-                    f.station != ObjId::MAX
-                        && o.station == f.station
-                        && (f.well_founded || role.on.is_some())
-                        && !(role.top && f.needs_arrival)
-                        && !f.blocked.contains(&o.obj)
-                }
-            };
-            let cost = if at_target { o.at } else { o.away };
-            if sum + cost >= *best_sum && chain.max(o.chain) >= *best_chain {
-                continue;
-            }
-            used.push(o.obj);
-            self.assign(
-                opts,
-                facts,
-                group,
-                k + 1,
-                binding,
-                used,
-                sum + cost,
-                chain.max(o.chain),
-                best_sum,
-                best_chain,
-            );
-            used.pop();
+            taken[o.obj as usize] = true;
+            self.group_chain(opts, rest, taken, c, best);
+            taken[o.obj as usize] = false;
         }
     }
 
