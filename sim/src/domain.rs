@@ -25,6 +25,9 @@ pub const REPETITIVE_GOAL_REPETITIONS: u8 = 3;
 /// Index of an object type in the domain's `object_types` (their order fixes state order).
 pub type TypeIdx = u8;
 
+/// The player type: environments list their object types in a fixed order.
+pub(crate) const PLAYER_TYPE: TypeIdx = 2;
+
 /// A string with `{k}` placeholders.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct Template {
@@ -157,6 +160,8 @@ pub(crate) struct EffectTree {
     /// Binding slots that occur in the tree's predicates or as an `arg`: two bound effects
     /// are the same effect when they agree on these (Robotouille's effect equality).
     pub identity_slots: Vec<u8>,
+    /// The tree has a creation node (at most one).
+    pub creates: bool,
 }
 
 /// What kind of physical activity an action is, for the actuator's time model.
@@ -177,15 +182,33 @@ pub enum ActionCategory {
     Noop,
 }
 
+/// One step of grounding an action: which parameter it binds, where the candidates come
+/// from and which preconditions become checkable (those whose arguments are all bound).
+#[derive(Debug, Clone)]
+pub(crate) struct ParamPlan {
+    pub param: u8,
+    pub ty: TypeIdx,
+    /// Parameters of the same type bound in earlier steps: a grounding uses distinct
+    /// objects.
+    pub distinct_from: Vec<u8>,
+    /// A true, non-degenerate precondition over `param` and parameters bound earlier, with
+    /// the position of `param` in it. Only objects that make it true can be valid, so the
+    /// grounder reads the candidates from its bits instead of trying every object.
+    pub source: Option<(Lit, u8)>,
+    /// The other preconditions that become checkable at this step.
+    pub checks: Vec<Lit>,
+}
+
 #[derive(Debug, Clone)]
 pub(crate) struct ActionDef {
     pub name: String,
     pub param_names: Vec<String>,
     pub param_types: Vec<TypeIdx>,
     pub precons: Vec<Lit>,
-    /// Preconditions to check once parameter `k` is bound (all their arguments are `<= k`);
-    /// index `param_count` holds those with no arguments.
-    pub check_after: Vec<Vec<Lit>>,
+    /// How the grounder binds the parameters, in binding order.
+    pub ground: Vec<ParamPlan>,
+    /// Preconditions without arguments: they hold for every grounding or for none.
+    pub nullary: Vec<Lit>,
     pub immediate: Vec<Lit>,
     pub effects: Vec<EffectTree>,
     pub template: Template,
@@ -385,6 +408,10 @@ impl Compiler<'_> {
         if actions.len() > u8::MAX as usize {
             return Err(self.invalid("action_defs", "too many actions"));
         }
+        let hoist_players = !creation_bases.iter().any(|&(_, t)| t == PLAYER_TYPE);
+        for a in &mut actions {
+            (a.ground, a.nullary) = ground_plan(&a.param_types, &a.precons, hoist_players);
+        }
         Ok(Domain {
             name: json.name,
             types,
@@ -492,15 +519,6 @@ impl Compiler<'_> {
             .map(|(i, l)| lit(l, format!("{base}.immediate_fx[{i}]"), None))
             .collect::<Result<Vec<_>, _>>()?;
 
-        let mut check_after = vec![Vec::new(); names.len() + 1];
-        for l in &precons {
-            let last = (0..l.arity as usize).map(|i| l.args[i] as usize).max();
-            match last {
-                Some(k) => check_after[k].push(*l),
-                None => check_after[names.len()].push(*l),
-            }
-        }
-
         let mut effects = Vec::new();
         for (si, s) in a.sfx.iter().enumerate() {
             let mut nodes = Vec::new();
@@ -547,6 +565,7 @@ impl Compiler<'_> {
             effects.push(EffectTree {
                 nodes,
                 identity_slots,
+                creates: creations == 1,
             });
         }
 
@@ -561,7 +580,9 @@ impl Compiler<'_> {
             param_names: names.clone(),
             param_types: types_of_params,
             precons,
-            check_after,
+            // Planned in `compile`, once every creation is known.
+            ground: Vec::new(),
+            nullary: Vec::new(),
             immediate,
             effects,
             template,
@@ -675,6 +696,75 @@ impl Compiler<'_> {
         }
         Ok(me)
     }
+}
+
+/// Plans the grounding of an action. Robotouille's order is the Cartesian product over
+/// the parameters in order, but a player parameter has one candidate (the player whose
+/// turn it is), so binding it first yields the same sequence while making the player's
+/// preconditions (`loc`, `has_item`, ...) sources for the other parameters. That holds
+/// only when `hoist_players`: no effect creates players. Each precondition is checked at
+/// the first step where its arguments are bound, and each step reads its candidates from
+/// the most specific true precondition available (most arguments; the first such).
+fn ground_plan(
+    param_types: &[TypeIdx],
+    precons: &[Lit],
+    hoist_players: bool,
+) -> (Vec<ParamPlan>, Vec<Lit>) {
+    let n = param_types.len();
+    let hoisted = |k: usize| hoist_players && param_types[k] == PLAYER_TYPE;
+    let order: Vec<usize> = (0..n)
+        .filter(|&k| hoisted(k))
+        .chain((0..n).filter(|&k| !hoisted(k)))
+        .collect();
+    let mut step_of = [0usize; MAX_PARAMS];
+    for (step, &k) in order.iter().enumerate() {
+        step_of[k] = step;
+    }
+    let mut plan: Vec<ParamPlan> = order
+        .iter()
+        .enumerate()
+        .map(|(step, &k)| ParamPlan {
+            param: k as u8,
+            ty: param_types[k],
+            distinct_from: order[..step]
+                .iter()
+                .filter(|&&j| param_types[j] == param_types[k])
+                .map(|&j| j as u8)
+                .collect(),
+            source: None,
+            checks: Vec::new(),
+        })
+        .collect();
+    let mut nullary = Vec::new();
+    for l in precons {
+        match l.args[..l.arity as usize]
+            .iter()
+            .map(|&a| step_of[a as usize])
+            .max()
+        {
+            Some(step) => plan[step].checks.push(*l),
+            None => nullary.push(*l),
+        }
+    }
+    for p in &mut plan {
+        // A non-degenerate literal names `param` once, being checkable only now.
+        let best = p
+            .checks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.value && !l.degenerate)
+            .max_by_key(|&(i, l)| (l.arity, std::cmp::Reverse(i)))
+            .map(|(i, _)| i);
+        if let Some(i) = best {
+            let l = p.checks.remove(i);
+            let pos = l.args[..l.arity as usize]
+                .iter()
+                .position(|&a| a == p.param)
+                .expect("a literal checkable at a step names its parameter");
+            p.source = Some((l, pos as u8));
+        }
+    }
+    (plan, nullary)
 }
 
 /// The time-model category from the action's definition: no parameters and no effects is

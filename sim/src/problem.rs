@@ -6,7 +6,8 @@ use std::sync::Arc;
 
 use crate::domain::{
     ActionCategory, ActionDef, BIND_SLOTS, CREATED_SLOT, DELAYED_GOAL_TIME, Domain, EffectKind,
-    Lit, MAX_ARITY, MAX_EFFECT_NODES, MAX_PARAMS, REPETITIVE_GOAL_REPETITIONS, TypeIdx,
+    Lit, MAX_ARITY, MAX_EFFECT_NODES, MAX_PARAMS, PLAYER_TYPE, REPETITIVE_GOAL_REPETITIONS,
+    TypeIdx,
 };
 use crate::error::{LoadError, ParseActionError, StepError};
 use crate::goal::Goal;
@@ -24,8 +25,6 @@ pub const MAX_OBJECTS: usize = 1024;
 pub(crate) struct ObjectInfo {
     pub name: String,
     pub ty: TypeIdx,
-    /// Index among the slots of its type.
-    pub local: u16,
     /// Index into [`Domain::creation_bases`] for a creation slot; `None` for initial objects.
     pub creation_base: Option<u8>,
 }
@@ -163,8 +162,11 @@ pub struct Problem {
     pub(crate) type_initial: Vec<u16>,
     /// Creation slots per creation base, in creation order.
     pub(crate) creation_slots: Vec<Vec<ObjId>>,
-    pub(crate) pred_offset: Vec<u32>,
     pub(crate) pred_stride: Vec<[u32; MAX_ARITY]>,
+    /// Per predicate, where its block of bits starts minus the sum over its arguments of
+    /// the type's first slot times the stride (wrapping), so that the bit of `p(args)` is
+    /// `origin + sum(args[i] * stride[i])` with object slots, not indices within a type.
+    pub(crate) pred_origin: Vec<usize>,
     pub(crate) initial: State,
     pub(crate) goal: Goal,
     pub(crate) name_to_obj: HashMap<String, ObjId>,
@@ -298,7 +300,6 @@ impl Problem {
                 objects.push(ObjectInfo {
                     name: format!("{}{}", e.kind, n),
                     ty: ti as TypeIdx,
-                    local: (objects.len() - start as usize) as u16,
                     creation_base: None,
                 });
             }
@@ -319,7 +320,6 @@ impl Problem {
                     objects.push(ObjectInfo {
                         name: format!("{base}{}", max_suffix as usize + 1 + k),
                         ty: ti as TypeIdx,
-                        local: (objects.len() - start as usize) as u16,
                         creation_base: Some(bi as u8),
                     });
                 }
@@ -338,17 +338,20 @@ impl Problem {
         }
 
         // Ground-predicate layout: a dense mixed-radix block per predicate.
-        let mut pred_offset = Vec::new();
+        let mut pred_origin = Vec::new();
         let mut pred_stride = Vec::new();
         let mut nbits = 0usize;
         for p in &domain.predicates {
-            pred_offset.push(nbits as u32);
             let mut stride = [0u32; MAX_ARITY];
             let mut size = 1usize;
+            let mut origin = nbits;
             for (i, t) in p.params.iter().enumerate().rev() {
                 stride[i] = size as u32;
-                size *= type_range[*t as usize].len();
+                let r = &type_range[*t as usize];
+                origin = origin.wrapping_sub(r.start as usize * size);
+                size *= r.len();
             }
+            pred_origin.push(origin);
             pred_stride.push(stride);
             nbits += size;
         }
@@ -369,8 +372,8 @@ impl Problem {
             type_range,
             type_initial,
             creation_slots,
-            pred_offset,
             pred_stride,
+            pred_origin,
             initial: State {
                 bits: vec![0u64; nwords].into_boxed_slice(),
                 effects: Vec::new(),
@@ -513,9 +516,9 @@ impl Problem {
 
     pub(crate) fn atom(&self, p: u16, args: &[ObjId]) -> usize {
         let stride = &self.pred_stride[p as usize];
-        let mut bit = self.pred_offset[p as usize] as usize;
+        let mut bit = self.pred_origin[p as usize];
         for (i, &a) in args.iter().enumerate() {
-            bit += self.objects[a as usize].local as usize * stride[i] as usize;
+            bit = bit.wrapping_add(a as usize * stride[i] as usize);
         }
         bit
     }
@@ -632,37 +635,38 @@ impl Problem {
         )
     }
 
-    pub(crate) fn lit_holds(&self, state: &State, lit: &Lit, bind: &[ObjId; BIND_SLOTS]) -> bool {
-        let truth = if lit.degenerate {
-            false
-        } else {
-            let mut args = [0 as ObjId; MAX_ARITY];
-            for i in 0..lit.arity as usize {
-                let o = bind[lit.args[i] as usize];
-                if o == NONE {
-                    return !lit.value;
-                }
-                args[i] = o;
-            }
-            state.get(self.atom(lit.pred, &args[..lit.arity as usize]))
-        };
-        truth == lit.value
-    }
-
-    fn apply_lit(&self, state: &mut State, lit: &Lit, bind: &[ObjId; BIND_SLOTS], value: bool) {
-        if lit.degenerate {
-            return;
-        }
-        let mut args = [0 as ObjId; MAX_ARITY];
+    /// The bit of `lit` with its arguments from `bind`, or `None` when one is unbound.
+    #[inline]
+    fn lit_bit(&self, lit: &Lit, bind: &[ObjId]) -> Option<usize> {
+        let stride = &self.pred_stride[lit.pred as usize];
+        let mut bit = self.pred_origin[lit.pred as usize];
         for i in 0..lit.arity as usize {
             let o = bind[lit.args[i] as usize];
             if o == NONE {
-                return;
+                return None;
             }
-            args[i] = o;
+            bit = bit.wrapping_add(o as usize * stride[i] as usize);
         }
-        let bit = self.atom(lit.pred, &args[..lit.arity as usize]);
-        state.set(bit, value);
+        Some(bit)
+    }
+
+    /// Whether `lit` holds with its arguments from `bind` (action parameters, maybe
+    /// followed by the created object). A literal with an unbound argument or naming one
+    /// object twice is false.
+    #[inline]
+    pub(crate) fn lit_holds(&self, state: &State, lit: &Lit, bind: &[ObjId]) -> bool {
+        let truth = !lit.degenerate && self.lit_bit(lit, bind).is_some_and(|b| state.get(b));
+        truth == lit.value
+    }
+
+    #[inline]
+    fn apply_lit(&self, state: &mut State, lit: &Lit, bind: &[ObjId], value: bool) {
+        if lit.degenerate {
+            return;
+        }
+        if let Some(bit) = self.lit_bit(lit, bind) {
+            state.set(bit, value);
+        }
     }
 
     fn binding(action: &Action) -> [ObjId; BIND_SLOTS] {
@@ -673,8 +677,8 @@ impl Problem {
 
     /// The player whose turn it is, or `None` in a domain without players.
     fn current_player(&self, state: &State) -> Option<ObjId> {
-        let r = self.type_range.get(2)?;
-        let n = self.type_initial[2];
+        let r = self.type_range.get(PLAYER_TYPE as usize)?;
+        let n = self.type_initial[PLAYER_TYPE as usize];
         (n > 0).then(|| r.start + (state.turn as u16 % n))
     }
 
@@ -692,52 +696,34 @@ impl Problem {
     pub fn for_each_valid_action(&self, state: &State, mut f: impl FnMut(Action)) {
         let player = self.current_player(state);
         for (ai, def) in self.domain.actions.iter().enumerate() {
-            let mut action = Action {
-                def: ai as u8,
-                args: [NONE; MAX_PARAMS],
-            };
-            self.ground(state, def, 0, &mut action, player, &mut f);
+            let args = [NONE; MAX_PARAMS];
+            if !def.nullary.iter().all(|l| self.lit_holds(state, l, &args)) {
+                continue;
+            }
+            Grounder {
+                problem: self,
+                state,
+                def,
+                player,
+                action: Action {
+                    def: ai as u8,
+                    args,
+                },
+                f: &mut f,
+            }
+            .ground(0);
         }
     }
 
-    fn ground(
-        &self,
-        state: &State,
-        def: &ActionDef,
-        k: usize,
-        action: &mut Action,
-        player: Option<ObjId>,
-        f: &mut impl FnMut(Action),
-    ) {
-        let n = def.param_types.len();
-        if k == n {
-            let bind = Self::binding(action);
-            if def.check_after[n]
-                .iter()
-                .all(|l| self.lit_holds(state, l, &bind))
-            {
-                f(*action);
-            }
-            return;
+    /// The bit of `lit` for object `o` at argument `pos` is `base + o * stride` (wrapping),
+    /// the other arguments taken from `args`; returns `(base, stride)`.
+    fn lit_line(&self, lit: &Lit, pos: usize, args: &[ObjId; MAX_PARAMS]) -> (usize, usize) {
+        let stride = &self.pred_stride[lit.pred as usize];
+        let mut base = self.pred_origin[lit.pred as usize];
+        for i in (0..lit.arity as usize).filter(|&i| i != pos) {
+            base = base.wrapping_add(args[lit.args[i] as usize] as usize * stride[i] as usize);
         }
-        let ty = def.param_types[k];
-        for obj in self.objects_of_type(state, ty) {
-            if ty == 2 && player.is_some_and(|p| p != obj) {
-                continue;
-            }
-            if action.args[..k].contains(&obj) {
-                continue;
-            }
-            action.args[k] = obj;
-            let bind = Self::binding(action);
-            if def.check_after[k]
-                .iter()
-                .all(|l| self.lit_holds(state, l, &bind))
-            {
-                self.ground(state, def, k + 1, action, player, f);
-            }
-        }
-        action.args[k] = NONE;
+        (base, stride[pos] as usize)
     }
 
     /// Whether `action` is valid in `state`: its objects exist, are distinct, have the
@@ -757,13 +743,14 @@ impl Problem {
                 || self.objects[o as usize].ty != def.param_types[k]
                 || !self.exists(state, o)
                 || action.args[..k].contains(&o)
-                || (def.param_types[k] == 2 && player.is_some_and(|p| p != o))
+                || (def.param_types[k] == PLAYER_TYPE && player.is_some_and(|p| p != o))
             {
                 return false;
             }
         }
-        let bind = Self::binding(action);
-        def.precons.iter().all(|l| self.lit_holds(state, l, &bind))
+        def.precons
+            .iter()
+            .all(|l| self.lit_holds(state, l, &action.args))
     }
 
     /// The action string exactly as Robotouille formats it.
@@ -962,17 +949,13 @@ impl Problem {
         if self.domain.creation_bases.is_empty() {
             return false;
         }
+        let trees = |action: u8| &self.domain.actions[action as usize].effects;
         let pending = state
             .effects
             .iter()
-            .map(|e| self.pending_creations(e.action, e.tree))
-            .sum::<usize>()
-            + self.domain.actions[action.def as usize]
-                .effects
-                .iter()
-                .enumerate()
-                .map(|(t, _)| self.pending_creations(action.def, t as u8))
-                .sum::<usize>();
+            .filter(|e| trees(e.action)[e.tree as usize].creates)
+            .count()
+            + trees(action.def).iter().filter(|t| t.creates).count();
         let free = self
             .creation_slots
             .iter()
@@ -980,14 +963,6 @@ impl Problem {
             .sum::<usize>()
             .saturating_sub(state.created.len());
         pending > free
-    }
-
-    fn pending_creations(&self, action: u8, tree: u8) -> usize {
-        self.domain.actions[action as usize].effects[tree as usize]
-            .nodes
-            .iter()
-            .filter(|n| matches!(n.kind, EffectKind::Creation { .. }))
-            .count()
     }
 
     fn apply_valid(&self, state: &mut State, action: &Action) -> Result<(), StepError> {
@@ -1232,6 +1207,109 @@ impl Problem {
     }
 }
 
+/// Enumerates the valid groundings of one action definition by following its plan.
+struct Grounder<'a, F> {
+    problem: &'a Problem,
+    state: &'a State,
+    def: &'a ActionDef,
+    player: Option<ObjId>,
+    /// The grounding so far: parameters of later steps are `NONE`.
+    action: Action,
+    f: &'a mut F,
+}
+
+impl<F: FnMut(Action)> Grounder<'_, F> {
+    /// Runs the plan's steps `step..` in every valid way, in Cartesian-product order over
+    /// objects in state order, and calls `f` for each complete grounding.
+    fn ground(&mut self, step: usize) {
+        let (p, state) = (self.problem, self.state);
+        let Some(plan) = self.def.ground.get(step) else {
+            (self.f)(self.action);
+            return;
+        };
+        let ty = plan.ty;
+        if ty == PLAYER_TYPE
+            && let Some(player) = self.player
+        {
+            // Only the player whose turn it is can act.
+            self.try_bind(step, player, true);
+            return;
+        }
+        let Some((lit, pos)) = plan.source else {
+            // No precondition to read candidates from: try every existing object.
+            for obj in p.objects_of_type(state, ty) {
+                self.try_bind(step, obj, true);
+            }
+            return;
+        };
+        // Candidates make the source literal true: read its bits with the other arguments
+        // bound, initial objects first (slot order is state order), then the created ones
+        // in creation order.
+        let (base, stride) = p.lit_line(&lit, pos as usize, &self.action.args);
+        let start = p.type_range[ty as usize].start;
+        let initial = p.type_initial[ty as usize] as usize;
+        let first = base.wrapping_add(start as usize * stride);
+        if stride == 1 {
+            for_each_set_bit(&state.bits, first, initial, |i| {
+                self.try_bind(step, start + i as ObjId, false);
+            });
+        } else {
+            for i in 0..initial {
+                if state.get(first + i * stride) {
+                    self.try_bind(step, start + i as ObjId, false);
+                }
+            }
+        }
+        for &obj in &state.created {
+            if p.objects[obj as usize].ty == ty
+                && state.get(base.wrapping_add(obj as usize * stride))
+            {
+                self.try_bind(step, obj, false);
+            }
+        }
+    }
+
+    /// Binds the parameter of `step` to `obj` if that keeps the grounding valid so far
+    /// (distinct objects, the step's checks, and its source literal unless `obj` was read
+    /// from it), then runs the remaining steps.
+    fn try_bind(&mut self, step: usize, obj: ObjId, check_source: bool) {
+        let plan = &self.def.ground[step];
+        let args = &mut self.action.args;
+        if plan.distinct_from.iter().any(|&j| args[j as usize] == obj) {
+            return;
+        }
+        args[plan.param as usize] = obj;
+        let holds = |l: &Lit| self.problem.lit_holds(self.state, l, &self.action.args);
+        let valid = (!check_source || plan.source.is_none_or(|(l, _)| holds(&l)))
+            && plan.checks.iter().all(holds);
+        if valid {
+            self.ground(step + 1);
+        }
+        self.action.args[plan.param as usize] = NONE;
+    }
+}
+
+/// Calls `f(i)` for every set bit `start + i` with `i < len`, in increasing order.
+fn for_each_set_bit(bits: &[u64], start: usize, len: usize, mut f: impl FnMut(usize)) {
+    let end = start + len;
+    let mut w = start / 64;
+    while w * 64 < end {
+        let lo = w * 64;
+        let mut word = bits[w];
+        if lo < start {
+            word &= !0u64 << (start - lo);
+        }
+        if end - lo < 64 {
+            word &= (1u64 << (end - lo)) - 1;
+        }
+        while word != 0 {
+            f(lo + word.trailing_zeros() as usize - start);
+            word &= word - 1;
+        }
+        w += 1;
+    }
+}
+
 fn normalize(text: &str) -> String {
     let trimmed = text
         .trim()
@@ -1241,4 +1319,70 @@ fn normalize(text: &str) -> String {
         .collect::<Vec<_>>()
         .join(" ")
         .to_lowercase()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The definition of the order: every tuple of existing objects, parameters in order
+    /// and the last one fastest, kept when `is_valid`.
+    fn reference_valid_actions(p: &Problem, state: &State) -> Vec<Action> {
+        let mut out = Vec::new();
+        for (ai, def) in p.domain.actions.iter().enumerate() {
+            let per_param: Vec<Vec<ObjId>> = def
+                .param_types
+                .iter()
+                .map(|&t| p.objects_of_type(state, t).collect())
+                .collect();
+            let mut tuples = vec![Vec::new()];
+            for objs in &per_param {
+                tuples = tuples
+                    .iter()
+                    .flat_map(|t| objs.iter().map(move |&o| [t.clone(), vec![o]].concat()))
+                    .collect();
+            }
+            for t in tuples {
+                let mut action = Action {
+                    def: ai as u8,
+                    args: [NONE; MAX_PARAMS],
+                };
+                action.args[..t.len()].copy_from_slice(&t);
+                if p.is_valid(state, &action) {
+                    out.push(action);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn grounding_matches_the_cartesian_product_on_planner_and_random_walks() {
+        for (i, (task, seed)) in Problem::instance_names().into_iter().enumerate() {
+            let p = Problem::load_instance(&task, Some(seed)).unwrap();
+            let mut planner = crate::plan::FastPlanner::new(&p);
+            let mut rng = 0x2545_f491_4f6c_dd1d_u64 ^ i as u64;
+            for walk in 0..2 {
+                let mut s = p.initial_state();
+                for _ in 0..p.step_limit().unwrap_or(40).min(60) {
+                    let valid = p.valid_actions(&s);
+                    assert_eq!(valid, reference_valid_actions(&p, &s), "{task} {seed}");
+                    let a = if walk == 0 {
+                        match planner.next_action(&s).unwrap() {
+                            Some(a) => a,
+                            None => break,
+                        }
+                    } else {
+                        rng ^= rng << 13;
+                        rng ^= rng >> 7;
+                        rng ^= rng << 17;
+                        valid[(rng % valid.len() as u64) as usize]
+                    };
+                    if p.step(&mut s, &a).unwrap().done {
+                        break;
+                    }
+                }
+            }
+        }
+    }
 }
