@@ -5,7 +5,7 @@
 //! are good, not optimal. [`crate::plan::FastPlanner`] uses it first and searches only
 //! where it gets stuck.
 
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::hash::BuildHasher;
 
 use rustc_hash::FxBuildHasher;
@@ -135,6 +135,8 @@ struct World {
     variant: u8,
     /// Station kinds (board, stove, fryer) some goal item still has to be processed on.
     kinds_needed: Vec<u16>,
+    /// Goal items standing alone on a station that processes them (or is about to).
+    working: Vec<ObjId>,
 }
 
 impl Recipe {
@@ -393,15 +395,25 @@ impl Recipe {
         plan: &mut Vec<Action>,
     ) -> Stop {
         let mut s = start.clone();
-        let mut seen: HashSet<u64, FxBuildHasher> = HashSet::default();
+        let mut seen: HashMap<u64, u8, FxBuildHasher> = HashMap::default();
+        let mut last_facts = 0;
         while !problem.is_goal(&s) {
             if plan.len() as u32 >= max_steps {
                 return Stop::StepCap;
             }
-            // Every decision is a function of the state: a state seen before is a cycle.
-            if !seen.insert(FxBuildHasher.hash_one(&s)) {
-                return Stop::Cycle;
+            // Coming back to the same facts a third time is a cycle (once can be a detour
+            // while something cooks). Timers are left out (they run on while the recipe
+            // goes round), and a step that changes no fact (a cut in progress, waiting) is
+            // work, not a cycle.
+            let facts = FxBuildHasher.hash_one(&s.bits);
+            if facts != last_facts {
+                let visits = seen.entry(facts).or_insert(0);
+                *visits += 1;
+                if *visits > 2 {
+                    return Stop::Cycle;
+                }
             }
+            last_facts = facts;
             let Some(a) = self.decide(problem, &s, binding, variant, pr) else {
                 return Stop::Stuck;
             };
@@ -600,6 +612,7 @@ impl Recipe {
             needed: Vec::new(),
             variant: 0,
             kinds_needed: Vec::new(),
+            working: Vec::new(),
         };
         if robot == NO {
             return w;
@@ -655,6 +668,12 @@ impl Recipe {
         state.effects.iter().any(|e| {
             problem.domain.actions[e.action as usize].name == name && e.bind.contains(&obj)
         })
+    }
+
+    /// A goal item stands alone on `s` and is (or is about to be) processed there.
+    fn at_work(&self, w: &World, s: ObjId) -> bool {
+        let x = self.bottom_at(w, s);
+        x != NO && w.working.contains(&x)
     }
 
     /// Items stacked above `x`.
@@ -766,13 +785,18 @@ impl Recipe {
             if o == NO {
                 continue;
             }
-            for (need, kind) in [
-                (needs_cut(r, o), pr.isboard),
-                (needs_cook(r, o), pr.isstove),
-                (needs_fry(r, o), pr.isfryer),
+            let st = w.station_of[o as usize];
+            let alone = st != NO && w.below[o as usize] == NO && w.above[o as usize] == NO;
+            for (need, busy, kind) in [
+                (needs_cut(r, o), false, pr.isboard),
+                (needs_cook(r, o), cooking(r, o), pr.isstove),
+                (needs_fry(r, o), frying(r, o), pr.isfryer),
             ] {
                 if need && !w.kinds_needed.contains(&kind) {
                     w.kinds_needed.push(kind);
+                }
+                if (need || busy) && alone && get(kind, &[st]) {
+                    w.working.push(o);
                 }
             }
         }
@@ -1076,7 +1100,7 @@ impl Recipe {
                 .stations
                 .iter()
                 .copied()
-                .filter(|&s| get(kind, &[s]) && self.bottom_at(w, s) != NO)
+                .filter(|&s| get(kind, &[s]) && self.bottom_at(w, s) != NO && !self.at_work(w, s))
                 .min_by_key(|&s| self.pile_above(w, self.bottom_at(w, s)))
             {
                 return self.fetch(problem, state, w, self.bottom_at(w, s));
@@ -1304,13 +1328,7 @@ impl Recipe {
         };
         // A station where a goal item stands alone is at work (or about to be).
         let sink = self.preds.is_some_and(|pr| kind == pr.issink);
-        let at_work = |s: ObjId| {
-            if sink {
-                return false; // nothing is processed on a sink
-            }
-            let x = self.bottom_at(w, s);
-            x != NO && w.above[x as usize] == NO && w.needed.contains(&x)
-        };
+        let at_work = |s: ObjId| !sink && self.at_work(w, s); // nothing is processed on a sink
         of_kind()
             .find(|&s| self.station_free(w, s))
             .or_else(|| {
