@@ -137,6 +137,11 @@ struct World {
     kinds_needed: Vec<u16>,
     /// Goal items standing alone on a station that processes them (or is about to).
     working: Vec<ObjId>,
+    /// Goal items that still have to be cut, cooked or fried.
+    unready: Vec<ObjId>,
+    /// Stations those items are headed for: where they stand alone on the right kind, else
+    /// the first free station of that kind.
+    targets: Vec<ObjId>,
 }
 
 impl Recipe {
@@ -613,6 +618,8 @@ impl Recipe {
             variant: 0,
             kinds_needed: Vec::new(),
             working: Vec::new(),
+            unready: Vec::new(),
+            targets: Vec::new(),
         };
         if robot == NO {
             return w;
@@ -785,6 +792,9 @@ impl Recipe {
             if o == NO {
                 continue;
             }
+            if !ready(r, o) {
+                w.unready.push(o);
+            }
             let st = w.station_of[o as usize];
             let alone = st != NO && w.below[o as usize] == NO && w.above[o as usize] == NO;
             for (need, busy, kind) in [
@@ -797,6 +807,15 @@ impl Recipe {
                 }
                 if (need || busy) && alone && get(kind, &[st]) {
                     w.working.push(o);
+                    w.targets.push(st);
+                } else if need
+                    && let Some(t) = self
+                        .stations
+                        .iter()
+                        .copied()
+                        .find(|&t| get(kind, &[t]) && self.station_free(&w, t))
+                {
+                    w.targets.push(t);
                 }
             }
         }
@@ -826,10 +845,16 @@ impl Recipe {
                 cur = w.above[cur as usize];
                 k += 1;
             }
-            if cur != NO {
+            // The right item, not processed yet, with nothing on it: it leaves when its
+            // processing starts (taking it off now would only park it somewhere).
+            let right_but_unready = cur != NO
+                && k < members.len()
+                && b[self.roles[members[k]].var] == cur
+                && w.above[cur as usize] == NO;
+            if cur != NO && !right_but_unready {
                 // Something wrong stands on the correct part: take it off, top first.
                 wrong_on_stack.get_or_insert(self.top_of_pile(&w, cur));
-            } else if k < members.len() {
+            } else if k < members.len() && cur == NO {
                 next_levels.push(Next {
                     role: members[k],
                     onto: below,
@@ -1018,7 +1043,20 @@ impl Recipe {
         // A crowded kitchen: any other free station, or on top of the first pile no goal
         // stack stands on (which first is the variant's choice: each one gets some
         // kitchens wrong).
-        let any_pile = |s: ObjId| !reserved.contains(&s) && self.bottom_at(w, s) != NO;
+        // Not on an item that still has to be cut, cooked or fried: it would be dug out
+        // again.
+        let unready_in = |s: ObjId| {
+            let mut y = self.bottom_at(w, s);
+            while y != NO {
+                if w.unready.contains(&y) {
+                    return true;
+                }
+                y = w.above[y as usize];
+            }
+            false
+        };
+        let any_pile =
+            |s: ObjId| !reserved.contains(&s) && self.bottom_at(w, s) != NO && !unready_in(s);
         let onto_pile = || {
             let s = self.stations.iter().copied().find(|&s| any_pile(s))?;
             if s == w.at {
@@ -1052,6 +1090,29 @@ impl Recipe {
                 } else {
                     onto_pile()
                 }
+            })
+            .or_else(|| {
+                // Any free station no pending cut, cook or fry is headed for, then the
+                // first pile of all; both chosen wherever the robot stands.
+                let s = self.stations.iter().copied().find(|&s| {
+                    !reserved.contains(&s) && self.station_free(w, s) && !w.targets.contains(&s)
+                })?;
+                if s == w.at {
+                    return self.find(problem, state, "place-item", &[x, s]);
+                }
+                self.move_to(problem, state, w, s)
+            })
+            .or_else(|| {
+                let s = self
+                    .stations
+                    .iter()
+                    .copied()
+                    .find(|&s| !reserved.contains(&s) && self.bottom_at(w, s) != NO)?;
+                if s == w.at {
+                    let top = self.top_of_pile(w, self.bottom_at(w, w.at));
+                    return self.find(problem, state, "stack", &[x, top]);
+                }
+                self.move_to(problem, state, w, s)
             })
             .or_else(|| {
                 let s =
@@ -1444,15 +1505,26 @@ impl Recipe {
             let stove = self.station_for(problem, state, w, pr.isstove)?;
             return self.carry_container(problem, state, w, c, stove, reserved);
         }
-        // Not needed: put it down.
-        if self.station_free(w, w.at) && !reserved.contains(&w.at) {
+        // Not needed: put it down, not where a goal item still has to be processed.
+        let out_of_the_way = |s: ObjId| {
+            self.station_free(w, s)
+                && !reserved.contains(&s)
+                && !w.kinds_needed.iter().any(|&k| get(k, &[s]))
+        };
+        if out_of_the_way(w.at) {
             return self.find(problem, state, "place-container", &[c, w.at]);
         }
         let s = self
             .stations
             .iter()
             .copied()
-            .find(|&s| self.station_free(w, s) && !reserved.contains(&s))?;
+            .find(|&s| out_of_the_way(s))
+            .or_else(|| {
+                self.stations
+                    .iter()
+                    .copied()
+                    .find(|&s| s != w.at && self.station_free(w, s) && !reserved.contains(&s))
+            })?;
         self.move_to(problem, state, w, s)
     }
 }

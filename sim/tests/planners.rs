@@ -142,11 +142,6 @@ fn astar_finds_the_golden_optimal_lengths() {
     }
 }
 
-/// Asynchronous instances on which following the fast planner reaches the goal within the
-/// step limit, as measured (the planner is deterministic, so the count is exact; raise it
-/// when the planner improves). Every synchronous instance must.
-const ASYNC_WITHIN_LIMIT_FLOOR: usize = 96;
-
 #[test]
 fn fast_planner_reaches_the_goal_within_the_step_limit_with_bounded_queries() {
     let names: Vec<(String, u64)> = Problem::instance_names();
@@ -189,26 +184,18 @@ fn fast_planner_reaches_the_goal_within_the_step_limit_with_bounded_queries() {
         }
         (format!("{task}_{seed}"), goal && steps <= limit)
     });
-    for (category, floor) in [
-        ("synchronous/", 100),
-        ("asynchronous/", ASYNC_WITHIN_LIMIT_FLOOR),
-    ] {
-        let ours: Vec<&(String, bool)> = outcomes
-            .iter()
-            .filter(|(n, _)| n.starts_with(category))
-            .collect();
-        let within = ours.iter().filter(|(_, ok)| *ok).count();
-        let missed: Vec<&String> = ours.iter().filter(|(_, ok)| !*ok).map(|(n, _)| n).collect();
-        eprintln!(
-            "{category}: fast planner within the step limit on {within}/{}; missed: {missed:?}",
-            ours.len()
-        );
-        assert!(
-            within >= floor,
-            "{category}: fast planner within the step limit on only {within}/{} (floor {floor}); missed: {missed:?}",
-            ours.len()
-        );
-    }
+    // Every instance, synchronous and asynchronous.
+    let missed: Vec<&String> = outcomes
+        .iter()
+        .filter(|(_, ok)| !*ok)
+        .map(|(n, _)| n)
+        .collect();
+    assert!(
+        missed.is_empty(),
+        "fast planner missed the step limit on {} of {} instances: {missed:?}",
+        missed.len(),
+        outcomes.len()
+    );
 }
 
 #[test]
