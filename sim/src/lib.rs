@@ -1,6 +1,8 @@
 //! `pace-sim`: a bit-exact re-implementation of the Robotouille kitchen world model
 //! (portal-cornell/robotouille, backend semantics as its Python code behaves, quirks
-//! included), with an optimal and a fast planner.
+//! included), with an optimal planner ([`plan::astar`]) and a fast one
+//! ([`plan::FastPlanner`]: the kitchen [`recipe`] first, a bounded real-time search where
+//! the recipe is stuck; milliseconds from any reachable state).
 //!
 //! No threads, clocks or I/O in the core: load a [`Problem`], take its initial [`State`],
 //! list [`Problem::valid_actions`], [`Problem::step`] or [`Problem::predict`], test

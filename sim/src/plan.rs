@@ -1,6 +1,7 @@
 //! Planners over the world model: exhaustive breadth-first search, A* with an admissible
-//! kitchen heuristic (optimal), weighted A*, and a real-time search with a bounded amount of
-//! work per query for the next good action ([`FastPlanner`]).
+//! kitchen heuristic (optimal), weighted A*, and the fast planner for the next good action
+//! with a bounded amount of work per query ([`FastPlanner`]: the kitchen [`Recipe`], and a
+//! real-time search where the recipe is stuck).
 //!
 //! Every action costs one step, so a shortest plan is an optimal one.
 
@@ -221,9 +222,39 @@ pub fn astar(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, 
     weighted(problem, start, limits, 1, 1, true)
 }
 
-/// A fast, usually near-optimal plan: weighted A* (f = g + 3h). Not guaranteed optimal.
+/// The plan the [`FastPlanner`] makes, followed from `start` to the goal (what the
+/// synthetic model's oracle would do with no mistakes). Not guaranteed optimal; `expanded`
+/// counts the lookahead's expansions (0 when the recipe planned it all). A plan longer than
+/// `limits.max_depth`, or a search past `limits.time`, is an error.
 pub fn fast_plan(problem: &Problem, start: &State, limits: &Limits) -> Result<Plan, PlanError> {
-    weighted(problem, start, limits, 3, 2, false)
+    let t0 = Instant::now();
+    let mut planner = FastPlanner::new(problem);
+    let mut state = start.clone();
+    let mut actions = Vec::new();
+    let mut expanded = 0u64;
+    while let Some(a) = planner.next_action(&state)? {
+        expanded += u64::from(planner.last_query().expanded);
+        if actions.len() as u32 >= limits.max_depth {
+            return Err(PlanError::NoPlan { expanded });
+        }
+        if let Some(t) = limits.time
+            && t0.elapsed() > t
+        {
+            return Err(PlanError::TimeLimit {
+                millis: t0.elapsed().as_millis() as u64,
+                expanded,
+            });
+        }
+        problem.step(&mut state, &a)?;
+        actions.push(a);
+    }
+    Ok(Plan {
+        stored: planner.memo.len(),
+        actions,
+        optimal: false,
+        expanded,
+        elapsed: t0.elapsed(),
+    })
 }
 
 /// Weighted A* with f = g + (w_num / w_den)·h; optimal only when the weight is 1.

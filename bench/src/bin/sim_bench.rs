@@ -70,12 +70,18 @@ enum Cmd {
         #[arg(long)]
         filter: Option<String>,
     },
-    /// Follows one `plan::FastPlanner` from the initial state to the goal on every instance.
+    /// Follows one `plan::FastPlanner` from the initial state to the goal on every instance,
+    /// then times cold queries (a fresh planner each) from random reachable states.
     Fast {
         #[arg(long, value_enum, default_value_t = Category::All)]
         category: Category,
         #[arg(long)]
         filter: Option<String>,
+        /// Random reachable states per instance for the cold-query part (0 skips it).
+        #[arg(long, default_value_t = 20)]
+        cold_states: usize,
+        #[arg(long, default_value_t = 1)]
+        rng_seed: u64,
     },
 }
 
@@ -120,7 +126,12 @@ fn main() {
             max_states,
             filter,
         } => astar(category, time_limit, max_states, filter.as_deref()),
-        Cmd::Fast { category, filter } => fast(category, filter.as_deref()),
+        Cmd::Fast {
+            category,
+            filter,
+            cold_states,
+            rng_seed,
+        } => fast(category, filter.as_deref(), cold_states, rng_seed),
     };
     let end_load = read_trim("/proc/loadavg");
     println!("load at end: {end_load}");
@@ -719,7 +730,7 @@ fn optimal_length(task: &str, seed: u64) -> Option<u32> {
         .filter(|&l| l > 0)
 }
 
-fn fast(category: Category, filter: Option<&str>) -> Value {
+fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: u64) -> Value {
     let instances = category.instances(filter);
     println!(
         "\n== fast planner: one FastPlanner per instance (as the oracle keeps it), next_action from the initial state to the goal on {} instances ==",
@@ -742,6 +753,8 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
     let mut ratios = Vec::new();
     let mut per_cat: std::collections::BTreeMap<&str, [usize; 4]> = Default::default();
     let (mut max_expanded, mut max_evaluated) = (0u32, 0u32);
+    // Where the answers came from: [recipe plan, lookahead, remembered plan].
+    let mut sources = [0usize; 3];
     for (task, seed) in &instances {
         let problem = Problem::load_instance(task, Some(*seed)).expect("instance loads");
         let limit = problem.step_limit();
@@ -761,8 +774,18 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
             let r = planner.next_action(&state);
             let ns = t0.elapsed().as_nanos() as u64 + construct_ns.take().unwrap_or(0);
             samples.push(ns);
-            max_expanded = max_expanded.max(planner.last_query().expanded);
-            max_evaluated = max_evaluated.max(planner.last_query().evaluated);
+            let q = planner.last_query();
+            max_expanded = max_expanded.max(q.expanded);
+            max_evaluated = max_evaluated.max(q.evaluated);
+            if matches!(r, Ok(Some(_))) {
+                sources[if q.recipe {
+                    0
+                } else if q.remembered {
+                    2
+                } else {
+                    1
+                }] += 1;
+            }
             match r {
                 Ok(None) => break,
                 Ok(Some(a)) => {
@@ -854,6 +877,10 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         ratios.iter().filter(|&&r| r <= 1.0).count()
     );
     println!("largest query: {max_expanded} expansions, {max_evaluated} heuristic evaluations");
+    println!(
+        "answers: {} from a new recipe plan, {} from the lookahead, {} from a remembered plan",
+        sources[0], sources[1], sources[2]
+    );
     print_ns_line("next_action per call, all instances", &overall);
     print_ns_line("first call (incl. FastPlanner::new)", &first_calls);
     println!(
@@ -866,8 +893,17 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
             "NOT MET"
         }
     );
+    let cold = if cold_states > 0 {
+        cold_queries(&instances, cold_states, rng_seed)
+    } else {
+        Value::Null
+    };
     json!({
         "kind": "fast",
+        "answers_from_recipe": sources[0],
+        "answers_from_lookahead": sources[1],
+        "answers_remembered": sources[2],
+        "cold": cold,
         "category": format!("{category:?}").to_lowercase(),
         "instances": instances.len(),
         "reached_goal": reached,
@@ -884,5 +920,73 @@ fn fast(category: Category, filter: Option<&str>) -> Value {
         "expansions_per_query": plan::FAST_EXPANSIONS_PER_QUERY,
         "evaluations_per_query": plan::FAST_EVALUATIONS_PER_QUERY,
         "rows": rows,
+    })
+}
+
+/// Cold queries: from `per_instance` random reachable states of every instance (a seeded
+/// random walk of random length up to the step limit), a fresh `FastPlanner` answers once;
+/// the time includes its construction. This is what a query costs the first time the
+/// world is somewhere no plan covers.
+fn cold_queries(instances: &[(String, u64)], per_instance: usize, rng_seed: u64) -> Value {
+    println!(
+        "\n== fast planner, cold queries: a fresh FastPlanner per query (construction included), {per_instance} random reachable states per instance, rng seed {rng_seed} =="
+    );
+    let mut all = Vec::new();
+    let mut worst = (0u64, String::new());
+    let (mut from_recipe, mut over_5ms_instances, mut errors) = (0usize, 0usize, 0usize);
+    let mut actions = Vec::new();
+    for (i, (task, seed)) in instances.iter().enumerate() {
+        let problem = Problem::load_instance(task, Some(*seed)).expect("instance loads");
+        let limit = problem.step_limit().unwrap_or(60) as usize;
+        let mut rng = Rng(rng_seed ^ (i as u64).wrapping_mul(0x2545_F491_4F6C_DD1D));
+        let mut samples = Vec::with_capacity(per_instance);
+        for _ in 0..per_instance {
+            let mut state = problem.initial_state();
+            let len = rng.below(limit + 1);
+            for _ in 0..len {
+                if problem.is_goal(&state) {
+                    break;
+                }
+                actions.clear();
+                problem.for_each_valid_action(&state, |a| actions.push(a));
+                if actions.is_empty() {
+                    break;
+                }
+                let a = actions[rng.below(actions.len())];
+                problem.step(&mut state, &a).expect("valid action");
+            }
+            let t0 = Instant::now();
+            let mut planner = plan::FastPlanner::new(&problem);
+            let r = planner.next_action(&state);
+            samples.push(t0.elapsed().as_nanos() as u64);
+            from_recipe += planner.last_query().recipe as usize;
+            errors += r.is_err() as usize;
+        }
+        all.extend_from_slice(&samples);
+        let s = summary_ns(&mut samples);
+        let p99 = s["p99_ns"].as_u64().unwrap_or(0);
+        over_5ms_instances += (p99 >= 5_000_000) as usize;
+        if p99 > worst.0 {
+            worst = (p99, format!("{task}_{seed}"));
+        }
+    }
+    let overall = summary_ns(&mut all);
+    print_ns_line("cold next_action, all states", &overall);
+    println!(
+        "{} of {} cold queries answered with a whole recipe plan, {errors} errors; worst per-instance p99 {} ({}); instances with p99 >= 5 ms: {over_5ms_instances}",
+        from_recipe,
+        all.len(),
+        fmt_ns(worst.0),
+        worst.1
+    );
+    json!({
+        "states_per_instance": per_instance,
+        "rng_seed": rng_seed,
+        "calls": overall,
+        "from_recipe": from_recipe,
+        "errors": errors,
+        "worst_instance_p99_ns": worst.0,
+        "worst_instance": worst.1,
+        "instances_p99_over_5ms": over_5ms_instances,
     })
 }

@@ -22,7 +22,8 @@ pub enum SimCommand {
     Solve {
         #[command(flatten)]
         instance: InstanceArgs,
-        /// Use the fast (weighted A*) planner: not guaranteed optimal.
+        /// Use the fast planner (the oracle's: kitchen recipe, lookahead where it is stuck):
+        /// milliseconds, not guaranteed optimal.
         #[arg(long, conflicts_with = "bfs")]
         fast: bool,
         /// Use exhaustive breadth-first search (optimal, slow on large tasks).
