@@ -118,7 +118,10 @@ pub struct Recipe {
 }
 
 /// Where everything is in one state.
-struct World {
+struct World<'a> {
+    /// The kitchen's items and containers (the recipe's lists).
+    items: &'a [ObjId],
+    containers: &'a [ObjId],
     robot: ObjId,
     at: ObjId,
     held: ObjId,
@@ -337,16 +340,7 @@ impl Recipe {
         let mut out = Vec::new();
         for binding in self.bindings(problem, state, pr) {
             for variant in 0..2 {
-                let mut actions = Vec::new();
-                let stop = self.run(
-                    problem,
-                    state,
-                    &binding,
-                    variant,
-                    pr,
-                    max_steps,
-                    &mut actions,
-                );
+                let (actions, stop) = self.run(problem, state, &binding, variant, pr, max_steps);
                 out.push(RecipeTry {
                     binding: binding
                         .iter()
@@ -377,8 +371,8 @@ impl Recipe {
         pr: Preds,
         max_steps: u32,
     ) -> (Option<Vec<Action>>, u32) {
-        let mut plan = Vec::new();
-        match self.run(problem, start, binding, variant, pr, max_steps, &mut plan) {
+        let (plan, stop) = self.run(problem, start, binding, variant, pr, max_steps);
+        match stop {
             Stop::Goal => {
                 let n = plan.len() as u32;
                 (Some(plan), n)
@@ -388,7 +382,8 @@ impl Recipe {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// Follows the recipe under one binding and variant to its end: the actions taken and
+    /// why it stopped.
     fn run(
         &self,
         problem: &Problem,
@@ -397,14 +392,17 @@ impl Recipe {
         variant: u8,
         pr: Preds,
         max_steps: u32,
-        plan: &mut Vec<Action>,
-    ) -> Stop {
+    ) -> (Vec<Action>, Stop) {
+        let mut plan = Vec::new();
         let mut s = start.clone();
         let mut seen: HashMap<u64, u8, FxBuildHasher> = HashMap::default();
         let mut last_facts = 0;
-        while !problem.is_goal(&s) {
+        let stop = loop {
+            if problem.is_goal(&s) {
+                break Stop::Goal;
+            }
             if plan.len() as u32 >= max_steps {
-                return Stop::StepCap;
+                break Stop::StepCap;
             }
             // Coming back to the same facts a third time is a cycle (once can be a detour
             // while something cooks). Timers are left out (they run on while the recipe
@@ -415,19 +413,19 @@ impl Recipe {
                 let visits = seen.entry(facts).or_insert(0);
                 *visits += 1;
                 if *visits > 2 {
-                    return Stop::Cycle;
+                    break Stop::Cycle;
                 }
             }
             last_facts = facts;
             let Some(a) = self.decide(problem, &s, binding, variant, pr) else {
-                return Stop::Stuck;
+                break Stop::Stuck;
             };
             if problem.step(&mut s, &a).is_err() {
-                return Stop::Refused;
+                break Stop::Refused;
             }
             plan.push(a);
-        }
-        Stop::Goal
+        };
+        (plan, stop)
     }
 
     /// Candidate bindings of goal variables to objects (`NO` where the recipe does not
@@ -459,7 +457,7 @@ impl Recipe {
                         {
                             0
                         }
-                        Some(x) => 2 + self.pile_above(&w, x),
+                        Some(x) => 2 + w.pile_above(x),
                     };
                     (score, t)
                 })
@@ -503,7 +501,7 @@ impl Recipe {
         &self,
         problem: &Problem,
         state: &State,
-        w: &World,
+        w: &World<'_>,
         pr: Preds,
         svs: &[usize],
         tables: &[ObjId],
@@ -555,7 +553,7 @@ impl Recipe {
                         cost += 3;
                     }
                     if w.held != o {
-                        cost += 2 * self.pile_above(w, o);
+                        cost += 2 * w.pile_above(o);
                     }
                     cost
                 });
@@ -566,7 +564,6 @@ impl Recipe {
         }
         // Soups: a bowl, and a table for it (where it stands if that is a table no stack
         // uses, else a free one).
-        let get_free = |t: ObjId| self.station_free(w, t);
         for soup in &self.soups {
             if let Some(bv) = soup.bowl {
                 b[bv] = goal.vars[bv]
@@ -592,7 +589,7 @@ impl Recipe {
                     cands
                         .iter()
                         .copied()
-                        .find(|&t| !b.contains(&t) && get_free(t))
+                        .find(|&t| !b.contains(&t) && w.station_free(t))
                         .or_else(|| cands.iter().copied().find(|&t| !b.contains(&t)))
                         .unwrap_or(NO)
                 };
@@ -601,11 +598,13 @@ impl Recipe {
         b
     }
 
-    fn world(&self, problem: &Problem, state: &State, pr: Preds) -> World {
+    fn world(&self, problem: &Problem, state: &State, pr: Preds) -> World<'_> {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let n = problem.objects.len();
         let robot = problem.objects_of_type(state, 2).next().unwrap_or(NO);
         let mut w = World {
+            items: &self.items,
+            containers: &self.containers,
             robot,
             at: NO,
             held: NO,
@@ -669,74 +668,6 @@ impl Recipe {
         w
     }
 
-    /// Whether a timed effect of action `name` on `obj` is under way (repeating the action
-    /// would start it over).
-    fn running(&self, problem: &Problem, state: &State, name: &str, obj: ObjId) -> bool {
-        state.effects.iter().any(|e| {
-            problem.domain.actions[e.action as usize].name == name && e.bind.contains(&obj)
-        })
-    }
-
-    /// A goal item stands alone on `s` and is (or is about to be) processed there.
-    fn at_work(&self, w: &World, s: ObjId) -> bool {
-        let x = self.bottom_at(w, s);
-        x != NO && w.working.contains(&x)
-    }
-
-    /// Items stacked above `x`.
-    fn pile_above(&self, w: &World, x: ObjId) -> u32 {
-        let mut n = 0;
-        let mut y = w.above[x as usize];
-        while y != NO {
-            n += 1;
-            y = w.above[y as usize];
-        }
-        n
-    }
-
-    /// The item directly on station `s` (the bottom of its pile).
-    fn bottom_at(&self, w: &World, s: ObjId) -> ObjId {
-        self.items
-            .iter()
-            .copied()
-            .find(|&i| w.station_of[i as usize] == s && w.below[i as usize] == NO)
-            .unwrap_or(NO)
-    }
-
-    fn top_of_pile(&self, w: &World, x: ObjId) -> ObjId {
-        let mut t = x;
-        while w.above[t as usize] != NO {
-            t = w.above[t as usize];
-        }
-        t
-    }
-
-    fn station_free(&self, w: &World, s: ObjId) -> bool {
-        self.bottom_at(w, s) == NO
-            && !self
-                .containers
-                .iter()
-                .any(|&c| w.container_at[c as usize] == s)
-    }
-
-    /// The valid action named `name` whose objects include all of `objs`.
-    fn find(&self, problem: &Problem, state: &State, name: &str, objs: &[ObjId]) -> Option<Action> {
-        let mut found = None;
-        problem.for_each_valid_action(state, |a| {
-            if found.is_none()
-                && problem.action_name(&a) == name
-                && objs.iter().all(|o| problem.action_objects(&a).contains(o))
-            {
-                found = Some(a);
-            }
-        });
-        found
-    }
-
-    fn move_to(&self, problem: &Problem, state: &State, w: &World, s: ObjId) -> Option<Action> {
-        self.find(problem, state, "move", &[w.at, s])
-    }
-
     /// The next step of the recipe under `b` (goal variable → object).
     fn decide(
         &self,
@@ -746,99 +677,219 @@ impl Recipe {
         variant: u8,
         pr: Preds,
     ) -> Option<Action> {
-        let mut w = self.world(problem, state, pr);
-        w.variant = variant;
-        w.needed = self
+        let mut d = Decision::new(self, problem, state, b, variant, pr);
+        if d.w.robot == NO || d.w.at == NO {
+            return None;
+        }
+        d.note_work();
+        d.next_step()
+    }
+}
+
+impl World<'_> {
+    /// A goal item stands alone on `s` and is (or is about to be) processed there.
+    fn at_work(&self, s: ObjId) -> bool {
+        let x = self.bottom_at(s);
+        x != NO && self.working.contains(&x)
+    }
+
+    /// Items stacked above `x`.
+    fn pile_above(&self, x: ObjId) -> u32 {
+        let mut n = 0;
+        let mut y = self.above[x as usize];
+        while y != NO {
+            n += 1;
+            y = self.above[y as usize];
+        }
+        n
+    }
+
+    /// The item directly on station `s` (the bottom of its pile).
+    fn bottom_at(&self, s: ObjId) -> ObjId {
+        self.items
+            .iter()
+            .copied()
+            .find(|&i| self.station_of[i as usize] == s && self.below[i as usize] == NO)
+            .unwrap_or(NO)
+    }
+
+    fn top_of_pile(&self, x: ObjId) -> ObjId {
+        let mut t = x;
+        while self.above[t as usize] != NO {
+            t = self.above[t as usize];
+        }
+        t
+    }
+
+    fn station_free(&self, s: ObjId) -> bool {
+        self.bottom_at(s) == NO
+            && !self
+                .containers
+                .iter()
+                .any(|&c| self.container_at[c as usize] == s)
+    }
+}
+
+/// Everything one decision reads: the state, where everything is in it, and the binding
+/// it decides under.
+struct Decision<'a> {
+    recipe: &'a Recipe,
+    problem: &'a Problem,
+    state: &'a State,
+    pr: Preds,
+    w: World<'a>,
+    /// Goal variable → object.
+    b: &'a [ObjId],
+    /// The stations of the goal's stacks and bowls.
+    reserved: Vec<ObjId>,
+}
+
+/// The next level of a stack: the role that goes there, the item it goes onto (`NO`: the
+/// station itself) and the station.
+struct Next {
+    role: usize,
+    onto: ObjId,
+    table: ObjId,
+}
+
+impl<'a> Decision<'a> {
+    /// The context, before [`Decision::note_work`]. It is returned as is and checked by
+    /// the caller: the world is large, and moving it in and out of an `Option` costs.
+    #[inline]
+    fn new(
+        recipe: &'a Recipe,
+        problem: &'a Problem,
+        state: &'a State,
+        b: &'a [ObjId],
+        variant: u8,
+        pr: Preds,
+    ) -> Self {
+        let mut d = Decision {
+            recipe,
+            problem,
+            state,
+            pr,
+            w: recipe.world(problem, state, pr),
+            b,
+            reserved: Vec::new(),
+        };
+        d.w.variant = variant;
+        d.w.needed = recipe
             .roles
             .iter()
             .map(|r| b[r.var])
             .filter(|&o| o != NO)
             .collect();
-        if w.robot == NO || w.at == NO {
-            return None;
-        }
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        let reserved: Vec<ObjId> = self
+        d.reserved = recipe
             .stacks
             .iter()
             .map(|(sv, _)| b[*sv])
-            .chain(self.soups.iter().filter_map(|s| s.table.map(|t| b[t])))
+            .chain(recipe.soups.iter().filter_map(|s| s.table.map(|t| b[t])))
             .collect();
-        // What each role still needs before it can go to its place.
-        let needs_cut = |r: &Role, o: ObjId| {
-            (r.cut && !get(pr.iscut, &[o]))
-                || (r.fried
-                    && !get(pr.isfried, &[o])
-                    && !get(pr.isfryable, &[o])
-                    && get(pr.isfryableifcut, &[o])
-                    && !get(pr.iscut, &[o]))
-        };
-        let needs_cook =
-            |r: &Role, o: ObjId| r.cooked && !get(pr.iscooked, &[o]) && !get(pr.iscooking, &[o]);
-        let cooking =
-            |r: &Role, o: ObjId| r.cooked && !get(pr.iscooked, &[o]) && get(pr.iscooking, &[o]);
-        let frying = |r: &Role, o: ObjId| {
-            r.fried && !get(pr.isfried, &[o]) && self.running(problem, state, "fry", o)
-        };
-        let needs_fry = |r: &Role, o: ObjId| r.fried && !get(pr.isfried, &[o]) && !frying(r, o);
-        let ready = |r: &Role, o: ObjId| {
-            !needs_cut(r, o)
-                && (!r.cooked || get(pr.iscooked, &[o]))
-                && (!r.fried || get(pr.isfried, &[o]))
-        };
-        let role_of = |o: ObjId| self.roles.iter().find(|r| b[r.var] == o);
-        for r in &self.roles {
-            let o = b[r.var];
+        d
+    }
+
+    #[inline]
+    fn holds(&self, pred: u16, args: &[ObjId]) -> bool {
+        self.state.get(self.problem.atom(pred, args))
+    }
+
+    // What each role still needs before it can go to its place. These run for every role
+    // in every decision; inlined, they cost what the closures they replaced did.
+    #[inline(always)]
+    fn needs_cut(&self, r: &Role, o: ObjId) -> bool {
+        let pr = self.pr;
+        (r.cut && !self.holds(pr.iscut, &[o]))
+            || (r.fried
+                && !self.holds(pr.isfried, &[o])
+                && !self.holds(pr.isfryable, &[o])
+                && self.holds(pr.isfryableifcut, &[o])
+                && !self.holds(pr.iscut, &[o]))
+    }
+
+    #[inline]
+    fn needs_cook(&self, r: &Role, o: ObjId) -> bool {
+        r.cooked && !self.holds(self.pr.iscooked, &[o]) && !self.holds(self.pr.iscooking, &[o])
+    }
+
+    #[inline]
+    fn cooking(&self, r: &Role, o: ObjId) -> bool {
+        r.cooked && !self.holds(self.pr.iscooked, &[o]) && self.holds(self.pr.iscooking, &[o])
+    }
+
+    #[inline(always)]
+    fn frying(&self, r: &Role, o: ObjId) -> bool {
+        r.fried && !self.holds(self.pr.isfried, &[o]) && self.running("fry", o)
+    }
+
+    #[inline]
+    fn needs_fry(&self, r: &Role, o: ObjId) -> bool {
+        r.fried && !self.holds(self.pr.isfried, &[o]) && !self.frying(r, o)
+    }
+
+    #[inline(always)]
+    fn ready(&self, r: &Role, o: ObjId) -> bool {
+        !self.needs_cut(r, o)
+            && (!r.cooked || self.holds(self.pr.iscooked, &[o]))
+            && (!r.fried || self.holds(self.pr.isfried, &[o]))
+    }
+
+    /// Notes in the world which goal items are unready, which station kinds they still
+    /// need, and which stations they are at work on or headed for.
+    fn note_work(&mut self) {
+        let (recipe, pr) = (self.recipe, self.pr);
+        for r in &recipe.roles {
+            let o = self.b[r.var];
             if o == NO {
                 continue;
             }
-            if !ready(r, o) {
-                w.unready.push(o);
+            if !self.ready(r, o) {
+                self.w.unready.push(o);
             }
-            let st = w.station_of[o as usize];
-            let alone = st != NO && w.below[o as usize] == NO && w.above[o as usize] == NO;
+            let st = self.w.station_of[o as usize];
+            let alone =
+                st != NO && self.w.below[o as usize] == NO && self.w.above[o as usize] == NO;
             for (need, busy, kind) in [
-                (needs_cut(r, o), false, pr.isboard),
-                (needs_cook(r, o), cooking(r, o), pr.isstove),
-                (needs_fry(r, o), frying(r, o), pr.isfryer),
+                (self.needs_cut(r, o), false, pr.isboard),
+                (self.needs_cook(r, o), self.cooking(r, o), pr.isstove),
+                (self.needs_fry(r, o), self.frying(r, o), pr.isfryer),
             ] {
-                if need && !w.kinds_needed.contains(&kind) {
-                    w.kinds_needed.push(kind);
+                if need && !self.w.kinds_needed.contains(&kind) {
+                    self.w.kinds_needed.push(kind);
                 }
-                if (need || busy) && alone && get(kind, &[st]) {
-                    w.working.push(o);
-                    w.targets.push(st);
+                if (need || busy) && alone && self.holds(kind, &[st]) {
+                    self.w.working.push(o);
+                    self.w.targets.push(st);
                 } else if need
-                    && let Some(t) = self
+                    && let Some(t) = recipe
                         .stations
                         .iter()
                         .copied()
-                        .find(|&t| get(kind, &[t]) && self.station_free(&w, t))
+                        .find(|&t| self.holds(kind, &[t]) && self.w.station_free(t))
                 {
-                    w.targets.push(t);
+                    self.w.targets.push(t);
                 }
             }
         }
+    }
 
-        // Stacks: how far each stands correctly; the next role to place.
-        struct Next {
-            role: usize,
-            onto: ObjId,
-            table: ObjId,
-        }
+    /// Stacks: how far each stands correctly; the next levels to place, and the top of
+    /// the first pile that stands wrongly on a stack. `None` when a stack has no station.
+    fn stack_levels(&self) -> Option<(Vec<Next>, Option<ObjId>)> {
+        let (recipe, w, b) = (self.recipe, &self.w, self.b);
         let mut next_levels: Vec<Next> = Vec::new();
         let mut wrong_on_stack: Option<ObjId> = None;
-        for (sv, members) in &self.stacks {
+        for (sv, members) in &recipe.stacks {
             let t = b[*sv];
             if t == NO {
                 return None;
             }
-            let mut cur = self.bottom_at(&w, t);
+            let mut cur = w.bottom_at(t);
             let mut below = NO;
             let mut k = 0;
             while k < members.len() && cur != NO {
-                let r = &self.roles[members[k]];
-                if b[r.var] != cur || !ready(r, cur) {
+                let r = &recipe.roles[members[k]];
+                if b[r.var] != cur || !self.ready(r, cur) {
                     break;
                 }
                 below = cur;
@@ -849,11 +900,11 @@ impl Recipe {
             // processing starts (taking it off now would only park it somewhere).
             let right_but_unready = cur != NO
                 && k < members.len()
-                && b[self.roles[members[k]].var] == cur
+                && b[recipe.roles[members[k]].var] == cur
                 && w.above[cur as usize] == NO;
             if cur != NO && !right_but_unready {
                 // Something wrong stands on the correct part: take it off, top first.
-                wrong_on_stack.get_or_insert(self.top_of_pile(&w, cur));
+                wrong_on_stack.get_or_insert(w.top_of_pile(cur));
             } else if k < members.len() && cur == NO {
                 next_levels.push(Next {
                     role: members[k],
@@ -862,59 +913,109 @@ impl Recipe {
                 });
             }
         }
+        Some((next_levels, wrong_on_stack))
+    }
 
+    /// The next step of the recipe, in order of priority.
+    fn next_step(&self) -> Option<Action> {
+        let (recipe, w, b) = (self.recipe, &self.w, self.b);
+        let (next_levels, wrong_on_stack) = self.stack_levels()?;
         // 1. The hand is full: finish what that item is for.
         if w.held != NO {
-            let x = w.held;
-            if let Some(r) = role_of(x) {
-                if let Some(m) = r.meal
-                    && ready(r, x)
-                    && !self.added(problem, state, pr, x)
-                    && let Some(a) = self.add_to_soup(problem, state, &w, pr, b, m, x)
-                {
-                    return Some(a);
-                }
-                if needs_cut(r, x) {
-                    return self.bring_alone(problem, state, &w, pr, x, pr.isboard, &reserved);
-                }
-                if needs_cook(r, x) {
-                    return self.bring_alone(problem, state, &w, pr, x, pr.isstove, &reserved);
-                }
-                if needs_fry(r, x) {
-                    return self.bring_alone(problem, state, &w, pr, x, pr.isfryer, &reserved);
-                }
-                if let Some(n) = next_levels.iter().find(|n| b[self.roles[n.role].var] == x) {
-                    if w.at != n.table {
-                        return self.move_to(problem, state, &w, n.table);
-                    }
-                    return if n.onto == NO {
-                        self.find(problem, state, "place-item", &[x, n.table])
-                    } else {
-                        self.find(problem, state, "stack", &[x, n.onto])
-                    };
-                }
-            }
-            return self.park(problem, state, &w, &reserved);
+            return self.use_held(&next_levels);
         }
         if w.held_container != NO {
-            return self.container_step(problem, state, &w, pr, b, &reserved);
+            return self.container_step();
         }
         // 2. Clear a stack of what does not belong there.
         if let Some(x) = wrong_on_stack {
-            return self.fetch(problem, state, &w, x);
+            return self.fetch(x);
         }
         // 3. Soups: get the pot filled and boiling early.
-        if let Some(a) = self.soup_step(problem, state, &w, pr, b, &reserved, false) {
+        if let Some(a) = self.soup_step(false) {
             return Some(a);
         }
-        // 4-6. Processing: first what is already set up (an item alone on the station it
-        // needs), then cooking and frying (they take time), then cutting.
+        // 4-6. Processing.
+        if let Some(a) = self.process_next() {
+            return Some(a);
+        }
+        // 7. Soup ingredients, then pour.
+        if let Some(a) = self.soup_step(true) {
+            return Some(a);
+        }
+        // 8. The next level of a stack whose item is ready.
+        for n in &next_levels {
+            let r = &recipe.roles[n.role];
+            let o = b[r.var];
+            if o != NO && self.ready(r, o) {
+                return self.fetch(o);
+            }
+        }
+        // 9. Something is cooking, frying or boiling: wait for it.
+        let busy = recipe
+            .roles
+            .iter()
+            .any(|r| b[r.var] != NO && self.cooking(r, b[r.var]))
+            || recipe
+                .roles
+                .iter()
+                .any(|r| b[r.var] != NO && self.frying(r, b[r.var]))
+            || !self.state.effects.is_empty();
+        if busy {
+            return self.find("wait", &[]);
+        }
+        None
+    }
+
+    /// The robot holds an item: add it to its soup, take it to be processed, put it on
+    /// its stack, or park it.
+    fn use_held(&self, next_levels: &[Next]) -> Option<Action> {
+        let (recipe, w, pr, b) = (self.recipe, &self.w, self.pr, self.b);
+        let x = w.held;
+        if let Some(r) = recipe.roles.iter().find(|r| b[r.var] == x) {
+            if r.meal.is_some()
+                && self.ready(r, x)
+                && !self.added(x)
+                && let Some(a) = self.add_to_soup(x)
+            {
+                return Some(a);
+            }
+            if self.needs_cut(r, x) {
+                return self.bring_alone(x, pr.isboard);
+            }
+            if self.needs_cook(r, x) {
+                return self.bring_alone(x, pr.isstove);
+            }
+            if self.needs_fry(r, x) {
+                return self.bring_alone(x, pr.isfryer);
+            }
+            if let Some(n) = next_levels
+                .iter()
+                .find(|n| b[recipe.roles[n.role].var] == x)
+            {
+                if w.at != n.table {
+                    return self.move_to(n.table);
+                }
+                return if n.onto == NO {
+                    self.find("place-item", &[x, n.table])
+                } else {
+                    self.find("stack", &[x, n.onto])
+                };
+            }
+        }
+        self.park()
+    }
+
+    /// Steps 4-6: first what is already set up (an item alone on the station it needs),
+    /// then cooking and frying (they take time), then cutting.
+    fn process_next(&self) -> Option<Action> {
+        let (recipe, w, pr, b) = (self.recipe, &self.w, self.pr, self.b);
         let job = |r: &Role, o: ObjId| -> Option<(u16, &'static str)> {
-            if needs_cut(r, o) {
+            if self.needs_cut(r, o) {
                 Some((pr.isboard, "cut"))
-            } else if needs_cook(r, o) {
+            } else if self.needs_cook(r, o) {
                 Some((pr.isstove, "cook"))
-            } else if needs_fry(r, o) && get(pr.isfryable, &[o]) {
+            } else if self.needs_fry(r, o) && self.holds(pr.isfryable, &[o]) {
                 Some((pr.isfryer, "fry"))
             } else {
                 None
@@ -922,10 +1023,13 @@ impl Recipe {
         };
         let alone_on = |o: ObjId, kind: u16| {
             let s = w.station_of[o as usize];
-            s != NO && get(kind, &[s]) && w.below[o as usize] == NO && w.above[o as usize] == NO
+            s != NO
+                && self.holds(kind, &[s])
+                && w.below[o as usize] == NO
+                && w.above[o as usize] == NO
         };
         for pass in 0..3 {
-            for r in &self.roles {
+            for r in &recipe.roles {
                 let o = b[r.var];
                 if o == NO {
                     continue;
@@ -938,44 +1042,44 @@ impl Recipe {
                     1 => kind != pr.isboard,
                     _ => true,
                 };
-                if now
-                    && let Some(a) =
-                        self.process(problem, state, &w, pr, o, kind, action, &reserved)
-                {
+                if now && let Some(a) = self.process(o, kind, action) {
                     return Some(a);
                 }
             }
         }
-        // 7. Soup ingredients, then pour.
-        if let Some(a) = self.soup_step(problem, state, &w, pr, b, &reserved, true) {
-            return Some(a);
-        }
-        // 8. The next level of a stack whose item is ready.
-        for n in &next_levels {
-            let r = &self.roles[n.role];
-            let o = b[r.var];
-            if o != NO && ready(r, o) {
-                return self.fetch(problem, state, &w, o);
-            }
-        }
-        // 9. Something is cooking, frying or boiling: wait for it.
-        let busy = self
-            .roles
-            .iter()
-            .any(|r| b[r.var] != NO && cooking(r, b[r.var]))
-            || self
-                .roles
-                .iter()
-                .any(|r| b[r.var] != NO && frying(r, b[r.var]))
-            || !state.effects.is_empty();
-        if busy {
-            return self.find(problem, state, "wait", &[]);
-        }
         None
     }
 
+    /// Whether a timed effect of action `name` on `obj` is under way (repeating the action
+    /// would start it over).
+    fn running(&self, name: &str, obj: ObjId) -> bool {
+        self.state.effects.iter().any(|e| {
+            self.problem.domain.actions[e.action as usize].name == name && e.bind.contains(&obj)
+        })
+    }
+
+    /// The valid action named `name` whose objects include all of `objs`.
+    fn find(&self, name: &str, objs: &[ObjId]) -> Option<Action> {
+        let problem = self.problem;
+        let mut found = None;
+        problem.for_each_valid_action(self.state, |a| {
+            if found.is_none()
+                && problem.action_name(&a) == name
+                && objs.iter().all(|o| problem.action_objects(&a).contains(o))
+            {
+                found = Some(a);
+            }
+        });
+        found
+    }
+
+    fn move_to(&self, s: ObjId) -> Option<Action> {
+        self.find("move", &[self.w.at, s])
+    }
+
     /// One step towards holding `x`: free the hand, go there, clear what lies on it, take it.
-    fn fetch(&self, problem: &Problem, state: &State, w: &World, x: ObjId) -> Option<Action> {
+    fn fetch(&self, x: ObjId) -> Option<Action> {
+        let w = &self.w;
         if x == NO {
             return None;
         }
@@ -984,44 +1088,37 @@ impl Recipe {
             return None;
         }
         if w.at != s {
-            return self.move_to(problem, state, w, s);
+            return self.move_to(s);
         }
-        let top = self.top_of_pile(w, x);
+        let top = w.top_of_pile(x);
         if w.below[top as usize] == NO {
-            self.find(problem, state, "pick-up-item", &[top, s])
+            self.find("pick-up-item", &[top, s])
         } else {
-            self.find(problem, state, "unstack", &[top, w.below[top as usize]])
+            self.find("unstack", &[top, w.below[top as usize]])
         }
     }
 
     /// Puts the held item down where it is in nobody's way: a free plain table that no
     /// goal needs (here if possible), else any free station but this one.
-    fn park(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        reserved: &[ObjId],
-    ) -> Option<Action> {
-        let pr = self.preds?;
+    fn park(&self) -> Option<Action> {
+        let (recipe, w, pr, reserved) = (self.recipe, &self.w, self.pr, &self.reserved);
         let x = w.held;
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let plain = |s: ObjId| {
-            !get(pr.isboard, &[s])
-                && !get(pr.isstove, &[s])
-                && !get(pr.isfryer, &[s])
-                && !get(pr.issink, &[s])
+            !self.holds(pr.isboard, &[s])
+                && !self.holds(pr.isstove, &[s])
+                && !self.holds(pr.isfryer, &[s])
+                && !self.holds(pr.issink, &[s])
         };
-        let parkable = |s: ObjId| !reserved.contains(&s) && self.station_free(w, s) && plain(s);
+        let parkable = |s: ObjId| !reserved.contains(&s) && w.station_free(s) && plain(s);
         if parkable(w.at) {
-            return self.find(problem, state, "place-item", &[x, w.at]);
+            return self.find("place-item", &[x, w.at]);
         }
-        if let Some(s) = self.stations.iter().copied().find(|&s| parkable(s)) {
-            return self.move_to(problem, state, w, s);
+        if let Some(s) = recipe.stations.iter().copied().find(|&s| parkable(s)) {
+            return self.move_to(s);
         }
         // No free plain table: pile it onto something on a plain table no goal needs.
         let harmless = |s: ObjId| {
-            let mut y = self.bottom_at(w, s);
+            let mut y = w.bottom_at(s);
             while y != NO {
                 if w.needed.contains(&y) {
                     return false;
@@ -1030,15 +1127,14 @@ impl Recipe {
             }
             true
         };
-        let pile = |s: ObjId| {
-            !reserved.contains(&s) && plain(s) && self.bottom_at(w, s) != NO && harmless(s)
-        };
+        let pile =
+            |s: ObjId| !reserved.contains(&s) && plain(s) && w.bottom_at(s) != NO && harmless(s);
         if pile(w.at) {
-            let top = self.top_of_pile(w, self.bottom_at(w, w.at));
-            return self.find(problem, state, "stack", &[x, top]);
+            let top = w.top_of_pile(w.bottom_at(w.at));
+            return self.find("stack", &[x, top]);
         }
-        if let Some(s) = self.stations.iter().copied().find(|&s| pile(s)) {
-            return self.move_to(problem, state, w, s);
+        if let Some(s) = recipe.stations.iter().copied().find(|&s| pile(s)) {
+            return self.move_to(s);
         }
         // A crowded kitchen: any other free station, or on top of the first pile no goal
         // stack stands on (which first is the variant's choice: each one gets some
@@ -1046,7 +1142,7 @@ impl Recipe {
         // Not on an item that still has to be cut, cooked or fried: it would be dug out
         // again.
         let unready_in = |s: ObjId| {
-            let mut y = self.bottom_at(w, s);
+            let mut y = w.bottom_at(s);
             while y != NO {
                 if w.unready.contains(&y) {
                     return true;
@@ -1055,28 +1151,27 @@ impl Recipe {
             }
             false
         };
-        let any_pile =
-            |s: ObjId| !reserved.contains(&s) && self.bottom_at(w, s) != NO && !unready_in(s);
+        let any_pile = |s: ObjId| !reserved.contains(&s) && w.bottom_at(s) != NO && !unready_in(s);
         let onto_pile = || {
-            let s = self.stations.iter().copied().find(|&s| any_pile(s))?;
+            let s = recipe.stations.iter().copied().find(|&s| any_pile(s))?;
             if s == w.at {
-                let top = self.top_of_pile(w, self.bottom_at(w, w.at));
-                return self.find(problem, state, "stack", &[x, top]);
+                let top = w.top_of_pile(w.bottom_at(w.at));
+                return self.find("stack", &[x, top]);
             }
-            self.move_to(problem, state, w, s)
+            self.move_to(s)
         };
         // The first free station of a kind no role still needs (the same choice wherever
         // the robot stands, so it cannot go back and forth).
         let onto_free = || {
-            let s = self.stations.iter().copied().find(|&s| {
+            let s = recipe.stations.iter().copied().find(|&s| {
                 !reserved.contains(&s)
-                    && self.station_free(w, s)
-                    && !w.kinds_needed.iter().any(|&k| get(k, &[s]))
+                    && w.station_free(s)
+                    && !w.kinds_needed.iter().any(|&k| self.holds(k, &[s]))
             })?;
             if s == w.at {
-                return self.find(problem, state, "place-item", &[x, s]);
+                return self.find("place-item", &[x, s]);
             }
-            self.move_to(problem, state, w, s)
+            self.move_to(s)
         };
         let first = if w.variant == 1 {
             onto_pile()
@@ -1094,137 +1189,112 @@ impl Recipe {
             .or_else(|| {
                 // Any free station no pending cut, cook or fry is headed for, then the
                 // first pile of all; both chosen wherever the robot stands.
-                let s = self.stations.iter().copied().find(|&s| {
-                    !reserved.contains(&s) && self.station_free(w, s) && !w.targets.contains(&s)
+                let s = recipe.stations.iter().copied().find(|&s| {
+                    !reserved.contains(&s) && w.station_free(s) && !w.targets.contains(&s)
                 })?;
                 if s == w.at {
-                    return self.find(problem, state, "place-item", &[x, s]);
+                    return self.find("place-item", &[x, s]);
                 }
-                self.move_to(problem, state, w, s)
+                self.move_to(s)
             })
             .or_else(|| {
-                let s = self
+                let s = recipe
                     .stations
                     .iter()
                     .copied()
-                    .find(|&s| !reserved.contains(&s) && self.bottom_at(w, s) != NO)?;
+                    .find(|&s| !reserved.contains(&s) && w.bottom_at(s) != NO)?;
                 if s == w.at {
-                    let top = self.top_of_pile(w, self.bottom_at(w, w.at));
-                    return self.find(problem, state, "stack", &[x, top]);
+                    let top = w.top_of_pile(w.bottom_at(w.at));
+                    return self.find("stack", &[x, top]);
                 }
-                self.move_to(problem, state, w, s)
+                self.move_to(s)
             })
             .or_else(|| {
-                let s =
-                    self.stations.iter().copied().find(|&s| {
-                        s != w.at && !reserved.contains(&s) && self.station_free(w, s)
-                    })?;
-                self.move_to(problem, state, w, s)
+                let s = recipe
+                    .stations
+                    .iter()
+                    .copied()
+                    .find(|&s| s != w.at && !reserved.contains(&s) && w.station_free(s))?;
+                self.move_to(s)
             })
     }
 
     /// One step towards `x` standing alone on a station of `kind` with the robot there.
-    #[allow(clippy::too_many_arguments)]
-    fn bring_alone(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        pr: Preds,
-        x: ObjId,
-        kind: u16,
-        reserved: &[ObjId],
-    ) -> Option<Action> {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        let free: Vec<ObjId> = self
+    fn bring_alone(&self, x: ObjId, kind: u16) -> Option<Action> {
+        let (recipe, w, pr) = (self.recipe, &self.w, self.pr);
+        let free: Vec<ObjId> = recipe
             .stations
             .iter()
             .copied()
-            .filter(|&s| get(kind, &[s]) && self.station_free(w, s))
+            .filter(|&s| self.holds(kind, &[s]) && w.station_free(s))
             .collect();
         if w.held == x {
             if free.contains(&w.at) {
-                return self.find(problem, state, "place-item", &[x, w.at]);
+                return self.find("place-item", &[x, w.at]);
             }
             if let Some(&s) = free.first() {
-                return self.move_to(problem, state, w, s);
+                return self.move_to(s);
             }
-            return self.park(problem, state, w, reserved);
+            return self.park();
         }
         if w.held != NO || w.held_container != NO {
-            return self.park(problem, state, w, reserved);
+            return self.park();
         }
         if free.is_empty() {
             // Clear the station of that kind with the least on it, or take away a
             // container that has done its work.
-            if let Some(s) = self
+            if let Some(s) = recipe
                 .stations
                 .iter()
                 .copied()
-                .filter(|&s| get(kind, &[s]) && self.bottom_at(w, s) != NO && !self.at_work(w, s))
-                .min_by_key(|&s| self.pile_above(w, self.bottom_at(w, s)))
+                .filter(|&s| self.holds(kind, &[s]) && w.bottom_at(s) != NO && !w.at_work(s))
+                .min_by_key(|&s| w.pile_above(w.bottom_at(s)))
             {
-                return self.fetch(problem, state, w, self.bottom_at(w, s));
+                return self.fetch(w.bottom_at(s));
             }
-            let spent = self.containers.iter().copied().find(|&c| {
+            let spent = recipe.containers.iter().copied().find(|&c| {
                 let s = w.container_at[c as usize];
-                s != NO && get(kind, &[s]) && get(pr.container_empty, &[c])
+                s != NO && self.holds(kind, &[s]) && self.holds(pr.container_empty, &[c])
             })?;
-            return self.fetch_container(problem, state, w, spent, reserved);
+            return self.fetch_container(spent);
         }
-        self.fetch(problem, state, w, x)
+        self.fetch(x)
     }
 
     /// One step towards processing `x` with `action` (`cut`, `cook`, `fry`).
-    #[allow(clippy::too_many_arguments)]
-    fn process(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        pr: Preds,
-        x: ObjId,
-        kind: u16,
-        action: &str,
-        reserved: &[ObjId],
-    ) -> Option<Action> {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+    fn process(&self, x: ObjId, kind: u16, action: &str) -> Option<Action> {
+        let w = &self.w;
         let s = w.station_of[x as usize];
-        let alone =
-            s != NO && get(kind, &[s]) && w.below[x as usize] == NO && w.above[x as usize] == NO;
+        let alone = s != NO
+            && self.holds(kind, &[s])
+            && w.below[x as usize] == NO
+            && w.above[x as usize] == NO;
         if alone {
             if w.held != NO || w.held_container != NO {
-                return self.park(problem, state, w, reserved);
+                return self.park();
             }
             if w.at != s {
-                return self.move_to(problem, state, w, s);
+                return self.move_to(s);
             }
-            return self.find(problem, state, action, &[x, s]);
+            return self.find(action, &[x, s]);
         }
-        self.bring_alone(problem, state, w, pr, x, kind, reserved)
+        self.bring_alone(x, kind)
     }
 
-    fn pot_of(
-        &self,
-        problem: &Problem,
-        state: &State,
-        pr: Preds,
-        m: usize,
-        b: &[ObjId],
-    ) -> (ObjId, ObjId) {
-        let _ = m;
-        let _ = b;
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        let pots: Vec<ObjId> = self
+    /// The first pot with water in it and that water, else the first pot and `NO`.
+    fn pot_of(&self) -> (ObjId, ObjId) {
+        let (recipe, pr) = (self.recipe, self.pr);
+        let pots: Vec<ObjId> = recipe
             .containers
             .iter()
             .copied()
-            .filter(|&c| get(pr.ispot, &[c]))
+            .filter(|&c| self.holds(pr.ispot, &[c]))
             .collect();
         for &c in &pots {
-            if let Some(water) = problem
-                .objects_of_type(state, self.meal_ty)
-                .find(|&mw| get(pr.in_, &[mw, c]))
+            if let Some(water) = self
+                .problem
+                .objects_of_type(self.state, recipe.meal_ty)
+                .find(|&mw| self.holds(pr.in_, &[mw, c]))
             {
                 return (c, water);
             }
@@ -1232,25 +1302,22 @@ impl Recipe {
         (pots.first().copied().unwrap_or(NO), NO)
     }
 
-    fn added(&self, problem: &Problem, state: &State, pr: Preds, x: ObjId) -> bool {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        problem
-            .objects_of_type(state, self.meal_ty)
-            .any(|m| get(pr.addedto, &[x, m]))
+    fn added(&self, x: ObjId) -> bool {
+        self.problem
+            .objects_of_type(self.state, self.recipe.meal_ty)
+            .any(|m| self.holds(self.pr.addedto, &[x, m]))
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn add_to_soup(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        pr: Preds,
-        b: &[ObjId],
-        m: usize,
-        x: ObjId,
-    ) -> Option<Action> {
-        let (pot, water) = self.pot_of(problem, state, pr, m, b);
+    /// Whether something is in `bowl` (the soup is poured).
+    fn poured(&self, bowl: ObjId) -> bool {
+        self.problem
+            .objects_of_type(self.state, self.recipe.meal_ty)
+            .any(|m| self.holds(self.pr.in_, &[m, bowl]))
+    }
+
+    fn add_to_soup(&self, x: ObjId) -> Option<Action> {
+        let w = &self.w;
+        let (pot, water) = self.pot_of();
         if pot == NO || water == NO {
             return None;
         }
@@ -1259,272 +1326,236 @@ impl Recipe {
             return None;
         }
         if w.at != s {
-            return self.move_to(problem, state, w, s);
+            return self.move_to(s);
         }
-        self.find(problem, state, "add-to", &[x, water, pot])
+        self.find("add-to", &[x, water, pot])
     }
 
     /// The soup's next step. Early (`late == false`): fill and boil. Late: add the
     /// ingredients, put the bowl on its table, pour.
-    #[allow(clippy::too_many_arguments)]
-    fn soup_step(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        pr: Preds,
-        b: &[ObjId],
-        reserved: &[ObjId],
-        late: bool,
-    ) -> Option<Action> {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        for soup in &self.soups {
+    fn soup_step(&self, late: bool) -> Option<Action> {
+        let (recipe, w, pr, b) = (self.recipe, &self.w, self.pr, self.b);
+        for soup in &recipe.soups {
             let bowl = soup.bowl.map_or(NO, |v| b[v]);
             let table = soup.table.map_or(NO, |v| b[v]);
-            if bowl != NO
-                && problem
-                    .objects_of_type(state, self.meal_ty)
-                    .any(|m| get(pr.in_, &[m, bowl]))
-            {
+            if bowl != NO && self.poured(bowl) {
                 // Poured: the bowl may still have to reach its table.
                 if table != NO && w.container_at[bowl as usize] != table {
-                    return self.carry_container(problem, state, w, bowl, table, reserved);
+                    return self.carry_container(bowl, table);
                 }
                 continue;
             }
-            let (pot, water) = self.pot_of(problem, state, pr, soup.meal, b);
+            let (pot, water) = self.pot_of();
             if pot == NO {
                 return None;
             }
             let pot_at = w.container_at[pot as usize];
             if water == NO {
                 // Fill it at a sink.
-                if pot_at != NO && get(pr.issink, &[pot_at]) {
-                    if self.running(problem, state, "fill-pot", pot) {
+                if pot_at != NO && self.holds(pr.issink, &[pot_at]) {
+                    if self.running("fill-pot", pot) {
                         continue; // filling: do something else meanwhile
                     }
                     if w.at != pot_at {
-                        return self.move_to(problem, state, w, pot_at);
+                        return self.move_to(pot_at);
                     }
-                    return self.find(problem, state, "fill-pot", &[pot, pot_at]);
+                    return self.find("fill-pot", &[pot, pot_at]);
                 }
-                let sink = self.station_for(problem, state, w, pr.issink)?;
-                return self.carry_container(problem, state, w, pot, sink, reserved);
+                let sink = self.station_for(pr.issink)?;
+                return self.carry_container(pot, sink);
             }
-            let boiling = get(pr.isboiling, &[water]);
+            let boiling = self.holds(pr.isboiling, &[water]);
             if !boiling {
-                if pot_at != NO && get(pr.isstove, &[pot_at]) {
-                    if !late && !self.running(problem, state, "boil-water", water) {
+                if pot_at != NO && self.holds(pr.isstove, &[pot_at]) {
+                    if !late && !self.running("boil-water", water) {
                         if w.at != pot_at {
-                            return self.move_to(problem, state, w, pot_at);
+                            return self.move_to(pot_at);
                         }
-                        if let Some(a) = self.find(problem, state, "boil-water", &[water, pot]) {
+                        if let Some(a) = self.find("boil-water", &[water, pot]) {
                             return Some(a);
                         }
                     }
                 } else {
-                    let stove = self.station_for(problem, state, w, pr.isstove)?;
-                    return self.carry_container(problem, state, w, pot, stove, reserved);
+                    let stove = self.station_for(pr.isstove)?;
+                    return self.carry_container(pot, stove);
                 }
             }
             if !late {
                 continue;
             }
             // Ingredients in.
-            for r in &self.roles {
+            for r in &recipe.roles {
                 if r.meal != Some(soup.meal) {
                     continue;
                 }
                 let o = b[r.var];
-                if o == NO || self.added(problem, state, pr, o) {
+                if o == NO || self.added(o) {
                     continue;
                 }
-                let cut_needed = r.cut && !get(pr.iscut, &[o]);
+                let cut_needed = r.cut && !self.holds(pr.iscut, &[o]);
                 if cut_needed {
                     continue; // step 5 cuts it first
                 }
-                return self.fetch(problem, state, w, o);
+                return self.fetch(o);
             }
             // The bowl to its table, then pour once boiling.
             if table != NO && bowl != NO && w.container_at[bowl as usize] != table {
-                return self.carry_container(problem, state, w, bowl, table, reserved);
+                return self.carry_container(bowl, table);
             }
             if boiling && bowl != NO {
-                return self.fetch_container(problem, state, w, pot, reserved);
+                return self.fetch_container(pot);
             }
         }
         None
     }
 
-    fn fetch_container(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        c: ObjId,
-        reserved: &[ObjId],
-    ) -> Option<Action> {
+    fn fetch_container(&self, c: ObjId) -> Option<Action> {
+        let w = &self.w;
         if w.held != NO {
-            return self.park(problem, state, w, reserved);
+            return self.park();
         }
         let s = w.container_at[c as usize];
         if s == NO {
             return None;
         }
         if w.at != s {
-            return self.move_to(problem, state, w, s);
+            return self.move_to(s);
         }
-        self.find(problem, state, "pick-up-container", &[c, s])
+        self.find("pick-up-container", &[c, s])
     }
 
     /// A station of `kind` for a container: a free one, else the one with the smallest
     /// pile of items (to be cleared) and no container on it.
-    fn station_for(&self, problem: &Problem, state: &State, w: &World, kind: u16) -> Option<ObjId> {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+    fn station_for(&self, kind: u16) -> Option<ObjId> {
+        let (recipe, w) = (self.recipe, &self.w);
         let of_kind = || {
-            self.stations
+            recipe
+                .stations
                 .iter()
                 .copied()
-                .filter(move |&s| get(kind, &[s]))
+                .filter(move |&s| self.holds(kind, &[s]))
         };
         // A station where a goal item stands alone is at work (or about to be).
-        let sink = self.preds.is_some_and(|pr| kind == pr.issink);
-        let at_work = |s: ObjId| !sink && self.at_work(w, s); // nothing is processed on a sink
+        let sink = kind == self.pr.issink;
+        let at_work = |s: ObjId| !sink && w.at_work(s); // nothing is processed on a sink
         of_kind()
-            .find(|&s| self.station_free(w, s))
+            .find(|&s| w.station_free(s))
             .or_else(|| {
                 of_kind()
                     .filter(|&s| !at_work(s))
                     .filter(|&s| {
-                        !self
+                        !recipe
                             .containers
                             .iter()
                             .any(|&c| w.container_at[c as usize] == s)
                     })
-                    .min_by_key(|&s| self.pile_above(w, self.bottom_at(w, s)))
+                    .min_by_key(|&s| w.pile_above(w.bottom_at(s)))
             })
             .or_else(|| of_kind().find(|&s| !at_work(s)))
     }
 
-    fn carry_container(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        c: ObjId,
-        to: ObjId,
-        reserved: &[ObjId],
-    ) -> Option<Action> {
-        if w.held_container == c && !self.station_free(w, to) && w.at != to {
+    fn carry_container(&self, c: ObjId, to: ObjId) -> Option<Action> {
+        let (recipe, w, reserved) = (self.recipe, &self.w, &self.reserved);
+        if w.held_container == c && !w.station_free(to) && w.at != to {
             // The way is not clear yet: put the container down to free the hand.
-            if self.station_free(w, w.at) && !reserved.contains(&w.at) {
-                return self.find(problem, state, "place-container", &[c, w.at]);
+            if w.station_free(w.at) && !reserved.contains(&w.at) {
+                return self.find("place-container", &[c, w.at]);
             }
-            let s = self
+            let s = recipe
                 .stations
                 .iter()
                 .copied()
-                .find(|&s| self.station_free(w, s) && !reserved.contains(&s))?;
-            return self.move_to(problem, state, w, s);
+                .find(|&s| w.station_free(s) && !reserved.contains(&s))?;
+            return self.move_to(s);
         }
         if w.held_container == c {
             if w.at != to {
-                return self.move_to(problem, state, w, to);
+                return self.move_to(to);
             }
-            return self.find(problem, state, "place-container", &[c, to]);
+            return self.find("place-container", &[c, to]);
         }
-        if let Some(&other) = self
+        if let Some(&other) = recipe
             .containers
             .iter()
             .find(|&&o| o != c && w.container_at[o as usize] == to)
         {
             // Another container stands there: move it first.
-            return self.fetch_container(problem, state, w, other, reserved);
+            return self.fetch_container(other);
         }
-        if !self.station_free(w, to) {
-            let x = self.bottom_at(w, to);
+        if !w.station_free(to) {
+            let x = w.bottom_at(to);
             if x != NO {
                 return if w.held != NO {
-                    self.park(problem, state, w, reserved)
+                    self.park()
                 } else {
-                    self.fetch(problem, state, w, x)
+                    self.fetch(x)
                 };
             }
             return None;
         }
-        self.fetch_container(problem, state, w, c, reserved)
+        self.fetch_container(c)
     }
 
     /// The robot holds a container: pour (a boiling pot at the bowl), or put it where the
     /// soup needs it.
-    fn container_step(
-        &self,
-        problem: &Problem,
-        state: &State,
-        w: &World,
-        pr: Preds,
-        b: &[ObjId],
-        reserved: &[ObjId],
-    ) -> Option<Action> {
-        let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
+    fn container_step(&self) -> Option<Action> {
+        let (recipe, w, pr, b, reserved) = (self.recipe, &self.w, self.pr, self.b, &self.reserved);
         let c = w.held_container;
-        for soup in &self.soups {
+        for soup in &recipe.soups {
             let bowl = soup.bowl.map_or(NO, |v| b[v]);
             let table = soup.table.map_or(NO, |v| b[v]);
             if c == bowl {
                 let to = if table != NO { table } else { w.at };
-                return self.carry_container(problem, state, w, c, to, reserved);
+                return self.carry_container(c, to);
             }
-            let poured = bowl != NO
-                && problem
-                    .objects_of_type(state, self.meal_ty)
-                    .any(|m| get(pr.in_, &[m, bowl]));
-            let (pot, water) = self.pot_of(problem, state, pr, soup.meal, b);
+            let poured = bowl != NO && self.poured(bowl);
+            let (pot, water) = self.pot_of();
             if c != pot || poured {
                 continue;
             }
             if water == NO {
-                let sink = self.station_for(problem, state, w, pr.issink)?;
-                return self.carry_container(problem, state, w, c, sink, reserved);
+                let sink = self.station_for(pr.issink)?;
+                return self.carry_container(c, sink);
             }
-            let all_added = self
+            let all_added = recipe
                 .roles
                 .iter()
                 .filter(|r| r.meal == Some(soup.meal))
-                .all(|r| b[r.var] != NO && self.added(problem, state, pr, b[r.var]));
-            if get(pr.isboiling, &[water]) && all_added && bowl != NO {
+                .all(|r| b[r.var] != NO && self.added(b[r.var]));
+            if self.holds(pr.isboiling, &[water]) && all_added && bowl != NO {
                 let bs = w.container_at[bowl as usize];
                 if bs == NO {
                     return None;
                 }
                 if w.at != bs {
-                    return self.move_to(problem, state, w, bs);
+                    return self.move_to(bs);
                 }
-                return self.find(problem, state, "fill-bowl", &[bowl, pot, water]);
+                return self.find("fill-bowl", &[bowl, pot, water]);
             }
-            let stove = self.station_for(problem, state, w, pr.isstove)?;
-            return self.carry_container(problem, state, w, c, stove, reserved);
+            let stove = self.station_for(pr.isstove)?;
+            return self.carry_container(c, stove);
         }
         // Not needed: put it down, not where a goal item still has to be processed.
         let out_of_the_way = |s: ObjId| {
-            self.station_free(w, s)
+            w.station_free(s)
                 && !reserved.contains(&s)
-                && !w.kinds_needed.iter().any(|&k| get(k, &[s]))
+                && !w.kinds_needed.iter().any(|&k| self.holds(k, &[s]))
         };
         if out_of_the_way(w.at) {
-            return self.find(problem, state, "place-container", &[c, w.at]);
+            return self.find("place-container", &[c, w.at]);
         }
-        let s = self
+        let s = recipe
             .stations
             .iter()
             .copied()
             .find(|&s| out_of_the_way(s))
             .or_else(|| {
-                self.stations
+                recipe
+                    .stations
                     .iter()
                     .copied()
-                    .find(|&s| s != w.at && self.station_free(w, s) && !reserved.contains(&s))
+                    .find(|&s| s != w.at && w.station_free(s) && !reserved.contains(&s))
             })?;
-        self.move_to(problem, state, w, s)
+        self.move_to(s)
     }
 }
