@@ -27,6 +27,7 @@ mod domain;
 mod error;
 mod goal;
 mod json;
+mod kitchen;
 pub mod plan;
 mod problem;
 pub mod recipe;

@@ -17,6 +17,7 @@ use rustc_hash::FxBuildHasher;
 use crate::domain::{EffectKind, TypeIdx};
 use crate::error::PlanError;
 use crate::goal::Goal;
+use crate::kitchen::KitchenPreds;
 use crate::problem::{Action, ObjId, Problem, State};
 use crate::recipe::Recipe;
 
@@ -772,31 +773,6 @@ fn weighted_with(
     Err(PlanError::NoPlan { expanded })
 }
 
-/// Predicate ids the kitchen heuristic reads; `None` when the domain lacks one.
-#[derive(Debug, Clone, Copy)]
-struct Preds {
-    item_at: u16,
-    item_on: u16,
-    atop: u16,
-    clear: u16,
-    has_item: u16,
-    loc: u16,
-    iscut: u16,
-    iscooked: u16,
-    iscooking: u16,
-    isfried: u16,
-    isfryable: u16,
-    isfryableifcut: u16,
-    isboard: u16,
-    isstove: u16,
-    isfryer: u16,
-    addedto: u16,
-    in_: u16,
-    isboiling: u16,
-    container_at: u16,
-    has_container: u16,
-}
-
 /// One candidate object for a role, with its precomputed costs.
 #[derive(Debug, Clone, Copy)]
 struct RoleOption {
@@ -897,7 +873,7 @@ struct Scratch {
 /// add one action per missing fill, boil and pour, and a relocation for a misplaced bowl.
 #[derive(Debug)]
 pub struct Heuristic {
-    preds: Option<Preds>,
+    preds: Option<KitchenPreds>,
     roles: Vec<ItemRole>,
     /// Goal literals about containers and meals: (pred, vars).
     other: Vec<(u16, Vec<usize>)>,
@@ -934,31 +910,7 @@ pub struct Heuristic {
 impl Heuristic {
     pub fn new(problem: &Problem) -> Self {
         let d = problem.domain();
-        let p = |n: &str| d.pred_by_name.get(n).copied();
-        let preds = (|| {
-            Some(Preds {
-                item_at: p("item_at")?,
-                item_on: p("item_on")?,
-                atop: p("atop")?,
-                clear: p("clear")?,
-                has_item: p("has_item")?,
-                loc: p("loc")?,
-                iscut: p("iscut")?,
-                iscooked: p("iscooked")?,
-                iscooking: p("iscooking")?,
-                isfried: p("isfried")?,
-                isfryable: p("isfryable")?,
-                isfryableifcut: p("isfryableifcut")?,
-                isboard: p("isboard")?,
-                isstove: p("isstove")?,
-                isfryer: p("isfryer")?,
-                addedto: p("addedto")?,
-                in_: p("in")?,
-                isboiling: p("isboiling")?,
-                container_at: p("container_at")?,
-                has_container: p("has_container")?,
-            })
-        })();
+        let preds = KitchenPreds::of(d);
         let goal = &problem.goal;
         let item_ty = d.type_index("item").unwrap_or(u8::MAX);
         let mut roles: Vec<ItemRole> = Vec::new();
@@ -1117,7 +1069,13 @@ impl Heuristic {
         }
     }
 
-    fn estimate_with(&self, problem: &Problem, state: &State, pr: Preds, sc: &mut Scratch) -> u32 {
+    fn estimate_with(
+        &self,
+        problem: &Problem,
+        state: &State,
+        pr: KitchenPreds,
+        sc: &mut Scratch,
+    ) -> u32 {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let player = problem.objects_of_type(state, 2).next();
         let robot_at = player.and_then(|pl| {
@@ -1554,7 +1512,7 @@ impl Heuristic {
         &self,
         problem: &Problem,
         state: &State,
-        pr: Preds,
+        pr: KitchenPreds,
         robot_at: Option<ObjId>,
     ) -> Option<u32> {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
@@ -1710,7 +1668,7 @@ impl Heuristic {
         &self,
         problem: &Problem,
         state: &State,
-        pr: Preds,
+        pr: KitchenPreds,
         role: &ItemRole,
     ) -> bool {
         let Some(m) = role.added else { return true };

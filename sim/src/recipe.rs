@@ -1,8 +1,9 @@
 //! A constructive planner for Robotouille kitchens: it follows the recipe the goal spells
 //! out (stack by stack from the bottom, each ingredient cut, cooked or fried first; soups
 //! filled, boiled, seasoned and poured), deciding each step from the state alone, and
-//! simulates itself to the goal. It answers in microseconds with a complete plan; plans
-//! are good, not optimal. [`crate::plan::FastPlanner`] uses it first and searches only
+//! simulates itself to the goal. It answers with a complete plan in well under a
+//! millisecond on most kitchens (bench/SIM.md has the figures); plans are good, not
+//! optimal. [`crate::plan::FastPlanner`] uses it first and searches only
 //! where it gets stuck.
 
 use std::collections::HashMap;
@@ -11,6 +12,7 @@ use std::hash::BuildHasher;
 use rustc_hash::FxBuildHasher;
 
 use crate::goal::Goal;
+use crate::kitchen::KitchenPreds;
 use crate::problem::{Action, ObjId, Problem, State};
 
 const NO: ObjId = ObjId::MAX;
@@ -20,34 +22,6 @@ pub const RECIPE_BINDINGS: usize = 4;
 
 /// Decisions (simulated steps) one [`Recipe::plan`] call may spend over all its tries.
 pub const RECIPE_DECISIONS: u32 = 600;
-
-/// Predicate ids the recipe reads.
-#[derive(Debug, Clone, Copy)]
-struct Preds {
-    item_at: u16,
-    item_on: u16,
-    atop: u16,
-    clear: u16,
-    has_item: u16,
-    loc: u16,
-    iscut: u16,
-    iscooked: u16,
-    iscooking: u16,
-    isfried: u16,
-    isfryable: u16,
-    isfryableifcut: u16,
-    isboard: u16,
-    isstove: u16,
-    isfryer: u16,
-    issink: u16,
-    addedto: u16,
-    in_: u16,
-    isboiling: u16,
-    container_at: u16,
-    has_container: u16,
-    container_empty: u16,
-    ispot: u16,
-}
 
 /// One goal item variable: what it must become and where it must end up.
 #[derive(Debug, Clone, Default)]
@@ -106,7 +80,7 @@ pub struct RecipeTry {
 /// The constructive planner of one problem (see the module docs).
 #[derive(Debug)]
 pub struct Recipe {
-    preds: Option<Preds>,
+    preds: Option<KitchenPreds>,
     roles: Vec<Role>,
     soups: Vec<Soup>,
     /// Per station variable, the roles that stand on it, bottom first.
@@ -150,34 +124,7 @@ struct World<'a> {
 impl Recipe {
     pub fn new(problem: &Problem) -> Self {
         let d = problem.domain();
-        let p = |n: &str| d.pred_by_name.get(n).copied();
-        let preds = (|| {
-            Some(Preds {
-                item_at: p("item_at")?,
-                item_on: p("item_on")?,
-                atop: p("atop")?,
-                clear: p("clear")?,
-                has_item: p("has_item")?,
-                loc: p("loc")?,
-                iscut: p("iscut")?,
-                iscooked: p("iscooked")?,
-                iscooking: p("iscooking")?,
-                isfried: p("isfried")?,
-                isfryable: p("isfryable")?,
-                isfryableifcut: p("isfryableifcut")?,
-                isboard: p("isboard")?,
-                isstove: p("isstove")?,
-                isfryer: p("isfryer")?,
-                issink: p("issink")?,
-                addedto: p("addedto")?,
-                in_: p("in")?,
-                isboiling: p("isboiling")?,
-                container_at: p("container_at")?,
-                has_container: p("has_container")?,
-                container_empty: p("container_empty")?,
-                ispot: p("ispot")?,
-            })
-        })();
+        let preds = KitchenPreds::of(d);
         let ty = |n: &str| d.type_index(n).unwrap_or(u8::MAX);
         let (item_ty, station_ty, container_ty, meal_ty) =
             (ty("item"), ty("station"), ty("container"), ty("meal"));
@@ -368,7 +315,7 @@ impl Recipe {
         start: &State,
         binding: &[ObjId],
         variant: u8,
-        pr: Preds,
+        pr: KitchenPreds,
         max_steps: u32,
     ) -> (Option<Vec<Action>>, u32) {
         let (plan, stop) = self.run(problem, start, binding, variant, pr, max_steps);
@@ -390,7 +337,7 @@ impl Recipe {
         start: &State,
         binding: &[ObjId],
         variant: u8,
-        pr: Preds,
+        pr: KitchenPreds,
         max_steps: u32,
     ) -> (Vec<Action>, Stop) {
         let mut plan = Vec::new();
@@ -430,7 +377,7 @@ impl Recipe {
 
     /// Candidate bindings of goal variables to objects (`NO` where the recipe does not
     /// need one): for each choice of tables, ingredients picked greedily per role.
-    fn bindings(&self, problem: &Problem, state: &State, pr: Preds) -> Vec<Vec<ObjId>> {
+    fn bindings(&self, problem: &Problem, state: &State, pr: KitchenPreds) -> Vec<Vec<ObjId>> {
         let goal = &problem.goal;
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let w = self.world(problem, state, pr);
@@ -502,7 +449,7 @@ impl Recipe {
         problem: &Problem,
         state: &State,
         w: &World<'_>,
-        pr: Preds,
+        pr: KitchenPreds,
         svs: &[usize],
         tables: &[ObjId],
     ) -> Vec<ObjId> {
@@ -598,7 +545,7 @@ impl Recipe {
         b
     }
 
-    fn world(&self, problem: &Problem, state: &State, pr: Preds) -> World<'_> {
+    fn world(&self, problem: &Problem, state: &State, pr: KitchenPreds) -> World<'_> {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
         let n = problem.objects.len();
         let robot = problem.objects_of_type(state, 2).next().unwrap_or(NO);
@@ -675,7 +622,7 @@ impl Recipe {
         state: &State,
         b: &[ObjId],
         variant: u8,
-        pr: Preds,
+        pr: KitchenPreds,
     ) -> Option<Action> {
         let mut d = Decision::new(self, problem, state, b, variant, pr);
         if d.w.robot == NO || d.w.at == NO {
@@ -736,7 +683,7 @@ struct Decision<'a> {
     recipe: &'a Recipe,
     problem: &'a Problem,
     state: &'a State,
-    pr: Preds,
+    pr: KitchenPreds,
     w: World<'a>,
     /// Goal variable → object.
     b: &'a [ObjId],
@@ -762,7 +709,7 @@ impl<'a> Decision<'a> {
         state: &'a State,
         b: &'a [ObjId],
         variant: u8,
-        pr: Preds,
+        pr: KitchenPreds,
     ) -> Self {
         let mut d = Decision {
             recipe,

@@ -240,6 +240,51 @@ fn recipe_plans_are_valid_and_reach_the_goal() {
 }
 
 #[test]
+fn recipe_and_fast_planner_answer_from_random_reachable_states() {
+    let names = Problem::instance_names();
+    par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
+        let limit = problem.step_limit().unwrap() as u64;
+        let recipe = Recipe::new(&problem);
+        // xorshift64*, seeded per instance: the states are the same on every run.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
+        let mut next = |n: u64| {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
+        };
+        for _ in 0..5 {
+            let mut state = problem.initial_state();
+            for _ in 0..next(limit + 1) {
+                let actions = problem.valid_actions(&state);
+                if actions.is_empty() || problem.is_goal(&state) {
+                    break;
+                }
+                let a = actions[next(actions.len() as u64) as usize];
+                problem.step(&mut state, &a).unwrap();
+            }
+            if let Some(plan) = recipe.plan(&problem, &state, 3 * limit as u32) {
+                let mut s = state.clone();
+                for a in &plan {
+                    problem.step(&mut s, a).unwrap();
+                }
+                assert!(
+                    problem.is_goal(&s),
+                    "{task} {seed}: recipe plan short of the goal"
+                );
+            }
+            match plan::FastPlanner::new(&problem).next_action(&state) {
+                Ok(Some(a)) => assert!(problem.is_valid(&state, &a), "{task} {seed}"),
+                Ok(None) => assert!(problem.is_goal(&state)),
+                // A random walk can make the goal unreachable (an ingredient poured away).
+                Err(e) => eprintln!("{task} {seed}: {e}"),
+            }
+        }
+    });
+}
+
+#[test]
 fn recipe_tries_say_why_they_stopped() {
     let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
     let tries = Recipe::new(&problem).tries(&problem, &problem.initial_state(), 40);
