@@ -664,7 +664,7 @@ const OPTIMAL_LENGTHS: &[(&str, [u32; 10])] = &[
     ),
     (
         "asynchronous/4_onion_cheese_burger_and_fried_onion",
-        [42, 46, 0, 48, 45, 38, 42, 43, 38, 43],
+        [42, 46, 48, 48, 45, 38, 42, 43, 38, 43],
     ),
     (
         "asynchronous/5_potato_soup",
@@ -676,11 +676,11 @@ const OPTIMAL_LENGTHS: &[(&str, [u32; 10])] = &[
     ),
     (
         "asynchronous/7_tomato_soup_and_lettuce_chicken_sandwich",
-        [40, 0, 43, 44, 40, 41, 40, 45, 44, 44],
+        [40, 46, 43, 44, 40, 41, 40, 45, 44, 44],
     ),
     (
         "asynchronous/9_onion_potato_soup_and_fried_onion_ring_lettuce_burger_and_onion_cheese_sandwich",
-        [0, 0, 68, 0, 0, 0, 0, 0, 0, 0],
+        [0, 0, 68, 75, 0, 0, 73, 0, 0, 0],
     ),
     (
         "synchronous/0_cheese_sandwich",
