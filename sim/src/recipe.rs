@@ -640,6 +640,18 @@ impl World<'_> {
         x != NO && self.working.contains(&x)
     }
 
+    /// Whether the pile on `s` holds any of `items`.
+    fn pile_holds(&self, s: ObjId, items: &[ObjId]) -> bool {
+        let mut y = self.bottom_at(s);
+        while y != NO {
+            if items.contains(&y) {
+                return true;
+            }
+            y = self.above[y as usize];
+        }
+        false
+    }
+
     /// Items stacked above `x`.
     fn pile_above(&self, x: ObjId) -> u32 {
         let mut n = 0;
@@ -1045,125 +1057,67 @@ impl<'a> Decision<'a> {
         }
     }
 
-    /// Puts the held item down where it is in nobody's way: a free plain table that no
-    /// goal needs (here if possible), else any free station but this one.
+    /// Puts the held item down where it is in nobody's way. The stations, in order of
+    /// preference (the first that exists wins; "here" first where it says so):
+    /// 1. a free plain table no goal needs, here first;
+    /// 2. a pile on such a table with no goal item in it, here first;
+    /// 3. and 4. (in the variant's order: each one gets some kitchens wrong) the first free
+    ///    station of a kind no goal item still needs, and the first pile with nothing in it
+    ///    that still has to be cut, cooked or fried (it would be dug out again);
+    /// 5. the first free station no pending cut, cook or fry is headed for;
+    /// 6. the first pile of all;
+    /// 7. any free station but this one.
+    ///
+    /// Choices 3 to 6 do not depend on where the robot stands, so it cannot go back and
+    /// forth between two of them.
     fn park(&self) -> Option<Action> {
         let (recipe, w, pr, reserved) = (self.recipe, &self.w, self.pr, &self.reserved);
-        let x = w.held;
         let plain = |s: ObjId| {
             !self.holds(pr.isboard, &[s])
                 && !self.holds(pr.isstove, &[s])
                 && !self.holds(pr.isfryer, &[s])
                 && !self.holds(pr.issink, &[s])
         };
-        let parkable = |s: ObjId| !reserved.contains(&s) && w.station_free(s) && plain(s);
-        if parkable(w.at) {
-            return self.find("place-item", &[x, w.at]);
-        }
-        if let Some(s) = recipe.stations.iter().copied().find(|&s| parkable(s)) {
+        let open = |s: ObjId| !reserved.contains(&s);
+        let pile = |s: ObjId| open(s) && w.bottom_at(s) != NO;
+        let first = |ok: &dyn Fn(ObjId) -> bool| recipe.stations.iter().copied().find(|&s| ok(s));
+        let here_first = |ok: &dyn Fn(ObjId) -> bool| if ok(w.at) { Some(w.at) } else { first(ok) };
+        let free_plain = || here_first(&|s| open(s) && w.station_free(s) && plain(s));
+        let harmless_pile = || here_first(&|s| pile(s) && plain(s) && !w.pile_holds(s, &w.needed));
+        let free_unneeded = || {
+            first(&|s| {
+                open(s) && w.station_free(s) && !w.kinds_needed.iter().any(|&k| self.holds(k, &[s]))
+            })
+        };
+        let ready_pile = || first(&|s| pile(s) && !w.pile_holds(s, &w.unready));
+        let (third, fourth): (&dyn Fn() -> Option<ObjId>, &dyn Fn() -> Option<ObjId>) =
+            if w.variant == 1 {
+                (&ready_pile, &free_unneeded)
+            } else {
+                (&free_unneeded, &ready_pile)
+            };
+        let s = free_plain()
+            .or_else(harmless_pile)
+            .or_else(third)
+            .or_else(fourth)
+            .or_else(|| first(&|s| open(s) && w.station_free(s) && !w.targets.contains(&s)))
+            .or_else(|| first(&pile))
+            .or_else(|| first(&|s| s != w.at && open(s) && w.station_free(s)))?;
+        self.put_down_at(s)
+    }
+
+    /// One step towards putting the held item down at `s`: go there, then place it (a
+    /// free station) or stack it on the top of the pile.
+    fn put_down_at(&self, s: ObjId) -> Option<Action> {
+        let w = &self.w;
+        if s != w.at {
             return self.move_to(s);
         }
-        // No free plain table: pile it onto something on a plain table no goal needs.
-        let harmless = |s: ObjId| {
-            let mut y = w.bottom_at(s);
-            while y != NO {
-                if w.needed.contains(&y) {
-                    return false;
-                }
-                y = w.above[y as usize];
-            }
-            true
-        };
-        let pile =
-            |s: ObjId| !reserved.contains(&s) && plain(s) && w.bottom_at(s) != NO && harmless(s);
-        if pile(w.at) {
-            let top = w.top_of_pile(w.bottom_at(w.at));
-            return self.find("stack", &[x, top]);
-        }
-        if let Some(s) = recipe.stations.iter().copied().find(|&s| pile(s)) {
-            return self.move_to(s);
-        }
-        // A crowded kitchen: any other free station, or on top of the first pile no goal
-        // stack stands on (which first is the variant's choice: each one gets some
-        // kitchens wrong).
-        // Not on an item that still has to be cut, cooked or fried: it would be dug out
-        // again.
-        let unready_in = |s: ObjId| {
-            let mut y = w.bottom_at(s);
-            while y != NO {
-                if w.unready.contains(&y) {
-                    return true;
-                }
-                y = w.above[y as usize];
-            }
-            false
-        };
-        let any_pile = |s: ObjId| !reserved.contains(&s) && w.bottom_at(s) != NO && !unready_in(s);
-        let onto_pile = || {
-            let s = recipe.stations.iter().copied().find(|&s| any_pile(s))?;
-            if s == w.at {
-                let top = w.top_of_pile(w.bottom_at(w.at));
-                return self.find("stack", &[x, top]);
-            }
-            self.move_to(s)
-        };
-        // The first free station of a kind no role still needs (the same choice wherever
-        // the robot stands, so it cannot go back and forth).
-        let onto_free = || {
-            let s = recipe.stations.iter().copied().find(|&s| {
-                !reserved.contains(&s)
-                    && w.station_free(s)
-                    && !w.kinds_needed.iter().any(|&k| self.holds(k, &[s]))
-            })?;
-            if s == w.at {
-                return self.find("place-item", &[x, s]);
-            }
-            self.move_to(s)
-        };
-        let first = if w.variant == 1 {
-            onto_pile()
+        if w.station_free(s) {
+            self.find("place-item", &[w.held, s])
         } else {
-            onto_free()
-        };
-        first
-            .or_else(|| {
-                if w.variant == 1 {
-                    onto_free()
-                } else {
-                    onto_pile()
-                }
-            })
-            .or_else(|| {
-                // Any free station no pending cut, cook or fry is headed for, then the
-                // first pile of all; both chosen wherever the robot stands.
-                let s = recipe.stations.iter().copied().find(|&s| {
-                    !reserved.contains(&s) && w.station_free(s) && !w.targets.contains(&s)
-                })?;
-                if s == w.at {
-                    return self.find("place-item", &[x, s]);
-                }
-                self.move_to(s)
-            })
-            .or_else(|| {
-                let s = recipe
-                    .stations
-                    .iter()
-                    .copied()
-                    .find(|&s| !reserved.contains(&s) && w.bottom_at(s) != NO)?;
-                if s == w.at {
-                    let top = w.top_of_pile(w.bottom_at(w.at));
-                    return self.find("stack", &[x, top]);
-                }
-                self.move_to(s)
-            })
-            .or_else(|| {
-                let s = recipe
-                    .stations
-                    .iter()
-                    .copied()
-                    .find(|&s| s != w.at && !reserved.contains(&s) && w.station_free(s))?;
-                self.move_to(s)
-            })
+            self.find("stack", &[w.held, w.top_of_pile(w.bottom_at(s))])
+        }
     }
 
     /// One step towards `x` standing alone on a station of `kind` with the robot there.
