@@ -19,6 +19,14 @@
 //!
 //! let plan = pace_sim::plan::astar(&problem, &problem.initial_state(), &Default::default()).unwrap();
 //! assert_eq!(plan.actions.len(), 7); // this instance's own optimum (the task config says 10)
+//!
+//! // The fast planner answers "what next?" from any state in about a millisecond.
+//! let mut fast = pace_sim::plan::FastPlanner::new(&problem);
+//! let mut state = problem.initial_state();
+//! while let Some(action) = fast.next_action(&state).unwrap() {
+//!     problem.step(&mut state, &action).unwrap();
+//! }
+//! assert!(problem.is_goal(&state));
 //! ```
 
 mod codec;
