@@ -100,6 +100,21 @@ impl Visited {
         id
     }
 
+    /// Records that `s` is reachable with cost `g` through `parent`: `None` when it was
+    /// already known as cheap, else its id and whether it is new (a known state gets the
+    /// cheaper path).
+    fn reach(&mut self, hash: u64, s: State, parent: (u32, Action), g: u32) -> Option<(u32, bool)> {
+        match self.find(hash, &s) {
+            Some(existing) if self.g[existing as usize] <= g => None,
+            Some(existing) => {
+                self.g[existing as usize] = g;
+                self.parent[existing as usize] = parent;
+                Some((existing, false))
+            }
+            None => Some((self.insert(hash, s, parent, g), true)),
+        }
+    }
+
     fn path(&self, mut id: u32) -> Vec<Action> {
         let mut out = Vec::new();
         while self.parent[id as usize].0 != ROOT {
@@ -558,22 +573,13 @@ impl<'p> FastPlanner<'p> {
             for (a, next) in successors(problem, &state, &mut actions)? {
                 let hash = v.hash(&next);
                 let ng = g + 1;
-                let nid = match v.find(hash, &next) {
-                    Some(existing) => {
-                        if v.g[existing as usize] <= ng {
-                            continue;
-                        }
-                        v.g[existing as usize] = ng;
-                        v.parent[existing as usize] = (id, a);
-                        existing
-                    }
-                    None => {
-                        let nh = self.h(hash, &next);
-                        let nid = v.insert(hash, next, (id, a), ng);
-                        hs.push(nh);
-                        nid
-                    }
+                let Some((nid, new)) = v.reach(hash, next, (id, a), ng) else {
+                    continue;
                 };
+                if new {
+                    let nh = self.h(hash, &v.states[nid as usize]);
+                    hs.push(nh);
+                }
                 let nh = hs[nid as usize];
                 if nh == u32::MAX {
                     continue; // dead end
@@ -723,8 +729,10 @@ fn weighted_with(
     // (f, h, insertion order) min-heap; ties go to the smaller h (deeper) and then FIFO.
     let mut open: BinaryHeap<Reverse<(u32, u32, u64, u32)>> = BinaryHeap::new();
     let mut seq = 0u64;
-    let hs = heur.estimate(problem, start);
-    open.push(Reverse((hs * w_num / w_den, hs, seq, 0)));
+    let h_start = heur.estimate(problem, start);
+    // Estimates by state id, computed once per state.
+    let mut hs = vec![h_start];
+    open.push(Reverse((h_start * w_num / w_den, h_start, seq, 0)));
     let mut expanded = 0u64;
     let mut actions = Vec::new();
     while let Some(Reverse((f, h, _, id))) = open.pop() {
@@ -748,21 +756,16 @@ fn weighted_with(
         }
         let state = v.states[id as usize].clone();
         for (a, next) in successors(problem, &state, &mut actions)? {
-            let a = &a;
             let hash = v.hash(&next);
             let ng = g + 1;
-            let nid = match v.find(hash, &next) {
-                Some(existing) => {
-                    if v.g[existing as usize] <= ng {
-                        continue;
-                    }
-                    v.g[existing as usize] = ng;
-                    v.parent[existing as usize] = (id, *a);
-                    existing
-                }
-                None => v.insert(hash, next, (id, *a), ng),
+            let Some((nid, new)) = v.reach(hash, next, (id, a), ng) else {
+                continue;
             };
-            let nh = heur.estimate(problem, &v.states[nid as usize]);
+            // A state reached again by a shorter path keeps its estimate.
+            if new {
+                hs.push(heur.estimate(problem, &v.states[nid as usize]));
+            }
+            let nh = hs[nid as usize];
             if nh == u32::MAX {
                 continue; // dead end
             }
