@@ -251,7 +251,9 @@ pub fn fast_plan(problem: &Problem, start: &State, limits: &Limits) -> Result<Pl
     while let Some(a) = planner.next_action(&state)? {
         expanded += u64::from(planner.last_query().expanded);
         if actions.len() as u32 >= limits.max_depth {
-            return Err(PlanError::NoPlan { expanded });
+            return Err(PlanError::DepthLimit {
+                limit: limits.max_depth,
+            });
         }
         if let Some(t) = limits.time
             && t0.elapsed() > t

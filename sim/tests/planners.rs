@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use pace_sim::recipe::{Recipe, Stop};
-use pace_sim::{Problem, plan};
+use pace_sim::{PlanError, Problem, plan};
 
 fn bfs_limits() -> plan::Limits {
     plan::Limits {
@@ -377,4 +377,18 @@ fn limits_are_reported_as_errors() {
     );
     let err = plan::astar(&problem, &problem.initial_state(), &tiny).unwrap_err();
     assert!(err.to_string().contains("state limit"), "{err}");
+}
+
+#[test]
+fn fast_plan_reports_a_depth_limit_as_such() {
+    let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let start = problem.initial_state();
+    let plan = plan::fast_plan(&problem, &start, &plan::Limits::default()).unwrap();
+    assert!(plan.actions.len() <= problem.step_limit().unwrap() as usize);
+    let short = plan::Limits {
+        max_depth: 3,
+        ..Default::default()
+    };
+    let err = plan::fast_plan(&problem, &start, &short).unwrap_err();
+    assert!(matches!(err, PlanError::DepthLimit { limit: 3 }), "{err}");
 }
