@@ -1,6 +1,7 @@
-//! The planners: A* is optimal (it matches exhaustive BFS wherever BFS finishes, and the
-//! optimal lengths of the golden traces), and the fast planner keeps its per-query work
-//! budget and reaches the goal within the step limit on (most of) the synchronous instances.
+//! The planners: A* is optimal (its heuristic never exceeds an exact BFS distance, it
+//! matches exhaustive BFS wherever BFS finishes, and it finds the optimal lengths of the
+//! golden traces), and the fast planner keeps its per-query work budget and reaches the
+//! goal within the step limit on every instance.
 
 use std::time::Duration;
 
@@ -391,4 +392,82 @@ fn fast_plan_reports_a_depth_limit_as_such() {
     };
     let err = plan::fast_plan(&problem, &start, &short).unwrap_err();
     assert!(matches!(err, PlanError::DepthLimit { limit: 3 }), "{err}");
+}
+
+/// A* is optimal only if its heuristic never overestimates. This checks the bound
+/// directly against exact distances from exhaustive BFS, on every instance (timers
+/// included): from random reachable states, and from every state along each shortest
+/// plan found (a suffix of a shortest plan is a shortest plan).
+#[test]
+fn heuristic_never_exceeds_the_true_distance() {
+    let limits = plan::Limits {
+        max_states: 60_000,
+        time: Some(Duration::from_secs(30)),
+        max_depth: 200,
+    };
+    let names = Problem::instance_names();
+    let counts = par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
+        let heuristic = plan::Heuristic::new(&problem);
+        let limit = problem.step_limit().unwrap() as u64;
+        let mut x = 0xD1B5_4A32_D192_ED03u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
+        let mut next = |n: u64| {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
+        };
+        let fast =
+            plan::fast_plan(&problem, &problem.initial_state(), &plan::Limits::default()).unwrap();
+        let mut checked = 0u32;
+        for sample in 0..12 {
+            // Half the samples walk at random from the start; the other half leave the
+            // fast plan near its end by a few random steps, so that BFS finishes on every
+            // instance, the largest included.
+            let (mut state, walk) = if sample % 2 == 0 {
+                (problem.initial_state(), next(limit + 1))
+            } else {
+                let len = fast.actions.len() as u64;
+                let from = len - next(len.min(12) + 1);
+                let mut s = problem.initial_state();
+                for a in &fast.actions[..from as usize] {
+                    problem.step(&mut s, a).unwrap();
+                }
+                (s, next(4))
+            };
+            for _ in 0..walk {
+                let actions = problem.valid_actions(&state);
+                if actions.is_empty() || problem.is_goal(&state) {
+                    break;
+                }
+                let a = actions[next(actions.len() as u64) as usize];
+                problem.step(&mut state, &a).unwrap();
+            }
+            let Ok(shortest) = plan::bfs(&problem, &state, &limits) else {
+                continue;
+            };
+            let mut s = state;
+            let n = shortest.actions.len() as u32;
+            for (k, a) in shortest.actions.iter().enumerate() {
+                let h = heuristic.estimate(&problem, &s);
+                assert!(
+                    h <= n - k as u32,
+                    "{task} {seed}: h = {h} over the true distance {} at {:?}",
+                    n - k as u32,
+                    problem.observation_text(&s)
+                );
+                checked += 1;
+                problem.step(&mut s, a).unwrap();
+            }
+            assert_eq!(heuristic.estimate(&problem, &s), 0, "{task} {seed}: goal");
+        }
+        checked
+    });
+    let checked: u32 = counts.iter().sum();
+    let instances = counts.iter().filter(|&&c| c > 0).count();
+    eprintln!("heuristic checked on {checked} states of {instances} instances");
+    assert!(
+        checked >= 5_000 && instances == names.len(),
+        "too few exact distances: {checked} states on {instances} instances"
+    );
 }
