@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use pace_sim::recipe::{Recipe, Stop};
-use pace_sim::{PlanError, Problem, plan};
+use pace_sim::{PlanError, Problem, State, plan};
 
 fn bfs_limits() -> plan::Limits {
     plan::Limits {
@@ -36,6 +36,37 @@ fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> 
     let mut r = results.into_inner().unwrap();
     r.sort_by_key(|(i, _)| *i);
     r.into_iter().map(|(_, r)| r).collect()
+}
+
+/// xorshift64*, seeded per instance and test: the states are the same on every run.
+struct Walker(u64);
+
+impl Walker {
+    fn new(salt: u64, seed: u64) -> Self {
+        Self(salt ^ seed.wrapping_mul(0x2545_F491_4F6C_DD1D))
+    }
+
+    /// A number below `n`.
+    fn below(&mut self, n: u64) -> u64 {
+        let x = &mut self.0;
+        *x ^= *x >> 12;
+        *x ^= *x << 25;
+        *x ^= *x >> 27;
+        x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
+    }
+
+    /// Takes up to `steps` random valid actions from `state`, stopping at the goal or
+    /// where no action is valid.
+    fn walk(&mut self, problem: &Problem, state: &mut State, steps: u64) {
+        for _ in 0..steps {
+            let actions = problem.valid_actions(state);
+            if actions.is_empty() || problem.is_goal(state) {
+                break;
+            }
+            let a = actions[self.below(actions.len() as u64) as usize];
+            problem.step(state, &a).unwrap();
+        }
+    }
 }
 
 #[test]
@@ -247,24 +278,11 @@ fn recipe_and_fast_planner_answer_from_random_reachable_states() {
         let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let limit = problem.step_limit().unwrap() as u64;
         let recipe = Recipe::new(&problem);
-        // xorshift64*, seeded per instance: the states are the same on every run.
-        let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
-        let mut next = |n: u64| {
-            x ^= x >> 12;
-            x ^= x << 25;
-            x ^= x >> 27;
-            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
-        };
+        let mut walker = Walker::new(0x9E37_79B9_7F4A_7C15, *seed);
         for _ in 0..5 {
             let mut state = problem.initial_state();
-            for _ in 0..next(limit + 1) {
-                let actions = problem.valid_actions(&state);
-                if actions.is_empty() || problem.is_goal(&state) {
-                    break;
-                }
-                let a = actions[next(actions.len() as u64) as usize];
-                problem.step(&mut state, &a).unwrap();
-            }
+            let steps = walker.below(limit + 1);
+            walker.walk(&problem, &mut state, steps);
             if let Some(plan) = recipe.plan(&problem, &state, 3 * limit as u32) {
                 let mut s = state.clone();
                 for a in &plan {
@@ -410,39 +428,26 @@ fn heuristic_never_exceeds_the_true_distance() {
         let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let heuristic = plan::Heuristic::new(&problem);
         let limit = problem.step_limit().unwrap() as u64;
-        let mut x = 0xD1B5_4A32_D192_ED03u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
-        let mut next = |n: u64| {
-            x ^= x >> 12;
-            x ^= x << 25;
-            x ^= x >> 27;
-            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
-        };
         let fast =
             plan::fast_plan(&problem, &problem.initial_state(), &plan::Limits::default()).unwrap();
+        let mut walker = Walker::new(0xD1B5_4A32_D192_ED03, *seed);
         let mut checked = 0u32;
         for sample in 0..12 {
             // Half the samples walk at random from the start; the other half leave the
             // fast plan near its end by a few random steps, so that BFS finishes on every
             // instance, the largest included.
-            let (mut state, walk) = if sample % 2 == 0 {
-                (problem.initial_state(), next(limit + 1))
+            let mut state = problem.initial_state();
+            let steps = if sample % 2 == 0 {
+                walker.below(limit + 1)
             } else {
                 let len = fast.actions.len() as u64;
-                let from = len - next(len.min(12) + 1);
-                let mut s = problem.initial_state();
+                let from = len - walker.below(len.min(12) + 1);
                 for a in &fast.actions[..from as usize] {
-                    problem.step(&mut s, a).unwrap();
+                    problem.step(&mut state, a).unwrap();
                 }
-                (s, next(4))
+                walker.below(4)
             };
-            for _ in 0..walk {
-                let actions = problem.valid_actions(&state);
-                if actions.is_empty() || problem.is_goal(&state) {
-                    break;
-                }
-                let a = actions[next(actions.len() as u64) as usize];
-                problem.step(&mut state, &a).unwrap();
-            }
+            walker.walk(&problem, &mut state, steps);
             let Ok(shortest) = plan::bfs(&problem, &state, &limits) else {
                 continue;
             };
