@@ -232,6 +232,22 @@ fn fmt_ns(ns: u64) -> String {
     }
 }
 
+/// CPU time this thread has used, ns: a query's own work, without the time the scheduler
+/// gave the core to another process (on a loaded 2-core machine a preemption lasts
+/// milliseconds, longer than the query).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant Linux knows.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// SplitMix64: a tiny seeded generator, so walks are reproducible without a dependency.
 struct Rng(u64);
 
@@ -749,6 +765,8 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
     let mut firsts = Vec::new();
     let mut rows = Vec::new();
     let mut worst_p99 = (0u64, String::new());
+    let mut all_cpu = Vec::new();
+    let mut worst_p99_cpu = (0u64, String::new());
     let (mut reached, mut within_limit, mut p99_ok) = (0usize, 0usize, 0usize);
     let mut ratios = Vec::new();
     let mut per_cat: std::collections::BTreeMap<&str, [usize; 4]> = Default::default();
@@ -763,17 +781,23 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         let cap = limit.unwrap_or(200).saturating_mul(3).max(50) as usize;
         let mut state = problem.initial_state();
         let mut samples = Vec::new();
+        let mut cpu_samples = Vec::new();
         let mut steps = 0usize;
         let mut outcome = "goal";
         let mut note = String::new();
+        let c0 = thread_cpu_ns();
         let t0 = Instant::now();
         let mut planner = plan::FastPlanner::new(&problem);
         let mut construct_ns = Some(t0.elapsed().as_nanos() as u64);
+        let mut construct_cpu_ns = Some(thread_cpu_ns() - c0);
         loop {
+            let c0 = thread_cpu_ns();
             let t0 = Instant::now();
             let r = planner.next_action(&state);
             let ns = t0.elapsed().as_nanos() as u64 + construct_ns.take().unwrap_or(0);
+            let cpu = thread_cpu_ns() - c0 + construct_cpu_ns.take().unwrap_or(0);
             samples.push(ns);
+            cpu_samples.push(cpu);
             let q = planner.last_query();
             max_expanded = max_expanded.max(q.expanded);
             max_evaluated = max_evaluated.max(q.evaluated);
@@ -814,8 +838,14 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         let first = samples[0];
         firsts.push(first);
         all.extend_from_slice(&samples);
+        all_cpu.extend_from_slice(&cpu_samples);
         let s = summary_ns(&mut samples);
+        let s_cpu = summary_ns(&mut cpu_samples);
         let p99 = s["p99_ns"].as_u64().unwrap_or(0);
+        let p99_cpu = s_cpu["p99_ns"].as_u64().unwrap_or(0);
+        if p99_cpu > worst_p99_cpu.0 {
+            worst_p99_cpu = (p99_cpu, format!("{task}_{seed}"));
+        }
         p99_ok += (p99 < 5_000_000) as usize;
         let c = per_cat
             .entry(if task.starts_with("synchronous/") {
@@ -852,10 +882,11 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
                    "optimal_length": optimal, "outcome": outcome,
                    "within_step_limit": ok_limit, "first_call_ns": first,
                    "error": if note.is_empty() { Value::Null } else { json!(note) },
-                   "calls": s}),
+                   "calls": s, "calls_cpu": s_cpu}),
         );
     }
     let overall = summary_ns(&mut all);
+    let overall_cpu = summary_ns(&mut all_cpu);
     let first_calls = summary_ns(&mut firsts);
     println!(
         "fast planner: {reached}/{} reached the goal, {within_limit} within the step limit, {p99_ok} with next-action p99 < 5 ms",
@@ -883,6 +914,7 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
     );
     print_ns_line("next_action per call, all instances", &overall);
     print_ns_line("first call (incl. FastPlanner::new)", &first_calls);
+    print_ns_line("next_action thread CPU time per call", &overall_cpu);
     println!(
         "worst per-instance p99: {} ({}) | target p99 < 5 ms on every instance: {}",
         fmt_ns(worst_p99.0),
@@ -892,6 +924,11 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         } else {
             "NOT MET"
         }
+    );
+    println!(
+        "worst per-instance p99 of thread CPU time: {} ({}); where it is far below the wall-clock p99, the difference is preemption by other processes",
+        fmt_ns(worst_p99_cpu.0),
+        worst_p99_cpu.1,
     );
     let cold = if cold_states > 0 {
         cold_queries(&instances, cold_states, rng_seed)
@@ -909,8 +946,11 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         "reached_goal": reached,
         "within_step_limit": within_limit,
         "overall_calls": overall,
+        "overall_calls_cpu": overall_cpu,
         "worst_instance_p99_ns": worst_p99.0,
         "worst_instance": worst_p99.1,
+        "worst_instance_p99_cpu_ns": worst_p99_cpu.0,
+        "worst_instance_cpu": worst_p99_cpu.1,
         "instances_p99_under_5ms": p99_ok,
         "first_calls": first_calls,
         "length_ratio_mean": mean_ratio,
@@ -932,6 +972,7 @@ fn cold_queries(instances: &[(String, u64)], per_instance: usize, rng_seed: u64)
         "\n== fast planner, cold queries: a fresh FastPlanner per query (construction included), {per_instance} random reachable states per instance, rng seed {rng_seed} =="
     );
     let mut all = Vec::new();
+    let mut cpu_all = Vec::new();
     let mut worst = (0u64, String::new());
     let (mut from_recipe, mut over_5ms_instances, mut errors) = (0usize, 0usize, 0usize);
     let mut actions = Vec::new();
@@ -955,10 +996,12 @@ fn cold_queries(instances: &[(String, u64)], per_instance: usize, rng_seed: u64)
                 let a = actions[rng.below(actions.len())];
                 problem.step(&mut state, &a).expect("valid action");
             }
+            let c0 = thread_cpu_ns();
             let t0 = Instant::now();
             let mut planner = plan::FastPlanner::new(&problem);
             let r = planner.next_action(&state);
             samples.push(t0.elapsed().as_nanos() as u64);
+            cpu_all.push(thread_cpu_ns() - c0);
             from_recipe += planner.last_query().recipe as usize;
             errors += r.is_err() as usize;
         }
@@ -971,7 +1014,9 @@ fn cold_queries(instances: &[(String, u64)], per_instance: usize, rng_seed: u64)
         }
     }
     let overall = summary_ns(&mut all);
+    let overall_cpu = summary_ns(&mut cpu_all);
     print_ns_line("cold next_action, all states", &overall);
+    print_ns_line("cold next_action, thread CPU time", &overall_cpu);
     println!(
         "{} of {} cold queries answered with a whole recipe plan, {errors} errors; worst per-instance p99 {} ({}); instances with p99 >= 5 ms: {over_5ms_instances}",
         from_recipe,
@@ -983,6 +1028,7 @@ fn cold_queries(instances: &[(String, u64)], per_instance: usize, rng_seed: u64)
         "states_per_instance": per_instance,
         "rng_seed": rng_seed,
         "calls": overall,
+        "calls_cpu": overall_cpu,
         "from_recipe": from_recipe,
         "errors": errors,
         "worst_instance_p99_ns": worst.0,
