@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use hashbrown::HashTable;
 use rustc_hash::FxBuildHasher;
 
-use crate::domain::{EffectKind, TypeIdx};
+use crate::domain::{DELAYED_GOAL_TIME, EffectKind, TypeIdx};
 use crate::error::PlanError;
 use crate::goal::Goal;
 use crate::kitchen::KitchenPreds;
@@ -853,6 +853,9 @@ struct Scratch {
     bottom_on: Vec<ObjId>,
     n_above: Vec<u32>,
     cuts_done: Vec<u8>,
+    /// Per item, 1 + the passive ticks of its cook / fry under way (0: none).
+    cook_ticks: Vec<u8>,
+    fry_ticks: Vec<u8>,
     opts: Vec<Vec<RoleOption>>,
     sv_choices: Vec<Vec<ObjId>>,
     facts: Vec<Vec<StationFacts>>,
@@ -894,7 +897,6 @@ pub struct Heuristic {
     /// depends on the station binding only through these).
     group_svs: Vec<Vec<usize>>,
     item_ty: u8,
-    has_containers: bool,
     fallback_goal: Goal,
     /// Extra steps counted per item stacked above an item that still has to be picked up
     /// (0 keeps the bound admissible; see [`Heuristic::for_lookahead`]).
@@ -1034,10 +1036,6 @@ impl Heuristic {
             role_groups,
             station_vars,
             item_ty,
-            has_containers: problem
-                .domain()
-                .type_index("container")
-                .is_some_and(|t| !problem.type_range[t as usize].is_empty()),
             fallback_goal: goal.clone(),
             burial: 0,
         }
@@ -1101,6 +1099,8 @@ impl Heuristic {
             bottom_on,
             n_above,
             cuts_done,
+            cook_ticks,
+            fry_ticks,
             opts,
             sv_choices,
             facts,
@@ -1156,19 +1156,35 @@ impl Heuristic {
         let (station_of, below, bottom_on, n_above) =
             (&*station_of, &*below, &*bottom_on, &*n_above);
         // Progress of running timers: cuts done per item, cook/fry ticks per item.
-        cuts_done.clear();
-        cuts_done.resize(n_obj, 0);
+        for v in [&mut *cuts_done, &mut *cook_ticks, &mut *fry_ticks] {
+            v.clear();
+            v.resize(n_obj, 0);
+        }
         for e in &state.effects {
             let tree = &problem.domain.actions[e.action as usize].effects[e.tree as usize];
             let root = &tree.nodes[0];
+            let arg = e.bind[root.param_slot as usize] as usize;
+            if arg >= n_obj {
+                continue;
+            }
             if root.kind == EffectKind::Repetitive && root.fx.iter().any(|l| l.pred == pr.iscut) {
-                let arg = e.bind[root.param_slot as usize];
-                if (arg as usize) < n_obj {
-                    cuts_done[arg as usize] = cuts_done[arg as usize].max(e.nodes[0].counter);
+                cuts_done[arg] = cuts_done[arg].max(e.nodes[0].counter);
+            }
+            // A delayed effect (under a condition) that makes the item cooked or fried.
+            for (n, st) in tree.nodes.iter().zip(&e.nodes) {
+                if n.kind != EffectKind::Delayed {
+                    continue;
+                }
+                let ticks = st.counter.saturating_add(1);
+                if n.fx.iter().any(|l| l.pred == pr.iscooked) {
+                    cook_ticks[arg] = cook_ticks[arg].max(ticks);
+                }
+                if n.fx.iter().any(|l| l.pred == pr.isfried) {
+                    fry_ticks[arg] = fry_ticks[arg].max(ticks);
                 }
             }
         }
-        let cuts_done = &*cuts_done;
+        let (cuts_done, cook_ticks, fry_ticks) = (&*cuts_done, &*cook_ticks, &*fry_ticks);
 
         let is_station_kind = |s: ObjId, kind: u16| s != ObjId::MAX && get(kind, &[s]);
         // Cost of bringing object `o` into `role` when its station literal (item_on /
@@ -1216,29 +1232,49 @@ impl Heuristic {
                     first_stop_kind.get_or_insert(pr.isboard);
                 }
             }
+            // A delayed effect needs `delay` passive ticks with the item in place, the step
+            // that starts it included; one under way has counted `ticks - 1` of them (and
+            // is not started again: the item only has to be back in place). Onto the
+            // station: pick, move, place (in hand: a move unless there, and the place,
+            // which ticks when the effect is under way); after the ticks: pick, move, place.
+            let delay = u32::from(DELAYED_GOAL_TIME);
+            let timed = |on: bool, kind: u16, ticks: u8| {
+                let onto = if on {
+                    0
+                } else if held {
+                    1 + u32::from(!robot_at.is_some_and(|r| get(kind, &[r])))
+                } else {
+                    3
+                };
+                let left = if ticks == 0 {
+                    delay
+                } else {
+                    (delay + 1 - u32::from(ticks).min(delay)).saturating_sub(u32::from(!on))
+                };
+                onto + left + 3
+            };
             if role.cooked && !get(pr.iscooked, &[o]) {
                 let on_stove = is_station_kind(bottom_on[oi], pr.isstove);
-                let cooking = get(pr.iscooking, &[o]);
-                if !cooking {
+                let started = cook_ticks[oi] > 0 || get(pr.iscooking, &[o]);
+                if !started {
                     actions += 1;
                 }
                 if !on_stove {
                     stops += 1;
                     first_stop_kind.get_or_insert(pr.isstove);
                 }
-                // Get it onto the stove, cook, three more ticks, then pick, move, place.
-                chain = chain.max(
-                    u32::from(!on_stove) * (u32::from(!held) + 2) + u32::from(!cooking) + 3 + 3,
-                );
+                chain = chain.max(timed(on_stove, pr.isstove, cook_ticks[oi]));
             }
             if role.fried && !get(pr.isfried, &[o]) {
                 let on_fryer = is_station_kind(bottom_on[oi], pr.isfryer);
-                actions += 1;
+                if fry_ticks[oi] == 0 {
+                    actions += 1;
+                }
                 if !on_fryer {
                     stops += 1;
                     first_stop_kind.get_or_insert(pr.isfryer);
                 }
-                chain = chain.max(u32::from(!on_fryer) * (u32::from(!held) + 2) + 1 + 3 + 3);
+                chain = chain.max(timed(on_fryer, pr.isfryer, fry_ticks[oi]));
             }
             let buried = if self.burial > 0 && !held {
                 self.burial * n_above[oi]
@@ -1490,38 +1526,109 @@ impl Heuristic {
         if best_total == u32::MAX {
             return u32::MAX;
         }
-        let mut total = best_total;
-        if total > 0 {
-            total -= 1;
-            // The first interval starts with a pick at the robot's station, or a move.
-            let clear_here = robot_at.is_some_and(|r| {
-                self.items
-                    .iter()
-                    .any(|&i| station_of[i as usize] == r && get(pr.clear, &[i]))
-            });
-            if held_item.is_none() && !self.has_containers && !clear_here {
-                total += 1;
+        // `best_total` counts one move after every object's intervals (the `+1` of
+        // `cost_of`); `soup_cost` corrects that count for the first interval, the free
+        // transitions and the containers' intervals (see there).
+        // Whether the first interval can be an item's without a move: one in hand or clear
+        // at the robot's station that is a goal candidate (another item's interval is one
+        // more object). `.1`: the same while the pot still has to be fetched for its fill,
+        // when an item that can only go into it cannot go first either (its add comes
+        // after the pot's run, so it would take two runs).
+        let add_locked = |i: ObjId| {
+            let b = bottom_on[i as usize];
+            self.roles
+                .iter()
+                .filter(|r| self.cands[r.var].contains(&i))
+                .all(|r| {
+                    r.added.is_some()
+                        && !(r.cut && !get(pr.iscut, &[i]) && !is_station_kind(b, pr.isboard))
+                        && !(r.cooked && !get(pr.iscooked, &[i]) && !is_station_kind(b, pr.isstove))
+                        && (!r.fried || get(pr.isfried, &[i]))
+                })
+        };
+        let first_item = |i: ObjId| {
+            let cand = self.roles.iter().any(|r| self.cands[r.var].contains(&i));
+            (cand, cand && !add_locked(i))
+        };
+        let held_first = held_item.map_or((false, false), first_item);
+        let mut here_first = (false, false);
+        if let Some(r) = robot_at {
+            for &i in &self.items {
+                if station_of[i as usize] == r && get(pr.clear, &[i]) {
+                    let f = first_item(i);
+                    here_first = (here_first.0 || f.0, here_first.1 || f.1);
+                }
             }
         }
-        // Containers and meals (soups).
-        match self.soup_cost(problem, state, pr, robot_at) {
+        let added_left = self.adds_left(problem, state, held_item, station_of);
+        match self.soup_cost(
+            problem, state, pr, robot_at, held_first, here_first, added_left,
+        ) {
             None => u32::MAX,
-            Some(c) => (total + c).max(chain_max),
+            Some((c, soup_chain)) => {
+                let total = (i64::from(best_total) + c).max(0) as u32;
+                total.max(chain_max).max(soup_chain)
+            }
         }
     }
 
+    /// An upper bound on the adds of goal items still to come: the add roles, at most
+    /// one per candidate still outside a pot.
+    fn adds_left(
+        &self,
+        problem: &Problem,
+        state: &State,
+        held_item: Option<ObjId>,
+        station_of: &[ObjId],
+    ) -> u32 {
+        let add_roles: Vec<&ItemRole> = self.roles.iter().filter(|r| r.added.is_some()).collect();
+        if add_roles.is_empty() {
+            return 0;
+        }
+        let outside = self
+            .items
+            .iter()
+            .filter(|&&i| {
+                problem.exists(state, i)
+                    && (held_item == Some(i) || station_of[i as usize] != ObjId::MAX)
+                    && add_roles.iter().any(|r| self.cands[r.var].contains(&i))
+            })
+            .count();
+        (add_roles.len().min(outside)) as u32
+    }
+
     /// Lower bound for the pot and bowl work of a soup goal (`in(water, bowl)`,
-    /// `isboiling(water)`, `container_at(bowl, table)`); `None` when the soup can no
-    /// longer be made (poured before boiling, or before every ingredient was added).
+    /// `isboiling(water)`, `container_at(bowl, table)`) plus the correction of the moves
+    /// between intervals that `best_total` counts, and a timing chain of the pot; `None`
+    /// when the soup can no longer be made (poured before boiling, or before every
+    /// ingredient was added).
+    ///
+    /// Moves between intervals. From now on, the plan's intervals (pick to release; a
+    /// held object's interval is under way) form a sequence over objects. A station holds
+    /// one item stack or one container, so after a release at a station the only thing to
+    /// pick there is what was just released, except after adding an item into a pot,
+    /// where that pot can be picked. So every change of object needs a move except (a)
+    /// from an add to a pick of the pot it went into, and (b) into the first interval when
+    /// its object is in hand or at the robot's station. With `L` objects (the goal items
+    /// with an interval, which `best_total` counts once each, the bowl when it has to
+    /// move, and one per run of pot intervals), the moves outside intervals are at least
+    /// `L - F` for `F` the free changes: (a) needs an add into the pot still to come and a
+    /// pot run after it, (b) one change. Every extra object or pot run adds one to `L` and
+    /// at most one to `F`, so the least counts of runs and adds bound it from below.
+    #[allow(clippy::too_many_arguments)]
     fn soup_cost(
         &self,
         problem: &Problem,
         state: &State,
         pr: KitchenPreds,
         robot_at: Option<ObjId>,
-    ) -> Option<u32> {
+        held_first: (bool, bool),
+        here_first: (bool, bool),
+        adds: u32,
+    ) -> Option<(i64, u32)> {
         let get = |p: u16, args: &[ObjId]| state.get(problem.atom(p, args));
-        let mut cost = 0u32;
+        let at_kind = |kind: u16| robot_at.is_some_and(|r| get(kind, &[r]));
+        let mut cost = 0i64;
         let mut poured = None;
         let mut bowl_vars = Vec::new();
         let mut water_vars = Vec::new();
@@ -1550,123 +1657,218 @@ impl Heuristic {
                 .copied()
                 .find(|&c| get(pr.has_container, &[pl, c]))
         });
-        if let Some(poured) = poured {
+        // The bowl: pick, move, place (or place, after a move, when in hand).
+        let mut bowl_open = false;
+        let mut bowl_first = false;
+        for (pred, vars) in &self.other {
+            if *pred == pr.container_at && !self.lit_satisfiable_now(problem, state, *pred, vars) {
+                bowl_open = true;
+                let bowl_held = held_container.is_some_and(|c| self.cands[vars[0]].contains(&c));
+                if bowl_held {
+                    // Place it, after a move unless already at a possible station.
+                    let here = robot_at.is_some_and(|r| self.cands[vars[1]].contains(&r));
+                    cost += 1 + i64::from(!here);
+                    bowl_first = true;
+                } else {
+                    // Pick, move, place the bowl; first put down a pot in hand.
+                    cost += 3 + i64::from(held_container.is_some() && poured == Some(true));
+                    bowl_first |= held_container.is_none()
+                        && robot_at.is_some_and(|r| {
+                            self.cands[vars[0]]
+                                .iter()
+                                .any(|&b| get(pr.container_at, &[b, r]))
+                        });
+                }
+            }
+        }
+        // A held container that has no interval to come counts as nothing: its interval
+        // is one more object and one more free change.
+        let nonpot_first = |prefill: bool| {
+            let (held, here) = if prefill {
+                (held_first.1, here_first.1)
+            } else {
+                (held_first.0, here_first.0)
+            };
+            held || (held_container.is_none() && here) || bowl_first
+        };
+        let mut soup_chain = 0u32;
+        let mut pot_moves = i64::MIN;
+        if poured == Some(true) {
             let unadded = self
                 .roles
                 .iter()
                 .any(|r| r.added.is_some() && !self.role_done_added(problem, state, pr, r));
-            if poured && ((wants_boiling && !boiling) || unadded) {
+            if (wants_boiling && !boiling) || unadded {
                 return None;
             }
-            if !poured {
-                let meals: Vec<ObjId> = water_vars
-                    .iter()
-                    .flat_map(|&v| self.cands[v].iter().copied())
-                    .filter(|&m| problem.exists(state, m))
-                    .collect();
-                let pots: Vec<ObjId> = containers
+        } else if poured == Some(false) {
+            let meals: Vec<ObjId> = water_vars
+                .iter()
+                .flat_map(|&v| self.cands[v].iter().copied())
+                .filter(|&m| problem.exists(state, m))
+                .collect();
+            let pots: Vec<ObjId> = containers
+                .iter()
+                .copied()
+                .filter(|&c| get(pr.ispot, &[c]))
+                .collect();
+            let station_of = |c: ObjId| {
+                self.stations
                     .iter()
                     .copied()
-                    .filter(|&c| {
-                        problem
-                            .domain()
-                            .pred_by_name
-                            .get("ispot")
-                            .is_some_and(|&p| get(p, &[c]))
-                    })
-                    .collect();
-                let station_of = |c: ObjId| {
-                    self.stations
-                        .iter()
-                        .copied()
-                        .find(|&s| get(pr.container_at, &[c, s]))
-                };
-                let filling = |c: ObjId| {
-                    state.effects.iter().any(|e| {
-                        let tree =
-                            &problem.domain.actions[e.action as usize].effects[e.tree as usize];
+                    .find(|&s| get(pr.container_at, &[c, s]))
+            };
+            let tree_of = |e: &crate::problem::ActiveEffect| {
+                &problem.domain.actions[e.action as usize].effects[e.tree as usize]
+            };
+            // Passive ticks already counted by the delayed node of an effect.
+            let ticks = |e: &crate::problem::ActiveEffect| {
+                let tree = tree_of(e);
+                tree.nodes
+                    .iter()
+                    .zip(&e.nodes)
+                    .filter(|(n, _)| n.kind == EffectKind::Delayed)
+                    .map(|(_, st)| u32::from(st.counter))
+                    .max()
+                    .unwrap_or(0)
+            };
+            // The fill under way for pot `c`, with its ticks.
+            let filling = |c: ObjId| {
+                state
+                    .effects
+                    .iter()
+                    .filter(|e| {
+                        let tree = tree_of(e);
                         tree.nodes
                             .iter()
                             .any(|n| matches!(n.kind, EffectKind::Creation { .. }))
                             && e.bind[tree.nodes[0].param_slot as usize] == c
                     })
-                };
-                let sink = problem.domain().pred_by_name.get("issink").copied();
-                // A boil already under way needs no second boil action, only time.
-                let boiling_started = state.effects.iter().any(|e| {
-                    let tree = &problem.domain.actions[e.action as usize].effects[e.tree as usize];
-                    tree.nodes
+                    .map(&ticks)
+                    .max()
+            };
+            let sink = Some(pr.issink);
+            // A boil already under way needs no second boil action, only time.
+            let boil_ticks = state
+                .effects
+                .iter()
+                .filter(|e| {
+                    tree_of(e)
+                        .nodes
                         .iter()
                         .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
+                })
+                .map(&ticks)
+                .max();
+            let delay = u32::from(DELAYED_GOAL_TIME);
+            let mut best = i64::MAX;
+            let mut best_chain = u32::MAX;
+            for &p in &pots {
+                let held = held_container == Some(p);
+                let at = station_of(p);
+                let on = |kind: Option<u16>| at.is_some_and(|s| kind.is_some_and(|k| get(k, &[s])));
+                // Pick, move, place; in hand, the place after a move unless already at a
+                // station of the kind.
+                let relocate = |kind: u16| {
+                    if held {
+                        1 + u32::from(!at_kind(kind))
+                    } else {
+                        3
+                    }
+                };
+                let has_water = meals.iter().any(|&m| get(pr.in_, &[m, p]));
+                let fill_ticks = filling(p);
+                let mut c = 0u32;
+                let mut moved = false;
+                // Its interval before the fill: no add can come before it (adds need
+                // water), so it is a pot run of its own when an add is still to come.
+                let prefill = !has_water && fill_ticks.is_none() && !on(sink);
+                // The timing chain: steps no plan can overlap. A delayed effect needs
+                // `delay` steps with the pot in place, counting the step that starts it;
+                // the pot is not in place while held, so the pour's pick, move and pour
+                // come on top.
+                let mut chain = 0u32;
+                if !has_water {
+                    if fill_ticks.is_none() {
+                        c += 1;
+                        if !on(sink) {
+                            c += relocate(pr.issink);
+                            chain += relocate(pr.issink);
+                            moved = true;
+                        }
+                    }
+                    chain += delay - fill_ticks.unwrap_or(0);
+                    if wants_boiling {
+                        // From the sink to a stove, then boil.
+                        c += 3 + 1;
+                        chain += 3 + delay + 3;
+                        moved = true;
+                    }
+                } else if wants_boiling && !boiling {
+                    if !on(Some(pr.isstove)) {
+                        c += relocate(pr.isstove);
+                        chain += relocate(pr.isstove);
+                        moved = true;
+                    }
+                    match boil_ticks {
+                        None => {
+                            c += 1;
+                            chain += delay;
+                        }
+                        // Placing it back on the stove is then one of the ticks.
+                        Some(t) => chain += (delay - t.min(delay)).saturating_sub(u32::from(moved)),
+                    }
+                    chain += if held && !moved { 1 } else { 3 };
+                }
+                if !wants_boiling {
+                    chain = 0;
+                }
+                // The pour: hold the pot at the bowl's station.
+                c += 1;
+                if !held || moved {
+                    c += 1; // pick the pot up
+                }
+                let bowl_here = robot_at.is_some_and(|r| {
+                    bowl_vars
+                        .iter()
+                        .flat_map(|&v| self.cands[v].iter())
+                        .any(|&b| get(pr.container_at, &[b, r]))
                 });
-                let mut best = u32::MAX;
-                for &p in &pots {
-                    let held = held_container == Some(p);
-                    let at = station_of(p);
-                    let on =
-                        |kind: Option<u16>| at.is_some_and(|s| kind.is_some_and(|k| get(k, &[s])));
-                    let relocate = if held { 2 } else { 3 };
-                    let has_water = meals.iter().any(|&m| get(pr.in_, &[m, p]));
-                    let mut c = 0u32;
-                    let mut moved = false;
-                    if !has_water {
-                        if !filling(p) {
-                            c += 1;
-                            if !on(sink) {
-                                c += relocate;
-                                moved = true;
-                            }
-                        }
-                        if wants_boiling {
-                            // From the sink to a stove, then boil.
-                            c += 3 + 1;
-                            moved = true;
-                        }
-                    } else if wants_boiling && !boiling {
-                        if !boiling_started {
-                            c += 1;
-                        }
-                        if !on(Some(pr.isstove)) {
-                            c += relocate;
-                            moved = true;
-                        }
-                    }
-                    // The pour: hold the pot at the bowl's station.
-                    c += 1;
-                    if !held || moved {
-                        c += 1; // pick the pot up
-                    }
-                    let bowl_here = robot_at.is_some_and(|r| {
-                        bowl_vars
-                            .iter()
-                            .flat_map(|&v| self.cands[v].iter())
-                            .any(|&b| get(pr.container_at, &[b, r]))
-                    });
-                    if moved || !bowl_here {
-                        c += 1; // move to the bowl
-                    }
-                    best = best.min(c);
+                // Picked where it stands, the pot pours at the bowl's station, another.
+                if !held || moved || !bowl_here {
+                    c += 1; // move to the bowl
                 }
-                if best == u32::MAX {
-                    return None;
-                }
-                cost += best;
-            }
-        }
-        for (pred, vars) in &self.other {
-            if *pred == pr.container_at && !self.lit_satisfiable_now(problem, state, *pred, vars) {
-                let bowl_held = held_container.is_some_and(|c| self.cands[vars[0]].contains(&c));
-                if bowl_held {
-                    // Place it, after a move unless already at a possible station.
-                    let here = robot_at.is_some_and(|r| self.cands[vars[1]].contains(&r));
-                    cost += 1 + u32::from(!here);
+                // Pot runs still to come: the pour's, and the one before the fill when
+                // an add is still to come, which no add can precede.
+                let pre = u32::from(prefill && adds > 0);
+                let runs = 1 + pre;
+                let pot_first =
+                    held || (held_container.is_none() && at.is_some() && at == robot_at);
+                let free = if nonpot_first(pre == 1) {
+                    1 + (runs - pre).min(adds)
+                } else if pot_first {
+                    1 + (runs - 1).min(adds)
                 } else {
-                    // Pick, move, place the bowl; first put down a pot in hand.
-                    cost += 3 + u32::from(held_container.is_some() && poured == Some(true));
+                    (runs - pre).min(adds)
+                };
+                let m = i64::from(runs) - i64::from(free);
+                if i64::from(c) + m < best {
+                    best = i64::from(c) + m;
+                    pot_moves = m;
                 }
+                best_chain = best_chain.min(chain);
             }
+            if best == i64::MAX {
+                return None;
+            }
+            cost += best - pot_moves;
+            soup_chain = best_chain;
         }
-        Some(cost)
+        if pot_moves == i64::MIN {
+            // No pot run to come.
+            pot_moves = -i64::from(nonpot_first(false));
+        }
+        Some((cost + i64::from(bowl_open) + pot_moves, soup_chain))
     }
 
     fn role_done_added(
