@@ -476,3 +476,78 @@ fn heuristic_never_exceeds_the_true_distance() {
         "too few exact distances: {checked} states on {instances} instances"
     );
 }
+
+/// The same on soup instances (a pot to fill, boil and pour, a bowl to place), from states
+/// farther from the goal: up to 16 steps before the end of the fast plan, then a few random
+/// steps (pots held, fills and boils under way).
+#[test]
+fn heuristic_never_exceeds_the_true_distance_on_soups() {
+    let limits = plan::Limits {
+        max_states: 150_000,
+        time: Some(Duration::from_secs(30)),
+        max_depth: 200,
+    };
+    let names: Vec<_> = Problem::instance_names()
+        .into_iter()
+        .filter(|(task, _)| task.contains("soup"))
+        .collect();
+    assert!(!names.is_empty());
+    let counts = par_map(&names, |(task, seed)| {
+        let problem = Problem::load_instance(task, Some(*seed)).unwrap();
+        let heuristic = plan::Heuristic::new(&problem);
+        let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
+        let mut next = |n: u64| {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
+        };
+        let fast =
+            plan::fast_plan(&problem, &problem.initial_state(), &plan::Limits::default()).unwrap();
+        let mut checked = 0u32;
+        for _ in 0..8 {
+            let len = fast.actions.len() as u64;
+            let from = len - next(len.min(16) + 1);
+            let mut state = problem.initial_state();
+            for a in &fast.actions[..from as usize] {
+                problem.step(&mut state, a).unwrap();
+            }
+            for _ in 0..next(6) {
+                let actions = problem.valid_actions(&state);
+                if actions.is_empty() || problem.is_goal(&state) {
+                    break;
+                }
+                let a = actions[next(actions.len() as u64) as usize];
+                problem.step(&mut state, &a).unwrap();
+            }
+            let Ok(shortest) = plan::bfs(&problem, &state, &limits) else {
+                continue;
+            };
+            let n = shortest.actions.len() as u32;
+            for (k, a) in shortest.actions.iter().enumerate() {
+                let h = heuristic.estimate(&problem, &state);
+                assert!(
+                    h <= n - k as u32,
+                    "{task} {seed}: h = {h} over the true distance {} at {:?}",
+                    n - k as u32,
+                    problem.observation_text(&state)
+                );
+                checked += 1;
+                problem.step(&mut state, a).unwrap();
+            }
+        }
+        checked
+    });
+    let mut per_task: Vec<(&str, u32)> = Vec::new();
+    for ((task, _), c) in names.iter().zip(&counts) {
+        match per_task.iter_mut().find(|(t, _)| t == task) {
+            Some((_, n)) => *n += c,
+            None => per_task.push((task, *c)),
+        }
+    }
+    eprintln!("soup states checked per task: {per_task:?}");
+    assert!(
+        per_task.iter().all(|&(_, c)| c >= 100),
+        "too few exact distances on some soup task: {per_task:?}"
+    );
+}
