@@ -477,6 +477,68 @@ fn heuristic_never_exceeds_the_true_distance() {
     );
 }
 
+/// A 31-step plan of `asynchronous/2_lettuce_tomato_fried_chicken_sandwich` seed 42, along
+/// which the heuristic must stay within the steps left (each is an upper bound on the true
+/// distance). An earlier heuristic counted a fry already under way as one more action, went
+/// over here right after the fry (12 with 11 steps left) and made A* return 32 steps.
+#[test]
+fn heuristic_stays_within_a_known_plan_past_a_fry_under_way() {
+    let plan_text = [
+        "Move robot1 from table1 to board1",
+        "Cut tomato1 on board1 using robot1",
+        "Cut tomato1 on board1 using robot1",
+        "Cut tomato1 on board1 using robot1",
+        "Pick up tomato1 from board1 using robot1",
+        "Move robot1 from board1 to table1",
+        "Stack tomato1 on top of bread1 using robot1",
+        "Move robot1 from table1 to fryer1",
+        "Pick up lettuce1 from fryer1 using robot1",
+        "Move robot1 from fryer1 to board1",
+        "Place lettuce1 on board1 using robot1",
+        "Cut lettuce1 on board1 using robot1",
+        "Cut lettuce1 on board1 using robot1",
+        "Cut lettuce1 on board1 using robot1",
+        "Move robot1 from board1 to table3",
+        "Pick up chicken1 from table3 using robot1",
+        "Move robot1 from table3 to fryer1",
+        "Place chicken1 on fryer1 using robot1",
+        "Fry chicken1 on fryer1 using robot1",
+        "Move robot1 from fryer1 to board1",
+        "Pick up lettuce1 from board1 using robot1",
+        "Move robot1 from board1 to table1",
+        "Stack lettuce1 on top of tomato1 using robot1",
+        "Move robot1 from table1 to fryer1",
+        "Pick up chicken1 from fryer1 using robot1",
+        "Move robot1 from fryer1 to table1",
+        "Stack chicken1 on top of lettuce1 using robot1",
+        "Move robot1 from table1 to table4",
+        "Pick up bread2 from table4 using robot1",
+        "Move robot1 from table4 to table1",
+        "Stack bread2 on top of chicken1 using robot1",
+    ];
+    let problem = Problem::load_instance(
+        "asynchronous/2_lettuce_tomato_fried_chicken_sandwich",
+        Some(42),
+    )
+    .unwrap();
+    let heuristic = plan::Heuristic::new(&problem);
+    let mut state = problem.initial_state();
+    let n = plan_text.len() as u32;
+    for (k, text) in plan_text.iter().enumerate() {
+        let h = heuristic.estimate(&problem, &state);
+        assert!(
+            h <= n - k as u32,
+            "step {k}: h = {h} over the {} steps left",
+            n - k as u32
+        );
+        let action = problem.parse_action(&state, text).unwrap();
+        problem.step(&mut state, &action).unwrap();
+    }
+    assert!(problem.is_goal(&state));
+    let astar = plan::astar(&problem, &problem.initial_state(), &plan::Limits::default()).unwrap();
+    assert_eq!(astar.actions.len(), plan_text.len());
+}
+
 /// The same on soup instances (a pot to fill, boil and pour, a bowl to place), from states
 /// farther from the goal: up to 16 steps before the end of the fast plan, then a few random
 /// steps (pots held, fills and boils under way).
