@@ -1698,7 +1698,20 @@ impl Heuristic {
                 .roles
                 .iter()
                 .any(|r| r.added.is_some() && !self.role_done_added(problem, state, pr, r));
-            if (wants_boiling && !boiling) || unadded {
+            // A boil under way goes on with the water in the bowl once the pot is back
+            // on its stove (the effect is bound to the water): not a dead end.
+            let boil_pending = state.effects.iter().any(|e| {
+                problem.domain.actions[e.action as usize].effects[e.tree as usize]
+                    .nodes
+                    .iter()
+                    .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
+            });
+            // Nothing adds to a bowl; a second soup needs an empty bowl to be poured into.
+            let empty_bowl = bowl_vars
+                .iter()
+                .flat_map(|&v| self.cands[v].iter())
+                .any(|&b| get(pr.container_empty, &[b]));
+            if ((wants_boiling && !boiling && !boil_pending) || unadded) && !empty_bowl {
                 return None;
             }
         } else if poured == Some(false) {

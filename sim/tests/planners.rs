@@ -613,3 +613,103 @@ fn heuristic_never_exceeds_the_true_distance_on_soups() {
         "too few exact distances on some soup task: {per_task:?}"
     );
 }
+
+/// A boil keeps its count while the pot is off the stove, and the water it boils is bound
+/// to the effect, not to the pot: soup poured into the bowl before it boiled still boils
+/// once the empty pot is back on the stove. Such a state is not a dead end, so the
+/// heuristic must not call it one (A* would prune a path to the goal).
+#[test]
+fn soup_poured_before_it_boiled_is_not_a_dead_end() {
+    let problem = Problem::load_instance("asynchronous/5_potato_soup", Some(42)).unwrap();
+    let mut state = problem.initial_state();
+    for text in [
+        "Move robot1 from sink1 to board1",
+        "Pick up pot1 from board1 using robot1",
+        "Move robot1 from board1 to sink2",
+        "Place pot1 on sink2 using robot1",
+        "Fill pot1 with water from sink2 using robot1",
+        "Do nothing",
+        "Do nothing",
+        "Do nothing",
+        "Pick up pot1 from sink2 using robot1",
+        "Move robot1 from sink2 to stove1",
+        "Place pot1 on stove1 using robot1",
+        "Move robot1 from stove1 to sink1",
+        "Pick up potato1 from sink1 using robot1",
+        "Move robot1 from sink1 to stove1",
+        "Add potato1 into pot1 using robot1",
+        "Boil pot1's contents on stove1 using robot1",
+        "Pick up pot1 from stove1 using robot1",
+        "Move robot1 from stove1 to board2",
+        "Fill bowl1 with pot1's contents using robot1",
+    ] {
+        let action = problem
+            .parse_action(&state, text)
+            .unwrap_or_else(|e| panic!("{text}: {e}"));
+        problem.step(&mut state, &action).unwrap();
+    }
+    let obs = problem.observation_text(&state);
+    assert!(obs.contains("water1 is inside of bowl1"), "{obs}");
+    assert!(!obs.contains("is boiling"), "{obs}");
+    let shortest = plan::bfs(&problem, &state, &bfs_limits()).unwrap();
+    let h = plan::Heuristic::new(&problem).estimate(&problem, &state);
+    assert!(
+        h as usize <= shortest.actions.len(),
+        "h = {h}, but the goal is {} steps away: {:?}",
+        shortest.actions.len(),
+        shortest
+            .actions
+            .iter()
+            .map(|a| problem.action_text(a))
+            .collect::<Vec<_>>()
+    );
+}
+
+/// A cook taken off the stove keeps its count and resumes when the item is back on that
+/// stove, with no second cook action: the heuristic must not count one.
+#[test]
+fn cooking_resumes_after_the_item_leaves_the_stove() {
+    let problem =
+        Problem::load_instance("asynchronous/0_cheese_chicken_sandwich", Some(42)).unwrap();
+    let heuristic = plan::Heuristic::new(&problem);
+    let mut state = problem.initial_state();
+    let mut checked = 0;
+    for text in [
+        "Move robot1 from table1 to stove1",
+        "Pick up cheese1 from stove1 using robot1",
+        "Move robot1 from stove1 to table3",
+        "Place cheese1 on table3 using robot1",
+        "Move robot1 from table3 to table2",
+        "Pick up chicken1 from table2 using robot1",
+        "Move robot1 from table2 to stove1",
+        "Place chicken1 on stove1 using robot1",
+        "Cook chicken1 on stove1 using robot1",
+        "Do nothing",
+        "Pick up chicken1 from stove1 using robot1",
+        "Place chicken1 on stove1 using robot1",
+        "Pick up chicken1 from stove1 using robot1",
+        "Move robot1 from stove1 to table2",
+        "Place chicken1 on table2 using robot1",
+    ] {
+        let action = problem
+            .parse_action(&state, text)
+            .unwrap_or_else(|e| panic!("{text}: {e}"));
+        problem.step(&mut state, &action).unwrap();
+        if !text.starts_with("Cook") && checked == 0 {
+            continue; // far from the goal: BFS would not finish
+        }
+        let limits = plan::Limits {
+            max_states: 4_000_000,
+            ..bfs_limits()
+        };
+        let shortest = plan::bfs(&problem, &state, &limits).unwrap();
+        let h = heuristic.estimate(&problem, &state);
+        assert!(
+            h as usize <= shortest.actions.len(),
+            "after {text:?}: h = {h}, but the goal is {} steps away",
+            shortest.actions.len()
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 7);
+}
