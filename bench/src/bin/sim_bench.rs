@@ -659,91 +659,44 @@ fn astar(category: Category, time_limit: f64, max_states: usize, filter: Option<
 // ---------------------------------------------------------------------------------------
 // (c) Fast planner
 
-/// Optimal plan lengths per task for seeds 42, 84, ..., 420, as A* measured them (section
-/// (b) of bench/SIM.md); 0 where A* hit its limit, so the optimum is unknown.
-const OPTIMAL_LENGTHS: &[(&str, [u32; 10])] = &[
-    (
-        "asynchronous/0_cheese_chicken_sandwich",
-        [19, 19, 20, 17, 17, 15, 17, 19, 19, 22],
+/// The A* results this compares plan lengths with: the files `sim_bench astar
+/// --json-out` wrote into `bench/results/` (see bench/ASTAR.md).
+const OPTIMA_FILES: [&str; 2] = [
+    concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/results/astar_synchronous.json"
     ),
-    (
-        "asynchronous/1_lettuce_chicken_sandwich",
-        [23, 20, 20, 18, 27, 22, 27, 27, 23, 29],
-    ),
-    (
-        "asynchronous/2_lettuce_tomato_fried_chicken_sandwich",
-        [32, 33, 36, 32, 37, 28, 30, 32, 34, 39],
-    ),
-    (
-        "asynchronous/3_tomato_burger_and_fries",
-        [42, 36, 35, 41, 38, 44, 35, 31, 43, 40],
-    ),
-    (
-        "asynchronous/4_onion_cheese_burger_and_fried_onion",
-        [42, 46, 48, 48, 45, 38, 42, 43, 38, 43],
-    ),
-    (
-        "asynchronous/5_potato_soup",
-        [21, 25, 21, 23, 18, 19, 21, 19, 19, 19],
-    ),
-    (
-        "asynchronous/6_onion_soup",
-        [37, 0, 42, 43, 46, 46, 0, 45, 42, 46],
-    ),
-    (
-        "asynchronous/7_tomato_soup_and_lettuce_chicken_sandwich",
-        [40, 46, 43, 44, 40, 41, 40, 45, 44, 44],
-    ),
-    (
-        "asynchronous/9_onion_potato_soup_and_fried_onion_ring_lettuce_burger_and_onion_cheese_sandwich",
-        [0, 0, 68, 75, 0, 0, 73, 0, 0, 0],
-    ),
-    (
-        "synchronous/0_cheese_sandwich",
-        [7, 8, 10, 11, 8, 14, 8, 8, 8, 5],
-    ),
-    (
-        "synchronous/1_lettuce_sandwich",
-        [14, 14, 20, 12, 13, 13, 14, 18, 11, 16],
-    ),
-    (
-        "synchronous/2_lettuce_tomato_sandwich",
-        [24, 24, 21, 19, 23, 26, 24, 28, 21, 30],
-    ),
-    ("synchronous/3_burger", [8, 12, 14, 8, 8, 10, 8, 8, 8, 8]),
-    (
-        "synchronous/4_cheeseburger",
-        [12, 12, 18, 18, 12, 13, 12, 12, 12, 10],
-    ),
-    (
-        "synchronous/5_double_cheeseburger",
-        [20, 20, 26, 22, 20, 30, 20, 26, 23, 25],
-    ),
-    (
-        "synchronous/6_lettuce_tomato_cheeseburger",
-        [36, 32, 37, 34, 26, 31, 29, 34, 33, 34],
-    ),
-    (
-        "synchronous/7_two_lettuce_chicken_sandwich",
-        [33, 37, 38, 34, 36, 38, 33, 35, 41, 37],
-    ),
-    (
-        "synchronous/8_two_lettuce_tomato_burger",
-        [33, 40, 41, 41, 36, 37, 41, 39, 41, 45],
-    ),
-    (
-        "synchronous/9_onion_cheese_burger_and_lettuce_tomato_chicken_sandwich",
-        [47, 54, 48, 55, 50, 51, 51, 53, 44, 49],
+    concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/results/astar_asynchronous.json"
     ),
 ];
 
-fn optimal_length(task: &str, seed: u64) -> Option<u32> {
-    let i = (seed / 42).checked_sub(1)? as usize;
-    OPTIMAL_LENGTHS
-        .iter()
-        .find(|(t, _)| *t == task)
-        .and_then(|(_, l)| l.get(i).copied())
-        .filter(|&l| l > 0)
+/// Optimal lengths by instance name (`task_seed`), from [`OPTIMA_FILES`]; instances where
+/// A* hit its limit are absent. A missing or unreadable file is reported and skipped (the
+/// ratios to optimal then cover fewer instances).
+fn optimal_lengths() -> std::collections::HashMap<String, u32> {
+    let mut out = std::collections::HashMap::new();
+    for path in OPTIMA_FILES {
+        let doc: Value = match std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+        {
+            Ok(doc) => doc,
+            Err(e) => {
+                eprintln!("warning: no optimal lengths from {path}: {e}");
+                continue;
+            }
+        };
+        for row in doc["result"]["rows"].as_array().into_iter().flatten() {
+            if row["optimal"] == json!(true)
+                && let (Some(name), Some(len)) = (row["instance"].as_str(), row["length"].as_u64())
+            {
+                out.insert(name.to_owned(), len as u32);
+            }
+        }
+    }
+    out
 }
 
 fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: u64) -> Value {
@@ -761,6 +714,7 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         "{:<58} {:>5} {:>5} {:>4} {:>5} {:>10} {:>10} {:>10} {:>10}",
         "instance", "steps", "limit", "opt", "goal", "first", "p50", "p99", "max"
     );
+    let optima = optimal_lengths();
     let mut all = Vec::new();
     let mut firsts = Vec::new();
     let mut rows = Vec::new();
@@ -831,7 +785,7 @@ fn fast(category: Category, filter: Option<&str>, cold_states: usize, rng_seed: 
         reached += goal as usize;
         let ok_limit = goal && limit.is_none_or(|l| steps as u32 <= l);
         within_limit += ok_limit as usize;
-        let optimal = optimal_length(task, *seed);
+        let optimal = optima.get(&format!("{task}_{seed}")).copied();
         if goal && let Some(o) = optimal {
             ratios.push(steps as f64 / f64::from(o));
         }
