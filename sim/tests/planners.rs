@@ -412,6 +412,34 @@ fn fast_plan_reports_a_depth_limit_as_such() {
     assert!(matches!(err, PlanError::DepthLimit { limit: 3 }), "{err}");
 }
 
+/// Checks the admissible heuristic against the exact distance at every state of a shortest
+/// plan from `state` (BFS within `limits`); returns how many states it checked, 0 when BFS
+/// did not finish.
+fn check_along_shortest_plan(
+    problem: &Problem,
+    heuristic: &plan::Heuristic,
+    mut state: State,
+    limits: &plan::Limits,
+    what: &str,
+) -> u32 {
+    let Ok(shortest) = plan::bfs(problem, &state, limits) else {
+        return 0;
+    };
+    let n = shortest.actions.len() as u32;
+    for (k, a) in shortest.actions.iter().enumerate() {
+        let h = heuristic.estimate(problem, &state);
+        assert!(
+            h <= n - k as u32,
+            "{what}: h = {h} over the true distance {} at {:?}",
+            n - k as u32,
+            problem.observation_text(&state)
+        );
+        problem.step(&mut state, a).unwrap();
+    }
+    assert_eq!(heuristic.estimate(problem, &state), 0, "{what}: goal");
+    n
+}
+
 /// A* is optimal only if its heuristic never overestimates. This checks the bound
 /// directly against exact distances from exhaustive BFS, on every instance (timers
 /// included): from random reachable states, and from every state along each shortest
@@ -448,23 +476,8 @@ fn heuristic_never_exceeds_the_true_distance() {
                 walker.below(4)
             };
             walker.walk(&problem, &mut state, steps);
-            let Ok(shortest) = plan::bfs(&problem, &state, &limits) else {
-                continue;
-            };
-            let mut s = state;
-            let n = shortest.actions.len() as u32;
-            for (k, a) in shortest.actions.iter().enumerate() {
-                let h = heuristic.estimate(&problem, &s);
-                assert!(
-                    h <= n - k as u32,
-                    "{task} {seed}: h = {h} over the true distance {} at {:?}",
-                    n - k as u32,
-                    problem.observation_text(&s)
-                );
-                checked += 1;
-                problem.step(&mut s, a).unwrap();
-            }
-            assert_eq!(heuristic.estimate(&problem, &s), 0, "{task} {seed}: goal");
+            let what = format!("{task} {seed}");
+            checked += check_along_shortest_plan(&problem, &heuristic, state, &limits, &what);
         }
         checked
     });
@@ -557,46 +570,21 @@ fn heuristic_never_exceeds_the_true_distance_on_soups() {
     let counts = par_map(&names, |(task, seed)| {
         let problem = Problem::load_instance(task, Some(*seed)).unwrap();
         let heuristic = plan::Heuristic::new(&problem);
-        let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (*seed).wrapping_mul(0x2545_F491_4F6C_DD1D);
-        let mut next = |n: u64| {
-            x ^= x >> 12;
-            x ^= x << 25;
-            x ^= x >> 27;
-            x.wrapping_mul(0x2545_F491_4F6C_DD1D) % n
-        };
+        let mut walker = Walker::new(0x9E37_79B9_7F4A_7C15, *seed);
         let fast =
             plan::fast_plan(&problem, &problem.initial_state(), &plan::Limits::default()).unwrap();
         let mut checked = 0u32;
         for _ in 0..8 {
             let len = fast.actions.len() as u64;
-            let from = len - next(len.min(16) + 1);
+            let from = len - walker.below(len.min(16) + 1);
             let mut state = problem.initial_state();
             for a in &fast.actions[..from as usize] {
                 problem.step(&mut state, a).unwrap();
             }
-            for _ in 0..next(6) {
-                let actions = problem.valid_actions(&state);
-                if actions.is_empty() || problem.is_goal(&state) {
-                    break;
-                }
-                let a = actions[next(actions.len() as u64) as usize];
-                problem.step(&mut state, &a).unwrap();
-            }
-            let Ok(shortest) = plan::bfs(&problem, &state, &limits) else {
-                continue;
-            };
-            let n = shortest.actions.len() as u32;
-            for (k, a) in shortest.actions.iter().enumerate() {
-                let h = heuristic.estimate(&problem, &state);
-                assert!(
-                    h <= n - k as u32,
-                    "{task} {seed}: h = {h} over the true distance {} at {:?}",
-                    n - k as u32,
-                    problem.observation_text(&state)
-                );
-                checked += 1;
-                problem.step(&mut state, a).unwrap();
-            }
+            let steps = walker.below(6);
+            walker.walk(&problem, &mut state, steps);
+            let what = format!("{task} {seed}");
+            checked += check_along_shortest_plan(&problem, &heuristic, state, &limits, &what);
         }
         checked
     });
