@@ -602,6 +602,14 @@ fn heuristic_never_exceeds_the_true_distance_on_soups() {
     );
 }
 
+/// Takes the action Robotouille shows as `text`.
+fn step_by_text(problem: &Problem, state: &mut State, text: &str) {
+    let action = problem
+        .parse_action(state, text)
+        .unwrap_or_else(|e| panic!("{text}: {e}"));
+    problem.step(state, &action).unwrap();
+}
+
 /// A boil keeps its count while the pot is off the stove, and the water it boils is bound
 /// to the effect, not to the pot: soup poured into the bowl before it boiled still boils
 /// once the empty pot is back on the stove. Such a state is not a dead end, so the
@@ -631,10 +639,7 @@ fn soup_poured_before_it_boiled_is_not_a_dead_end() {
         "Move robot1 from stove1 to board2",
         "Fill bowl1 with pot1's contents using robot1",
     ] {
-        let action = problem
-            .parse_action(&state, text)
-            .unwrap_or_else(|e| panic!("{text}: {e}"));
-        problem.step(&mut state, &action).unwrap();
+        step_by_text(&problem, &mut state, text);
     }
     let obs = problem.observation_text(&state);
     assert!(obs.contains("water1 is inside of bowl1"), "{obs}");
@@ -679,10 +684,7 @@ fn cooking_resumes_after_the_item_leaves_the_stove() {
         "Move robot1 from stove1 to table2",
         "Place chicken1 on table2 using robot1",
     ] {
-        let action = problem
-            .parse_action(&state, text)
-            .unwrap_or_else(|e| panic!("{text}: {e}"));
-        problem.step(&mut state, &action).unwrap();
+        step_by_text(&problem, &mut state, text);
         if !text.starts_with("Cook") && checked == 0 {
             continue; // far from the goal: BFS would not finish
         }
