@@ -1691,6 +1691,32 @@ impl Heuristic {
             };
             held || (held_container.is_none() && here) || bowl_first
         };
+        let tree_of = |e: &crate::problem::ActiveEffect| {
+            &problem.domain.actions[e.action as usize].effects[e.tree as usize]
+        };
+        // Passive ticks already counted by the delayed node of an effect.
+        let ticks = |e: &crate::problem::ActiveEffect| {
+            let tree = tree_of(e);
+            tree.nodes
+                .iter()
+                .zip(&e.nodes)
+                .filter(|(n, _)| n.kind == EffectKind::Delayed)
+                .map(|(_, st)| u32::from(st.counter))
+                .max()
+                .unwrap_or(0)
+        };
+        // The boil under way, with its ticks: it needs no second boil action, only time.
+        let boil_ticks = state
+            .effects
+            .iter()
+            .filter(|e| {
+                tree_of(e)
+                    .nodes
+                    .iter()
+                    .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
+            })
+            .map(&ticks)
+            .max();
         let mut soup_chain = 0u32;
         let mut pot_moves = i64::MIN;
         if poured == Some(true) {
@@ -1698,19 +1724,14 @@ impl Heuristic {
                 .roles
                 .iter()
                 .any(|r| r.added.is_some() && !self.role_done_added(problem, state, pr, r));
-            // A boil under way goes on with the water in the bowl once the pot is back
-            // on its stove (the effect is bound to the water): not a dead end.
-            let boil_pending = state.effects.iter().any(|e| {
-                problem.domain.actions[e.action as usize].effects[e.tree as usize]
-                    .nodes
-                    .iter()
-                    .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
-            });
             // Nothing adds to a bowl; a second soup needs an empty bowl to be poured into.
             let empty_bowl = bowl_vars
                 .iter()
                 .flat_map(|&v| self.cands[v].iter())
                 .any(|&b| get(pr.container_empty, &[b]));
+            // A boil under way goes on with the water in the bowl once the pot is back
+            // on its stove (the effect is bound to the water): not a dead end.
+            let boil_pending = boil_ticks.is_some();
             if ((wants_boiling && !boiling && !boil_pending) || unadded) && !empty_bowl {
                 return None;
             }
@@ -1731,20 +1752,6 @@ impl Heuristic {
                     .copied()
                     .find(|&s| get(pr.container_at, &[c, s]))
             };
-            let tree_of = |e: &crate::problem::ActiveEffect| {
-                &problem.domain.actions[e.action as usize].effects[e.tree as usize]
-            };
-            // Passive ticks already counted by the delayed node of an effect.
-            let ticks = |e: &crate::problem::ActiveEffect| {
-                let tree = tree_of(e);
-                tree.nodes
-                    .iter()
-                    .zip(&e.nodes)
-                    .filter(|(n, _)| n.kind == EffectKind::Delayed)
-                    .map(|(_, st)| u32::from(st.counter))
-                    .max()
-                    .unwrap_or(0)
-            };
             // The fill under way for pot `c`, with its ticks.
             let filling = |c: ObjId| {
                 state
@@ -1761,18 +1768,6 @@ impl Heuristic {
                     .max()
             };
             let sink = Some(pr.issink);
-            // A boil already under way needs no second boil action, only time.
-            let boil_ticks = state
-                .effects
-                .iter()
-                .filter(|e| {
-                    tree_of(e)
-                        .nodes
-                        .iter()
-                        .any(|n| n.fx.iter().any(|l| l.pred == pr.isboiling))
-                })
-                .map(&ticks)
-                .max();
             let delay = u32::from(DELAYED_GOAL_TIME);
             let mut best = i64::MAX;
             let mut best_chain = u32::MAX;
