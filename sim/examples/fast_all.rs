@@ -4,12 +4,18 @@
 use pace_sim::{Problem, plan};
 fn main() {
     let filter = std::env::args().nth(1).unwrap_or_default();
-    let cap: u32 = std::env::args()
-        .nth(2)
-        .map_or(plan::FAST_EXPANSIONS_PER_QUERY, |c| c.parse().unwrap());
-    let evals: u32 = std::env::args()
-        .nth(3)
-        .map_or(plan::FAST_EVALUATIONS_PER_QUERY, |c| c.parse().unwrap());
+    let count = |i: usize, default: u32| {
+        std::env::args().nth(i).map_or(default, |c| {
+            c.parse().unwrap_or_else(|e| {
+                eprintln!(
+                    "argument {i} ({c:?}): {e}; usage: fast_all [FILTER [EXPANSIONS [EVALUATIONS]]]"
+                );
+                std::process::exit(2)
+            })
+        })
+    };
+    let cap = count(2, plan::FAST_EXPANSIONS_PER_QUERY);
+    let evals = count(3, plan::FAST_EVALUATIONS_PER_QUERY);
     let (mut reached, mut within, mut n, mut worst) = (0, 0, 0, 0.0f64);
     for (task, seed) in Problem::instance_names() {
         if !task.contains(&filter) {
