@@ -21,19 +21,30 @@ pub type ActionText = StaticString<ACTION_TEXT_CAPACITY>;
 /// A short human-readable detail attached to a failure.
 pub type DetailText = StaticString<DETAIL_CAPACITY>;
 
-/// Builds a fixed-capacity string from `s`, truncating at capacity and replacing every
-/// byte the container refuses (non-ASCII, NUL) with `?`.
+/// A `fmt::Write` into a fixed-capacity string: truncates at capacity and replaces every
+/// byte the container refuses (non-ASCII, NUL) with `?`. Never allocates and never
+/// fails, so formatting into it is safe on the real-time path.
+#[derive(Debug)]
+pub struct FixedWriter<'a, const N: usize>(pub &'a mut StaticString<N>);
+
+impl<const N: usize> core::fmt::Write for FixedWriter<'_, N> {
+    fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        for b in s.bytes() {
+            if self.0.len() == N {
+                break;
+            }
+            let b = if b == 0 || b >= 128 { b'?' } else { b };
+            let _ = self.0.push(b);
+        }
+        Ok(())
+    }
+}
+
+/// Builds a fixed-capacity string from `s` through [`FixedWriter`] (truncated,
+/// sanitised).
 pub fn fixed_text<const N: usize>(s: &str) -> StaticString<N> {
     let mut out = StaticString::<N>::new();
-    for b in s.bytes() {
-        if out.len() == N {
-            break;
-        }
-        let b = if b == 0 || b >= 128 { b'?' } else { b };
-        if out.push(b).is_err() {
-            break;
-        }
-    }
+    let _ = core::fmt::Write::write_str(&mut FixedWriter(&mut out), s);
     out
 }
 

@@ -85,6 +85,12 @@ impl Add for Nanos {
     }
 }
 
+impl core::ops::AddAssign for Nanos {
+    fn add_assign(&mut self, rhs: Nanos) {
+        *self = *self + rhs;
+    }
+}
+
 impl Sub for Nanos {
     type Output = Nanos;
     /// Saturating: never below zero.

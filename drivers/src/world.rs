@@ -11,9 +11,7 @@ use std::sync::Arc;
 use iceoryx2_bb_container::string::String as _;
 use pace_sim::{Action, Problem, State};
 
-use crate::api::{
-    ActionCategory, ActionCommand, ActionId, ActionText, StaticString, Step, WorldFingerprint,
-};
+use crate::api::{ActionCategory, ActionCommand, ActionId, ActionText, Step, WorldFingerprint};
 use crate::sim::{World, WorldApplyError};
 use crate::time::Nanos;
 use crate::timeline::TimeModel;
@@ -50,23 +48,7 @@ pub fn action_id(problem: &Problem, action: &Action) -> ActionId {
     ActionId(h.max(1))
 }
 
-/// A `fmt::Write` into a fixed-capacity string: truncates at capacity and replaces bytes
-/// the container refuses (non-ASCII, NUL) with `?`. Never fails, never allocates.
-#[derive(Debug)]
-pub struct FixedWriter<'a, const N: usize>(pub &'a mut StaticString<N>);
-
-impl<const N: usize> fmt::Write for FixedWriter<'_, N> {
-    fn write_str(&mut self, s: &str) -> fmt::Result {
-        for b in s.bytes() {
-            if self.0.len() == N {
-                break;
-            }
-            let b = if b == 0 || b >= 128 { b'?' } else { b };
-            let _ = self.0.push(b);
-        }
-        Ok(())
-    }
-}
+pub use crate::api::FixedWriter;
 
 /// Compares written text with `target` (ASCII case-insensitive) without buffering it.
 struct TextMatcher<'a> {

@@ -12,6 +12,7 @@
 //! * soft budget = the allocation; hard budget = 1.2 x soft;
 //! * deadline cut at the running action's end minus `c_output / v + t_overhead`.
 
+use crate::wire::wire_enum;
 use serde::{Deserialize, Serialize};
 
 /// Where `v` comes from.
@@ -88,16 +89,16 @@ impl Default for BudgetParams {
     }
 }
 
-/// The soft-budget tier told to the model in the prompt.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Tier {
-    /// Fewer than 100 tokens: answer at once.
-    Immediate,
-    /// 100 to 600 tokens: plan a few steps ahead.
-    Plan,
-    /// More than 600 tokens: analyse the dependencies fully.
-    Analyse,
+wire_enum! {
+    /// The soft-budget tier told to the model in the prompt.
+    pub enum Tier {
+        /// Fewer than 100 tokens: answer at once.
+        Immediate = 1 => "immediate",
+        /// 100 to 600 tokens: plan a few steps ahead.
+        Plan = 2 => "plan",
+        /// More than 600 tokens: analyse the dependencies fully.
+        Analyse = 3 => "analyse",
+    }
 }
 
 impl Tier {

@@ -16,7 +16,7 @@
 //! `pace-none`, `fixed-100`, `fixed-300`, `fixed-600`, `fixed-N`, `proportional`,
 //! `adaptive`. The A/B/C choices are explained in `executive/METHODS.md`.
 
-use crate::budget::{Allocation, BudgetParams};
+use crate::budget::{Allocation, BudgetParams, Grant, Tier};
 use serde::{Deserialize, Serialize};
 
 /// Whether thinking overlaps acting.
@@ -241,6 +241,25 @@ impl MethodConfig {
     /// Whether thinking overlaps acting.
     pub fn pipelined(&self) -> bool {
         self.schedule == Schedule::Pipelined
+    }
+
+    /// The hard cap the bridge truncates a thought at under `grant`: none without
+    /// thinking, the grant's hard budget under hard control, else `max_think_tokens`
+    /// (which also caps the hard budget).
+    pub fn hard_cap(&self, grant: &Grant) -> u32 {
+        if !self.thinking {
+            0
+        } else if self.control.hard() {
+            grant.hard.min(self.max_think_tokens)
+        } else {
+            self.max_think_tokens
+        }
+    }
+
+    /// The tier whose instruction the prompt carries under `grant` (soft control of a
+    /// thinking method), if any.
+    pub fn prompt_tier(&self, grant: &Grant) -> Option<Tier> {
+        (self.thinking && self.control.soft()).then_some(grant.tier)
     }
 }
 

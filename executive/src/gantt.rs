@@ -54,7 +54,7 @@ pub fn svg(s: &Summary) -> String {
             r.think_s,
             r.tokens,
             r.soft,
-            esc(&r.stop_reason)
+            r.stop_reason
         );
         let _ = write!(
             o,

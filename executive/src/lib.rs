@@ -28,9 +28,12 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod wire;
+
 pub mod budget;
 pub mod cli;
 pub mod config;
+pub mod events;
 pub mod gantt;
 pub mod oracle;
 pub mod prompt;

@@ -106,6 +106,9 @@ pub struct ThinkRequest {
     pub sampling: Sampling,
     /// Delimiters and early-stopping sentence.
     pub delimiters: Delimiters,
+    /// The caller's id of this thought (e.g. the executive's job id): [`Cutter::cut_tagged`]
+    /// cuts only the thought with this tag. Default 0.
+    pub tag: u64,
 }
 
 impl ThinkRequest {
@@ -122,6 +125,7 @@ impl ThinkRequest {
             answer_prefix: String::new(),
             sampling: Sampling::default(),
             delimiters: Delimiters::default(),
+            tag: 0,
         }
     }
 }
@@ -245,6 +249,7 @@ pub struct ThinkEvent<'a> {
 #[derive(Debug)]
 struct CutState {
     active: bool,
+    tag: u64,
     cut_at: Option<Instant>,
 }
 
@@ -265,9 +270,21 @@ impl Cutter {
     /// Cuts the thought now. Returns `false` if no thought was running or it was already
     /// cut. The instant of the call is the start of the measured cut latency.
     pub fn cut(&self) -> bool {
+        self.cut_if(|_| true)
+    }
+
+    /// Cuts the thought now if it is the one whose request carried `tag`
+    /// ([`ThinkRequest::tag`]). Returns `false` if that thought is not running (not
+    /// started yet, already over, or another one runs) or was already cut, so a cut
+    /// aimed at one thought never lands on the next.
+    pub fn cut_tagged(&self, tag: u64) -> bool {
+        self.cut_if(|t| t == tag)
+    }
+
+    fn cut_if(&self, matches: impl Fn(u64) -> bool) -> bool {
         let now = Instant::now();
         let mut s = self.shared.state.lock();
-        if !s.active || s.cut_at.is_some() {
+        if !s.active || s.cut_at.is_some() || !matches(s.tag) {
             return false;
         }
         s.cut_at = Some(now);
@@ -386,6 +403,7 @@ impl Session {
                 tx,
                 state: Mutex::new(CutState {
                     active: false,
+                    tag: 0,
                     cut_at: None,
                 }),
             }),
@@ -486,6 +504,7 @@ impl Session {
         {
             let mut s = self.cut.state.lock();
             s.active = true;
+            s.tag = req.tag;
             s.cut_at = None;
         }
         let guard = ThinkGuard(&self.cut);

@@ -463,3 +463,28 @@ fn deepseek_template_thinks_too() {
     assert_eq!(out.thinking_tokens, 17);
     assert_eq!(s.stats().log[1].thinking_received, Some(17));
 }
+
+#[test]
+fn a_tagged_cut_lands_only_on_the_thought_with_that_tag() {
+    let s = server(|_| {});
+    let t = target(&s);
+    let mut session = t.session();
+    let cutter = session.cutter();
+    let mut req = t.request(3000);
+    req.tag = 7;
+    let h = std::thread::spawn(move || {
+        while !cutter.is_thinking() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // A cut aimed at another thought (an older job) does nothing ...
+        let wrong = cutter.cut_tagged(6);
+        // ... the thought's own tag cuts it, once.
+        let right = cutter.cut_tagged(7);
+        let again = cutter.cut_tagged(7);
+        (wrong, right, again)
+    });
+    let out = session.think(&req).expect("think");
+    assert_eq!(h.join().expect("cutter thread"), (false, true, false));
+    assert_eq!(out.stop_reason, StopReason::Cut, "{out:?}");
+    assert!(out.thinking_tokens < 3000, "{out:?}");
+}

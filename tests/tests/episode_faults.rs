@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use pace_executive::config::MethodConfig;
+use pace_executive::events::{EndReason, GapCause};
 use pace_executive::oracle::RobotouilleOracle;
 use pace_executive::run::{RunSpec, Summary, run_episode};
 use pace_llm_bridge::synthetic::{Faults, SyntheticConfig, SyntheticServer};
@@ -45,7 +46,7 @@ fn a_stalling_server_makes_gaps_with_cause_server_stall() {
     assert!(
         s.records
             .iter()
-            .any(|r| r.gap_cause.as_deref() == Some("server_stall")),
+            .any(|r| r.gap_cause == Some(GapCause::ServerStall)),
         "no server_stall gap: {:?}",
         s.records
             .iter()
@@ -62,8 +63,10 @@ fn persistent_http_500_ends_the_episode_with_a_clear_error_and_nothing_dispatche
     });
     assert_eq!(s.steps, 0, "{s:?}");
     assert!(!s.success);
-    assert!(s.end.contains("server error (3 in a row)"), "{}", s.end);
-    assert!(s.end.contains("500"), "{}", s.end);
+    assert_eq!(s.end, EndReason::ServerErrors);
+    let detail = s.end_detail.as_deref().unwrap_or_default();
+    assert!(detail.contains("server error (3 in a row)"), "{detail}");
+    assert!(detail.contains("500"), "{detail}");
     assert_eq!(s.server_errors, 3);
 }
 
@@ -74,8 +77,9 @@ fn malformed_sse_is_reported_with_its_line() {
         ..Faults::default()
     });
     assert_eq!(s.steps, 0, "{s:?}");
-    assert!(s.end.contains("server error"), "{}", s.end);
-    assert!(s.end.to_lowercase().contains("malformed"), "{}", s.end);
+    assert_eq!(s.end, EndReason::ServerErrors);
+    let detail = s.end_detail.as_deref().unwrap_or_default();
+    assert!(detail.to_lowercase().contains("malformed"), "{detail}");
 }
 
 #[test]
@@ -89,10 +93,12 @@ fn a_server_that_is_down_is_a_clear_error() {
     spec.time_scale = SCALE;
     let s = run_episode(&spec).expect("the run itself starts");
     assert_eq!(s.steps, 0);
-    assert!(s.end.contains("server error"), "{}", s.end);
+    assert_eq!(s.end, EndReason::ServerErrors);
+    let detail = s.end_detail.as_deref().unwrap_or_default().to_lowercase();
     assert!(
-        s.end.to_lowercase().contains("connect") || s.end.to_lowercase().contains("refused"),
-        "{}",
-        s.end
+        detail.contains("connect") || detail.contains("refused"),
+        "{detail}"
     );
+    // Nothing ran: the episode's time is its (failed) thinking, measured and analytic.
+    assert_eq!(s.pipeline_measured_s, s.pipeline_model_s);
 }

@@ -99,7 +99,12 @@ fn an_episode_runs_on_the_external_actuator_process() {
         s.end
     );
     assert!(s.steps >= 3, "{s:?}");
-    assert_eq!(s.records[2].outcome, "failed", "{:?}", s.records[2]);
+    assert_eq!(
+        s.records[2].outcome.as_str(),
+        "failed",
+        "{:?}",
+        s.records[2]
+    );
     // The next thought was about the world after step 2; the failure left the world as it
     // was, so that thought is a misprediction, unless step 2 changes nothing anyway (the
     // synthetic model sometimes picks "Do nothing").

@@ -2,6 +2,7 @@
 //! simulated actuator. No test asserts an upper bound on time.
 
 use pace_executive::cli::run::{RunArgs, run_inner};
+use pace_executive::events::{GapCause, ThoughtEnd};
 
 fn args(method: &str, time_scale: f64) -> RunArgs {
     RunArgs {
@@ -110,11 +111,13 @@ fn a_slow_model_overruns_and_is_cut_at_the_deadline() {
     assert!(
         s.records
             .iter()
-            .any(|r| r.gap_cause.as_deref() == Some("overrun")),
+            .any(|r| r.gap_cause == Some(GapCause::Overrun)),
         "no overrun gap: {s:?}"
     );
     assert!(
-        s.records.iter().any(|r| r.stop_reason == "deadline_cut"),
+        s.records
+            .iter()
+            .any(|r| r.stop_reason == ThoughtEnd::DeadlineCut),
         "no deadline cut: {s:?}"
     );
     assert!(s.gap_misses > 0);

@@ -42,7 +42,12 @@ pub fn run(a: MonitorArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let mut rec = match Recorder::new(&bus, 0, a.time_scale, a.progress) {
+    let mut rec = match Recorder::new(
+        &bus,
+        pace_drivers::time::MonoTime::ZERO,
+        a.time_scale,
+        a.progress,
+    ) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("pace monitor: {e}");

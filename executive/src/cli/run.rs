@@ -1,6 +1,7 @@
 //! `pace run`: one episode of the Interleaved Think-Act loop.
 
 use crate::config::MethodConfig;
+use crate::events::EndReason;
 use crate::oracle::RobotouilleOracle;
 use crate::run::{RunSpec, Summary, run_episode};
 use clap::Args;
@@ -89,6 +90,8 @@ impl Default for RunArgs {
 
 /// Exit code of an episode stopped by Ctrl-C (128 + SIGINT).
 pub const EXIT_INTERRUPTED: u8 = 130;
+/// Exit code of an episode that ran but did not reach the goal.
+pub const EXIT_FAILED_EPISODE: u8 = 2;
 
 /// Runs `pace run`.
 pub fn run(a: RunArgs) -> ExitCode {
@@ -99,12 +102,10 @@ pub fn run(a: RunArgs) -> ExitCode {
             } else {
                 print_table(&s);
             }
-            if s.success {
-                ExitCode::SUCCESS
-            } else if s.end == "interrupted" {
-                ExitCode::from(EXIT_INTERRUPTED)
-            } else {
-                ExitCode::from(2)
+            match (s.success, s.end) {
+                (true, _) => ExitCode::SUCCESS,
+                (false, EndReason::Interrupted) => ExitCode::from(EXIT_INTERRUPTED),
+                (false, _) => ExitCode::from(EXIT_FAILED_EPISODE),
             }
         }
         Err(e) => {
@@ -212,9 +213,9 @@ pub fn run_inner(a: &RunArgs) -> Result<Summary, String> {
         prefix: a.prefix.clone(),
         stop: None,
         exec_hook: None,
+        period: crate::run::PERIOD,
     };
-    let result = run_episode(&spec);
-    let s = result?;
+    let s = run_episode(&spec).map_err(|e| e.to_string())?;
     if let Some(p) = &a.gantt {
         std::fs::write(p, crate::gantt::svg(&s))
             .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
@@ -228,9 +229,13 @@ fn print_table(s: &Summary) {
     println!("instance            {}", s.instance);
     println!("method              {}", s.method);
     println!(
-        "result              {} ({}, {} steps)",
+        "result              {} ({}{}, {} steps)",
         if s.success { "success" } else { "failure" },
         s.end,
+        s.end_detail
+            .as_deref()
+            .map(|d| format!(": {d}"))
+            .unwrap_or_default(),
         s.steps
     );
     println!("think               {:.2} s", s.think_s);

@@ -1,20 +1,23 @@
-//! The executive's iceoryx2 services: one node per thread, every service under a per-run
-//! prefix (`P`), payloads `#[repr(C)]`, fixed size, [`ZeroCopySend`].
+//! The executive's iceoryx2 services and the one adapter between its typed events
+//! ([`crate::events`]) and their `#[repr(C)]` messages. One node per thread, every
+//! service under a per-run prefix (`P`), payloads fixed size and [`ZeroCopySend`].
 //!
-//! | service | payload | writer -> readers |
-//! |---|---|---|
-//! | `P/reasoning/grant` | [`GrantMsg`] (+ event) | execution -> reasoning, watchdog, recorder |
-//! | `P/reasoning/progress` | [`ProgressMsg`] | reasoning -> watchdog, monitor |
-//! | `P/reasoning/proposal` | [`ProposalMsg`] | reasoning -> execution, watchdog, recorder |
-//! | `P/watchdog/gap` | [`WatchdogMsg`] (cuts and gap misses) | watchdog -> execution, recorder |
-//! | `P/executive/step` | [`StepMsg`] (step start / end, episode end) | execution -> recorder, monitor |
-//! | `P/watchdog/wake` | event only | execution, reasoning -> watchdog |
+//! | service | payload | event | writer -> readers |
+//! |---|---|---|---|
+//! | `P/reasoning/grant` | [`GrantMsg`] (+ event) | [`ThinkPlan`] + state | execution -> reasoning, watchdog, recorder |
+//! | `P/reasoning/progress` | [`ProgressMsg`] | [`Progress`] | reasoning -> watchdog, monitor |
+//! | `P/reasoning/proposal` | [`ProposalMsg`] | [`Proposal`] | reasoning -> execution, watchdog, recorder |
+//! | `P/watchdog/gap` | [`WatchdogMsg`] | [`WatchdogEvent`] | watchdog -> execution, recorder |
+//! | `P/executive/step` | [`StepMsg`] | [`ExecEvent`] | execution -> recorder, monitor |
+//! | `P/watchdog/wake` | event only | | execution, reasoning -> watchdog |
 //!
 //! Overflow policy: every subscriber buffer is bounded and *safe-overflow* (a full buffer
 //! drops its oldest sample, the publisher never blocks). Every message carries a per-
 //! publisher sequence number, so a reader that lost samples knows how many (the trace
-//! writes a `lost` record). External processes (`pace monitor`, a logger, a robot-side
-//! supervisor) attach to the same services by prefix.
+//! writes a `lost` record). A message of another [`BUS_VERSION`] or with a code that
+//! names nothing is counted as a decode error ([`Sub::decode_errors`]) and dropped.
+//! External processes (`pace monitor`, a logger, a robot-side supervisor) attach to the
+//! same services by prefix.
 
 use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::port::listener::Listener;
@@ -23,19 +26,26 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{NodeName, ServiceName, ZeroCopySend};
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
-use iceoryx2_bb_container::string::StaticString;
 use pace_drivers::ipc::Svc;
 use pace_drivers::protocol::service_name;
-use pace_drivers::world::FixedWriter;
+use pace_drivers::time::{MonoTime, Nanos};
 
-/// Version of these messages; readers drop other versions.
-pub const BUS_VERSION: u32 = 1;
+use crate::budget::Tier;
+use crate::events::{
+    ActionText, Cut, CutCause, EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId,
+    Phase, Progress, Proposal, ProposalKind, StepEvent, StepOutcome, Text, ThinkPlan, ThoughtEnd,
+    WatchdogEvent,
+};
+use crate::wire::{UnknownCode, wire_enum};
+
+pub use crate::events::{ACTION_BYTES, TEXT_BYTES};
+
+/// Version of these messages; readers count other versions as decode errors. 2: typed
+/// plans (effective hard cap, tier, think flag), cuts that name their job, proposals
+/// without the budget echo.
+pub const BUS_VERSION: u32 = 2;
 /// Bytes reserved for an encoded `pace-sim` state in a grant.
 pub const STATE_BYTES: usize = 8192;
-/// Capacity of answer and detail texts.
-pub const TEXT_BYTES: usize = 256;
-/// Capacity of action texts.
-pub const ACTION_BYTES: usize = pace_drivers::api::ACTION_TEXT_CAPACITY;
 
 /// Service suffixes.
 pub const GRANT: &str = "reasoning/grant";
@@ -50,53 +60,53 @@ pub const STEP: &str = "executive/step";
 /// Wakes the watchdog.
 pub const WAKE: &str = "watchdog/wake";
 
-/// Why a grant was issued ([`GrantMsg::reason`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum GrantReason {
-    /// The first action of the episode (no window: `b_first`).
-    First = 1,
-    /// The next action, thought about while the current one runs (on the prediction).
-    Pipelined = 2,
-    /// Serial methods: think while the actuator idles.
-    Serial = 3,
-    /// The speculated state was wrong: think again from the real observation.
-    Misprediction = 4,
-    /// The last proposal was not a valid action: think again with the feedback.
-    RetryInvalid = 5,
-    /// The episode is over: stop thinking, exit.
-    Stop = 9,
+/// Why a message could not be turned into its event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// Written by another version of these messages.
+    #[error("bus message version {found}, this reader speaks {BUS_VERSION}")]
+    Version {
+        /// The version read.
+        found: u32,
+    },
+    /// A code that names nothing.
+    #[error(transparent)]
+    Code(#[from] UnknownCode),
 }
 
-impl GrantReason {
-    /// From a wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        Some(match c {
-            1 => Self::First,
-            2 => Self::Pipelined,
-            3 => Self::Serial,
-            4 => Self::Misprediction,
-            5 => Self::RetryInvalid,
-            9 => Self::Stop,
-            _ => return None,
-        })
-    }
-    /// Name for traces.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::First => "first",
-            Self::Pipelined => "pipelined",
-            Self::Serial => "serial",
-            Self::Misprediction => "misprediction",
-            Self::RetryInvalid => "retry_invalid",
-            Self::Stop => "stop",
-        }
+fn check_version(v: u32) -> Result<(), DecodeError> {
+    if v == BUS_VERSION {
+        Ok(())
+    } else {
+        Err(DecodeError::Version { found: v })
     }
 }
 
-/// A budget grant: what to think about, with which budget, until when.
+fn opt_time(ns: u64) -> Option<MonoTime> {
+    (ns != 0).then_some(MonoTime(ns))
+}
+
+fn opt_ns(t: Option<MonoTime>) -> u64 {
+    t.map_or(0, |t| t.0)
+}
+
+/// A message type of the bus and the event it carries.
+pub trait Wire: core::fmt::Debug + ZeroCopySend + Copy + 'static {
+    /// The typed event.
+    type Event;
+    /// The message for `e` (sequence number 0; the publisher numbers it).
+    fn encode(e: &Self::Event) -> Self;
+    /// The event, or why this message is not one.
+    fn decode(&self) -> Result<Self::Event, DecodeError>;
+    /// Sets the publication counter.
+    fn set_seq(&mut self, seq: u64);
+    /// The publication counter.
+    fn seq(&self) -> u64;
+}
+
+/// A budget grant: the [`ThinkPlan`] and the encoded state to think about.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("PaceGrantV1")]
+#[type_name("PaceGrantV2")]
 #[repr(C)]
 pub struct GrantMsg {
     /// [`BUS_VERSION`].
@@ -105,16 +115,20 @@ pub struct GrantMsg {
     pub reason: u32,
     /// Publication counter.
     pub seq: u64,
-    /// Job id (strictly increasing; 0 = none).
+    /// Job id (strictly increasing).
     pub job: u64,
     /// The step the thought is for.
     pub step: u32,
     /// Soft budget (tokens).
     pub soft: u32,
-    /// Hard budget (tokens; 0 = no thinking).
-    pub hard: u32,
+    /// Effective hard cap (tokens; 0 = no thinking).
+    pub hard_cap: u32,
     /// Rejected proposals of this step so far.
     pub tries: u32,
+    /// [`Tier`] code of the prompt's budget text (0 = none).
+    pub tier: u32,
+    /// 1 when the model thinks.
+    pub think: u32,
     /// Difficulty factor alpha.
     pub alpha: f64,
     /// Tokens per nominal second the grant assumed.
@@ -123,8 +137,7 @@ pub struct GrantMsg {
     pub answer_margin_s: f64,
     /// When the watchdog cuts the thought (`CLOCK_MONOTONIC` ns; 0 = never).
     pub cut_at_ns: u64,
-    /// When the running action is expected to end: the proposal must be ready by then
-    /// (ns; 0 = no window, e.g. first step or serial).
+    /// When the running action is expected to end (ns; 0 = no window).
     pub action_end_ns: u64,
     /// When the grant was published (ns).
     pub issued_ns: u64,
@@ -148,8 +161,10 @@ impl GrantMsg {
             job: 0,
             step: 0,
             soft: 0,
-            hard: 0,
+            hard_cap: 0,
             tries: 0,
+            tier: 0,
+            think: 0,
             alpha: 0.0,
             v: 0.0,
             answer_margin_s: 0.0,
@@ -162,31 +177,80 @@ impl GrantMsg {
             state: [0; STATE_BYTES],
         }
     }
-    /// The reason, if known.
-    pub fn grant_reason(&self) -> Option<GrantReason> {
-        GrantReason::from_code(self.reason)
+
+    /// Writes `plan` into the message, leaving the state as it is (the execution thread
+    /// encodes the state into its preallocated grant in place).
+    pub fn set_plan(&mut self, plan: &ThinkPlan) {
+        self.version = BUS_VERSION;
+        self.reason = plan.reason.code();
+        self.job = plan.job.0;
+        self.step = plan.step;
+        self.soft = plan.soft;
+        self.hard_cap = plan.hard_cap;
+        self.tries = plan.tries;
+        self.tier = plan.tier.map_or(0, Tier::code);
+        self.think = u32::from(plan.think);
+        self.alpha = plan.alpha;
+        self.v = plan.v;
+        self.answer_margin_s = plan.answer_margin_s;
+        self.cut_at_ns = opt_ns(plan.cut_at);
+        self.action_end_ns = opt_ns(plan.action_end);
+        self.issued_ns = plan.issued.0;
+        self.history_job = plan.history_job.map_or(0, |j| j.0);
     }
+
     /// The encoded state bytes (clamped to capacity).
     pub fn state_bytes(&self) -> &[u8] {
         &self.state[..(self.state_len as usize).min(STATE_BYTES)]
     }
 }
 
-/// [`ProgressMsg::phase`]: the request was sent.
-pub const PHASE_STARTED: u32 = 1;
-/// Thinking tokens are streaming.
-pub const PHASE_THINKING: u32 = 2;
-/// Answer tokens are streaming.
-pub const PHASE_ANSWER: u32 = 3;
+impl Wire for GrantMsg {
+    type Event = ThinkPlan;
+    fn encode(plan: &ThinkPlan) -> Self {
+        let mut m = GrantMsg::zeroed();
+        m.set_plan(plan);
+        m
+    }
+    fn decode(&self) -> Result<ThinkPlan, DecodeError> {
+        check_version(self.version)?;
+        Ok(ThinkPlan {
+            job: JobId(self.job),
+            step: self.step,
+            reason: GrantReason::try_from(self.reason)?,
+            soft: self.soft,
+            hard_cap: self.hard_cap,
+            tier: match self.tier {
+                0 => None,
+                c => Some(Tier::try_from(c)?),
+            },
+            think: self.think != 0,
+            cut_at: opt_time(self.cut_at_ns),
+            action_end: opt_time(self.action_end_ns),
+            alpha: self.alpha,
+            v: self.v,
+            answer_margin_s: self.answer_margin_s,
+            tries: self.tries,
+            history_job: (self.history_job != 0).then_some(JobId(self.history_job)),
+            issued: MonoTime(self.issued_ns),
+        })
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+}
 
 /// Progress of the running thought (throttled: at a phase change and every few tokens).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("PaceProgressV1")]
+#[type_name("PaceProgressV2")]
 #[repr(C)]
 pub struct ProgressMsg {
     /// [`BUS_VERSION`].
     pub version: u32,
-    /// `PHASE_*`.
+    /// [`Phase`] code.
     pub phase: u32,
     /// Publication counter.
     pub seq: u64,
@@ -200,47 +264,44 @@ pub struct ProgressMsg {
     pub at_ns: u64,
 }
 
-/// [`ProposalMsg::kind`]: a valid action for the job's state.
-pub const PROPOSAL_VALID: u32 = 1;
-/// The answer is not a valid action (detail: the feedback).
-pub const PROPOSAL_INVALID: u32 = 2;
-/// The session failed (detail: the error).
-pub const PROPOSAL_ERROR: u32 = 3;
-
-/// How the thought ended ([`ProposalMsg::stop`]), the bridge's `StopReason`.
-pub fn stop_code(r: pace_llm_bridge::StopReason) -> u32 {
-    use pace_llm_bridge::StopReason as S;
-    match r {
-        S::Natural => 1,
-        S::HardBudget => 2,
-        S::DeadlineCut => 3,
-        S::Cut => 4,
-        S::ServerEnd => 5,
-        S::NoThinking => 6,
+impl Wire for ProgressMsg {
+    type Event = Progress;
+    fn encode(p: &Progress) -> Self {
+        ProgressMsg {
+            version: BUS_VERSION,
+            phase: p.phase.code(),
+            seq: 0,
+            job: p.job.0,
+            tokens: p.tokens,
+            reserved: 0,
+            at_ns: p.at.0,
+        }
     }
-}
-
-/// Name of a [`ProposalMsg::stop`] code.
-pub fn stop_name(c: u32) -> &'static str {
-    match c {
-        1 => "natural",
-        2 => "hard_budget",
-        3 => "deadline_cut",
-        4 => "cut",
-        5 => "server_end",
-        6 => "no_thinking",
-        _ => "none",
+    fn decode(&self) -> Result<Progress, DecodeError> {
+        check_version(self.version)?;
+        Ok(Progress {
+            job: JobId(self.job),
+            phase: Phase::try_from(self.phase)?,
+            tokens: self.tokens,
+            at: MonoTime(self.at_ns),
+        })
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn seq(&self) -> u64 {
+        self.seq
     }
 }
 
 /// A proposal: the reasoning thread's answer to a grant.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("PaceProposalV1")]
+#[type_name("PaceProposalV2")]
 #[repr(C)]
 pub struct ProposalMsg {
     /// [`BUS_VERSION`].
     pub version: u32,
-    /// `PROPOSAL_*`.
+    /// [`ProposalKind`] code.
     pub kind: u32,
     /// Publication counter.
     pub seq: u64,
@@ -250,18 +311,10 @@ pub struct ProposalMsg {
     pub step: u32,
     /// Thinking tokens used.
     pub tokens: u32,
-    /// Soft budget of the grant.
-    pub soft: u32,
-    /// Hard budget sent.
-    pub hard: u32,
-    /// Stop reason code ([`stop_name`]).
-    pub stop: u32,
-    /// 1 when the thought was cut (hard budget, deadline or watchdog).
-    pub cut: u32,
+    /// [`ThoughtEnd`] code.
+    pub thought_end: u32,
     /// 1 when the prompt carried feedback about a rejected answer.
     pub feedback: u32,
-    /// Padding.
-    pub reserved: u32,
     /// `pace_drivers::world::action_id` of the proposed action (valid proposals).
     pub action_id: u64,
     /// Request sent (ns).
@@ -272,74 +325,85 @@ pub struct ProposalMsg {
     pub ended_ns: u64,
     /// Bridge cut latency: `cut()` to stream closed (ns; 0 = not cut).
     pub cut_latency_ns: u64,
-    /// Longest wait between two thinking tokens, or from the last one to a cut (ns; the
-    /// time to first token is not included).
+    /// Longest wait between two thinking tokens, or from the last one to a cut (ns).
     pub max_token_wait_ns: u64,
     /// Live decode rate of the server, tokens per wall second (0 = unknown).
     pub live_tokens_per_s: f64,
     /// The answer text (truncated).
-    pub answer: StaticString<TEXT_BYTES>,
+    pub answer: Text,
     /// Feedback (invalid) or error text (truncated).
-    pub detail: StaticString<TEXT_BYTES>,
+    pub detail: Text,
 }
 
-/// [`WatchdogMsg::kind`]: the watchdog cut a thought.
-pub const WD_CUT: u32 = 1;
-/// A gap miss: the actuator idled with no action ready.
-pub const WD_GAP: u32 = 2;
-
-/// Cause of a gap miss ([`WatchdogMsg::cause`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum GapCause {
-    /// The thought and its answer took longer than the action's window.
-    Overrun = 1,
-    /// The cut itself was late (deadline to stream closed over the limit).
-    CutLatency = 2,
-    /// The server stalled (a token wait over the stall limit).
-    ServerStall = 3,
-    /// The proposal was not a valid action; the model thought again.
-    InvalidAction = 4,
-    /// The speculated state was wrong; the model thought again.
-    Misprediction = 5,
-    /// The server failed.
-    ServerError = 6,
-}
-
-impl GapCause {
-    /// From a wire code.
-    pub fn from_code(c: u32) -> Option<Self> {
-        Some(match c {
-            1 => Self::Overrun,
-            2 => Self::CutLatency,
-            3 => Self::ServerStall,
-            4 => Self::InvalidAction,
-            5 => Self::Misprediction,
-            6 => Self::ServerError,
-            _ => return None,
+impl Wire for ProposalMsg {
+    type Event = Proposal;
+    fn encode(p: &Proposal) -> Self {
+        ProposalMsg {
+            version: BUS_VERSION,
+            kind: p.kind.code(),
+            seq: 0,
+            job: p.job.0,
+            step: p.step,
+            tokens: p.tokens,
+            thought_end: p.end.code(),
+            feedback: u32::from(p.feedback),
+            action_id: p.action_id,
+            started_ns: p.started.0,
+            thinking_end_ns: p.thinking_end.0,
+            ended_ns: p.ended.0,
+            cut_latency_ns: p.cut_latency.0,
+            max_token_wait_ns: p.max_token_wait.0,
+            live_tokens_per_s: p.live_tokens_per_s,
+            answer: p.answer,
+            detail: p.detail,
+        }
+    }
+    fn decode(&self) -> Result<Proposal, DecodeError> {
+        check_version(self.version)?;
+        Ok(Proposal {
+            job: JobId(self.job),
+            step: self.step,
+            kind: ProposalKind::try_from(self.kind)?,
+            action_id: self.action_id,
+            tokens: self.tokens,
+            end: ThoughtEnd::try_from(self.thought_end)?,
+            feedback: self.feedback != 0,
+            started: MonoTime(self.started_ns),
+            thinking_end: MonoTime(self.thinking_end_ns),
+            ended: MonoTime(self.ended_ns),
+            cut_latency: Nanos(self.cut_latency_ns),
+            max_token_wait: Nanos(self.max_token_wait_ns),
+            live_tokens_per_s: self.live_tokens_per_s,
+            answer: self.answer,
+            detail: self.detail,
         })
     }
-    /// Name for traces.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Overrun => "overrun",
-            Self::CutLatency => "cut_latency",
-            Self::ServerStall => "server_stall",
-            Self::InvalidAction => "invalid_action",
-            Self::Misprediction => "misprediction",
-            Self::ServerError => "server_error",
-        }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+}
+
+wire_enum! {
+    /// Which watchdog record a [`WatchdogMsg`] is.
+    pub enum WatchdogKind {
+        /// A cut.
+        Cut = 1 => "cut",
+        /// A gap miss.
+        Gap = 2 => "gap",
     }
 }
 
 /// A watchdog record: a cut or a gap miss.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("PaceWatchdogV1")]
+#[type_name("PaceWatchdogV2")]
 #[repr(C)]
 pub struct WatchdogMsg {
     /// [`BUS_VERSION`].
     pub version: u32,
-    /// [`WD_CUT`] or [`WD_GAP`].
+    /// [`WatchdogKind`] code.
     pub kind: u32,
     /// Publication counter.
     pub seq: u64,
@@ -347,50 +411,101 @@ pub struct WatchdogMsg {
     pub job: u64,
     /// The step concerned.
     pub step: u32,
-    /// For gaps: the [`GapCause`] code; for cuts: 1 = deadline, 2 = superseded, 3 = stop.
+    /// [`CutCause`] or [`GapCause`] code.
     pub cause: u32,
     /// Cut: the cut instant planned; gap: the action's end (ready deadline) (ns).
     pub deadline_ns: u64,
     /// Cut: when `cut()` was called; gap: when the proposal was ready (ns).
     pub at_ns: u64,
-    /// Gap: `at - deadline` (ns).
-    pub gap_ns: u64,
 }
 
-/// [`StepMsg::kind`]: an action was dispatched.
-pub const STEP_STARTED: u32 = 1;
-/// An action ended.
-pub const STEP_DONE: u32 = 2;
-/// The episode ended (`end` says why).
-pub const EPISODE_END: u32 = 3;
+impl Wire for WatchdogMsg {
+    type Event = WatchdogEvent;
+    fn encode(e: &WatchdogEvent) -> Self {
+        let (kind, job, step, cause, deadline, at) = match e {
+            WatchdogEvent::Cut(c) => (
+                WatchdogKind::Cut,
+                c.job,
+                c.step,
+                c.cause.code(),
+                c.deadline,
+                c.at,
+            ),
+            WatchdogEvent::Gap(g) => (
+                WatchdogKind::Gap,
+                g.job,
+                g.step,
+                g.cause.code(),
+                g.deadline,
+                g.ready,
+            ),
+        };
+        WatchdogMsg {
+            version: BUS_VERSION,
+            kind: kind.code(),
+            seq: 0,
+            job: job.0,
+            step,
+            cause,
+            deadline_ns: deadline.0,
+            at_ns: at.0,
+        }
+    }
+    fn decode(&self) -> Result<WatchdogEvent, DecodeError> {
+        check_version(self.version)?;
+        let (job, step) = (JobId(self.job), self.step);
+        let (deadline, at) = (MonoTime(self.deadline_ns), MonoTime(self.at_ns));
+        Ok(match WatchdogKind::try_from(self.kind)? {
+            WatchdogKind::Cut => WatchdogEvent::Cut(Cut {
+                job,
+                step,
+                cause: CutCause::try_from(self.cause)?,
+                deadline,
+                at,
+            }),
+            WatchdogKind::Gap => WatchdogEvent::Gap(Gap {
+                job,
+                step,
+                cause: GapCause::try_from(self.cause)?,
+                deadline,
+                ready: at,
+            }),
+        })
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+}
 
-/// [`StepMsg::end`] codes.
-pub const END_GOAL: u32 = 1;
-/// Step limit reached.
-pub const END_STEP_LIMIT: u32 = 2;
-/// Proposals exhausted.
-pub const END_EXHAUSTED: u32 = 3;
-/// Fatal error (detail in the action text field).
-pub const END_FATAL: u32 = 4;
-/// Stop requested (Ctrl-C).
-pub const END_INTERRUPTED: u32 = 5;
-/// Wall time limit.
-pub const END_TIME_LIMIT: u32 = 6;
+wire_enum! {
+    /// Which execution record a [`StepMsg`] is.
+    pub enum StepKind {
+        /// A step was dispatched or ended (the outcome says which).
+        Step = 1 => "step",
+        /// The episode started (its time origin).
+        EpisodeStart = 2 => "episode_start",
+        /// The episode ended.
+        EpisodeEnd = 3 => "episode_end",
+    }
+}
 
-/// A step record of the execution thread.
+/// A step record (or the episode's end) of the execution thread.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("PaceStepV1")]
+#[type_name("PaceStepV2")]
 #[repr(C)]
 pub struct StepMsg {
     /// [`BUS_VERSION`].
     pub version: u32,
-    /// `STEP_*` / [`EPISODE_END`].
+    /// [`StepKind`] code.
     pub kind: u32,
     /// Publication counter.
     pub seq: u64,
-    /// Step index.
+    /// Step index (episode end: steps dispatched).
     pub step: u32,
-    /// Outcome (done): 1 success, 2 failed, 3 cancelled; episode end: `END_*`.
+    /// [`StepOutcome`] code; episode end: [`EndReason`] code.
     pub outcome: u32,
     /// The job whose proposal runs.
     pub job: u64,
@@ -398,24 +513,23 @@ pub struct StepMsg {
     pub start_ns: u64,
     /// Expected end (ns).
     pub expected_end_ns: u64,
-    /// Actual end (done) (ns).
+    /// Actual end (ns; 0 while running); episode end: its instant.
     pub end_ns: u64,
     /// Actuator idle before the start (ns).
     pub gap_ns: u64,
-    /// Completion of the previous action to this dispatch, when the proposal was ready
-    /// at that completion (ns; 0 otherwise).
+    /// Hand-over: previous action's end to this dispatch, proposal ready (ns; 0 otherwise).
     pub handover_ns: u64,
-    /// Thinking tokens / soft / hard of the accepted thought.
+    /// Thinking tokens of the accepted thought.
     pub tokens: u32,
     /// Soft budget.
     pub soft: u32,
-    /// Hard budget.
+    /// Hard cap.
     pub hard: u32,
-    /// Cut (1) or not.
-    pub cut: u32,
+    /// [`ThoughtEnd`] code of the accepted thought.
+    pub thought_end: u32,
     /// Alpha of the grant.
     pub alpha: f64,
-    /// Start / end of the accepted thought (ns).
+    /// Start of the accepted thought (ns).
     pub think_start_ns: u64,
     /// End of the accepted thought (ns).
     pub think_end_ns: u64,
@@ -423,20 +537,20 @@ pub struct StepMsg {
     pub think_ns: u64,
     /// Rejected proposals of the step.
     pub rejected: u32,
-    /// Stop reason code of the accepted thought.
-    pub stop: u32,
-    /// World fingerprint after the step (done).
+    /// Padding.
+    pub reserved: u32,
+    /// World fingerprint after the step (done) or at the episode's end.
     pub world: u64,
-    /// The action (or, for a fatal end, the error).
-    pub action: StaticString<ACTION_BYTES>,
+    /// The action (or, for an episode end, the detail of a fatal end).
+    pub action: ActionText,
 }
 
-impl StepMsg {
-    /// An empty record.
-    pub fn zeroed() -> Self {
-        StepMsg {
+impl Wire for StepMsg {
+    type Event = ExecEvent;
+    fn encode(e: &ExecEvent) -> Self {
+        let mut m = StepMsg {
             version: BUS_VERSION,
-            kind: 0,
+            kind: StepKind::Step.code(),
             seq: 0,
             step: 0,
             outcome: 0,
@@ -449,24 +563,95 @@ impl StepMsg {
             tokens: 0,
             soft: 0,
             hard: 0,
-            cut: 0,
+            thought_end: 0,
             alpha: 0.0,
             think_start_ns: 0,
             think_end_ns: 0,
             think_ns: 0,
             rejected: 0,
-            stop: 0,
+            reserved: 0,
             world: 0,
-            action: StaticString::new(),
+            action: ActionText::new(),
+        };
+        match e {
+            ExecEvent::Step(s) => {
+                m.step = s.step;
+                m.outcome = s.outcome.code();
+                m.job = s.job.0;
+                m.start_ns = s.start.0;
+                m.expected_end_ns = s.expected_end.0;
+                m.end_ns = opt_ns(s.end);
+                m.gap_ns = s.gap.0;
+                m.handover_ns = s.handover.0;
+                m.tokens = s.tokens;
+                m.soft = s.soft;
+                m.hard = s.hard;
+                m.thought_end = s.thought_end.code();
+                m.alpha = s.alpha;
+                m.think_start_ns = s.think_start.0;
+                m.think_end_ns = s.think_end.0;
+                m.think_ns = s.think.0;
+                m.rejected = s.rejected;
+                m.world = s.world;
+                m.action = s.action;
+            }
+            ExecEvent::Start { at } => {
+                m.kind = StepKind::EpisodeStart.code();
+                m.start_ns = at.0;
+            }
+            ExecEvent::End(end) => {
+                m.kind = StepKind::EpisodeEnd.code();
+                m.step = end.steps;
+                m.outcome = end.reason.code();
+                m.end_ns = end.at.0;
+                m.world = end.world;
+                m.action = end.detail;
+            }
         }
+        m
     }
-}
-
-/// A fixed-capacity text from `s` (truncated, non-ASCII replaced; never allocates).
-pub fn text<const N: usize>(s: &str) -> StaticString<N> {
-    let mut t = StaticString::new();
-    let _ = core::fmt::Write::write_str(&mut FixedWriter(&mut t), s);
-    t
+    fn decode(&self) -> Result<ExecEvent, DecodeError> {
+        check_version(self.version)?;
+        Ok(match StepKind::try_from(self.kind)? {
+            StepKind::Step => ExecEvent::Step(StepEvent {
+                step: self.step,
+                job: JobId(self.job),
+                action: self.action,
+                outcome: StepOutcome::try_from(self.outcome)?,
+                start: MonoTime(self.start_ns),
+                expected_end: MonoTime(self.expected_end_ns),
+                end: opt_time(self.end_ns),
+                gap: Nanos(self.gap_ns),
+                handover: Nanos(self.handover_ns),
+                tokens: self.tokens,
+                soft: self.soft,
+                hard: self.hard,
+                alpha: self.alpha,
+                thought_end: ThoughtEnd::try_from(self.thought_end)?,
+                think_start: MonoTime(self.think_start_ns),
+                think_end: MonoTime(self.think_end_ns),
+                think: Nanos(self.think_ns),
+                rejected: self.rejected,
+                world: self.world,
+            }),
+            StepKind::EpisodeStart => ExecEvent::Start {
+                at: MonoTime(self.start_ns),
+            },
+            StepKind::EpisodeEnd => ExecEvent::End(EpisodeEnd {
+                reason: EndReason::try_from(self.outcome)?,
+                steps: self.step,
+                at: MonoTime(self.end_ns),
+                world: self.world,
+                detail: self.action,
+            }),
+        })
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
 }
 
 /// Why the bus could not be opened: the drivers' iceoryx2 setup error (invalid name,
@@ -492,7 +677,7 @@ pub struct Bus {
 
 /// A publisher that numbers its samples.
 #[derive(Debug)]
-pub struct Pub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> {
+pub struct Pub<T: Wire> {
     port: Publisher<Svc, T, ()>,
     seq: u64,
     name: &'static str,
@@ -500,25 +685,7 @@ pub struct Pub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> {
     pub failed: u64,
 }
 
-/// Something with a publication counter.
-pub trait Numbered {
-    /// Sets the counter.
-    fn set_seq(&mut self, seq: u64);
-    /// The counter.
-    fn seq(&self) -> u64;
-}
-
-macro_rules! numbered {
-    ($($t:ty),*) => {$(
-        impl Numbered for $t {
-            fn set_seq(&mut self, seq: u64) { self.seq = seq; }
-            fn seq(&self) -> u64 { self.seq }
-        }
-    )*};
-}
-numbered!(GrantMsg, ProgressMsg, ProposalMsg, WatchdogMsg, StepMsg);
-
-impl<T: core::fmt::Debug + ZeroCopySend + Copy + Numbered + 'static> Pub<T> {
+impl<T: Wire> Pub<T> {
     /// Samples handed to the port so far (sent or failed).
     pub fn sent(&self) -> u64 {
         self.seq
@@ -538,20 +705,48 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + Numbered + 'static> Pub<T> {
         tracing::debug!("publication on {} failed", self.name);
         false
     }
+
+    /// Encodes and publishes `event` (see [`Pub::send`]).
+    pub fn publish(&mut self, event: &T::Event) -> bool {
+        let mut m = T::encode(event);
+        self.send(&mut m)
+    }
 }
 
 /// A subscriber that counts samples lost to overflow (gaps in the sequence numbers).
 #[derive(Debug)]
-pub struct Sub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> {
+pub struct Sub<T: Wire> {
     port: Subscriber<Svc, T, ()>,
     last_seq: u64,
     /// Samples lost (overflowed before this reader took them).
     pub lost: u64,
+    /// Samples dropped because they did not decode (another version, unknown code).
+    pub decode_errors: u64,
 }
 
-impl<T: core::fmt::Debug + ZeroCopySend + Copy + Numbered + 'static> Sub<T> {
-    /// The next sample, if any (a copy). Never blocks, never allocates.
-    pub fn take(&mut self) -> Option<T> {
+impl<T: Wire> Sub<T> {
+    /// The next event, if any. A sample that does not decode is counted in
+    /// [`Sub::decode_errors`], logged and skipped. Never blocks, never allocates.
+    pub fn take(&mut self) -> Option<T::Event> {
+        self.take_both().map(|(e, _)| e)
+    }
+
+    /// The next event with its message (e.g. a grant's state bytes).
+    pub fn take_both(&mut self) -> Option<(T::Event, T)> {
+        while let Some(m) = self.take_raw() {
+            match m.decode() {
+                Ok(e) => return Some((e, m)),
+                Err(e) => {
+                    self.decode_errors += 1;
+                    tracing::warn!("dropped a bus message: {e}");
+                }
+            }
+        }
+        None
+    }
+
+    /// The next sample as it arrived (a copy), decoded or not.
+    pub fn take_raw(&mut self) -> Option<T> {
         match self.port.receive() {
             Ok(Some(s)) => {
                 let v = *s.payload();
@@ -685,6 +880,7 @@ macro_rules! ports {
                     port,
                     last_seq: 0,
                     lost: 0,
+                    decode_errors: 0,
                 })
             }
         }
@@ -736,4 +932,118 @@ pub fn fresh_prefix() -> String {
         std::process::id(),
         N.fetch_add(1, Ordering::Relaxed)
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pace_drivers::api::fixed_text;
+
+    fn plan() -> ThinkPlan {
+        ThinkPlan {
+            job: JobId(7),
+            step: 3,
+            reason: GrantReason::RetryInvalid,
+            soft: 540,
+            hard_cap: 648,
+            tier: Some(Tier::Plan),
+            think: true,
+            cut_at: Some(MonoTime(5_000)),
+            action_end: None,
+            alpha: 1.5,
+            v: 150.0,
+            answer_margin_s: 0.4,
+            tries: 1,
+            history_job: Some(JobId(6)),
+            issued: MonoTime(4_000),
+        }
+    }
+
+    #[test]
+    fn every_message_round_trips_its_event() {
+        let p = plan();
+        assert_eq!(GrantMsg::encode(&p).decode(), Ok(p));
+        let mut q = Proposal::for_plan(&p, ProposalKind::Invalid, MonoTime(4_100));
+        q.end = ThoughtEnd::DeadlineCut;
+        q.detail = fixed_text("not a valid action");
+        assert_eq!(ProposalMsg::encode(&q).decode(), Ok(q));
+        let pr = Progress {
+            job: JobId(7),
+            phase: Phase::Answer,
+            tokens: 12,
+            at: MonoTime(4_200),
+        };
+        assert_eq!(ProgressMsg::encode(&pr).decode(), Ok(pr));
+        let gap = WatchdogEvent::Gap(Gap {
+            job: JobId(7),
+            step: 3,
+            cause: GapCause::ServerStall,
+            deadline: MonoTime(10),
+            ready: MonoTime(20),
+        });
+        assert_eq!(WatchdogMsg::encode(&gap).decode(), Ok(gap));
+        let cut = WatchdogEvent::Cut(Cut {
+            job: JobId(8),
+            step: 4,
+            cause: CutCause::Superseded,
+            deadline: MonoTime(30),
+            at: MonoTime(31),
+        });
+        assert_eq!(WatchdogMsg::encode(&cut).decode(), Ok(cut));
+        let end = ExecEvent::End(EpisodeEnd {
+            reason: EndReason::ServerErrors,
+            steps: 0,
+            at: MonoTime(99),
+            world: 0xabc,
+            detail: fixed_text("server error (3 in a row)"),
+        });
+        assert_eq!(StepMsg::encode(&end).decode(), Ok(end));
+        let start = ExecEvent::Start { at: MonoTime(1) };
+        assert_eq!(StepMsg::encode(&start).decode(), Ok(start));
+    }
+
+    #[test]
+    fn another_version_or_an_unknown_code_is_a_decode_error() {
+        let mut m = GrantMsg::encode(&plan());
+        m.version = 1;
+        assert_eq!(m.decode(), Err(DecodeError::Version { found: 1 }));
+        let mut m = GrantMsg::encode(&plan());
+        m.tier = 9;
+        assert!(matches!(
+            m.decode(),
+            Err(DecodeError::Code(UnknownCode {
+                what: "Tier",
+                code: 9
+            }))
+        ));
+        let mut w = WatchdogMsg::encode(&WatchdogEvent::Gap(Gap {
+            job: JobId(1),
+            step: 1,
+            cause: GapCause::Overrun,
+            deadline: MonoTime(1),
+            ready: MonoTime(2),
+        }));
+        w.cause = 0;
+        assert!(w.decode().is_err());
+        let mut s = StepMsg::encode(&ExecEvent::Start { at: MonoTime(1) });
+        s.kind = 0;
+        assert!(s.decode().is_err());
+    }
+
+    #[test]
+    fn undecodable_samples_are_counted_by_the_subscriber() {
+        pace_drivers::ipc::quiet_iceoryx2_logs();
+        let prefix = fresh_prefix();
+        let bus = Bus::open(&prefix, "pace-bus-test").unwrap();
+        let mut publisher = bus.proposal_pub().unwrap();
+        let mut sub = bus.proposal_sub().unwrap();
+        let good = Proposal::for_plan(&plan(), ProposalKind::Valid, MonoTime(1));
+        let mut bad = ProposalMsg::encode(&good);
+        bad.kind = 42;
+        assert!(publisher.send(&mut bad));
+        assert!(publisher.publish(&good));
+        assert_eq!(sub.take(), Some(good));
+        assert_eq!(sub.decode_errors, 1);
+        assert_eq!((sub.take(), sub.lost), (None, 0));
+    }
 }

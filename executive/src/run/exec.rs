@@ -21,9 +21,17 @@ use pace_drivers::timeline::TimeModel;
 use pace_drivers::world::{STATE_RESERVE, action_id, command_for};
 use pace_sim::{Action, Problem, State};
 
-use super::bus::{self, Bus, BusError, GrantMsg, GrantReason, ProposalMsg, StepMsg, WatchdogMsg};
-use crate::budget::{BudgetAllocator, Grant};
+use super::bus::{self, Bus, BusError, GrantMsg, ProposalMsg, StepMsg, WatchdogMsg};
+use crate::budget::BudgetAllocator;
 use crate::config::MethodConfig;
+use crate::events::{
+    EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId, Proposal, ProposalKind,
+    StepEvent, StepOutcome, ThinkPlan, WatchdogEvent,
+};
+use pace_drivers::api::fixed_text;
+
+/// How long the end of an episode waits for the actuator to confirm a cancel (wall).
+pub const CANCEL_CONFIRM_WAIT: Nanos = Nanos::from_millis(500);
 
 /// What the execution thread needs.
 #[derive(Debug, Clone)]
@@ -46,43 +54,31 @@ pub struct ExecConfig {
     pub max_server_errors: u32,
 }
 
-/// Why the episode ended.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum End {
-    /// The goal holds.
-    Goal,
-    /// The step limit was reached.
-    StepLimit,
-    /// Too many invalid proposals.
-    Exhausted,
-    /// Ctrl-C (or another stop request).
-    Interrupted,
-    /// The wall-time limit passed.
-    TimeLimit,
-    /// Something failed; the robot was left idle.
-    Fatal(String),
+/// Why the execution thread could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ExecStartError {
+    /// Its bus ports.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The cycle engine refused the period.
+    #[error("cycle period: {0}")]
+    Cycle(#[from] pace_drivers::cycle::CycleCreateError),
 }
 
-impl End {
-    /// Text for the summary.
-    pub fn describe(&self) -> String {
-        match self {
-            End::Goal => "goal".into(),
-            End::StepLimit => "step limit".into(),
-            End::Exhausted => "proposals exhausted".into(),
-            End::Interrupted => "interrupted".into(),
-            End::TimeLimit => "time limit".into(),
-            End::Fatal(e) => e.clone(),
-        }
-    }
-    fn code(&self) -> u32 {
-        match self {
-            End::Goal => bus::END_GOAL,
-            End::StepLimit => bus::END_STEP_LIMIT,
-            End::Exhausted => bus::END_EXHAUSTED,
-            End::Interrupted => bus::END_INTERRUPTED,
-            End::TimeLimit => bus::END_TIME_LIMIT,
-            End::Fatal(_) => bus::END_FATAL,
+/// Why the episode ended, with the error text of a fault.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ending {
+    /// Why.
+    pub reason: EndReason,
+    /// What went wrong (faults only).
+    pub detail: Option<String>,
+}
+
+impl Ending {
+    fn plain(reason: EndReason) -> Self {
+        Ending {
+            reason,
+            detail: None,
         }
     }
 }
@@ -90,12 +86,12 @@ impl End {
 /// One step as the execution thread recorded it.
 #[derive(Debug, Clone, Copy)]
 pub struct StepSlot {
-    /// The record as published (`kind` = done once the action ended).
-    pub msg: StepMsg,
-    /// Gap cause reported by the watchdog (`GapCause` code, 0 = none).
-    pub cause: u32,
-    /// The watchdog's gap (proposal ready minus action end), ns.
-    pub watchdog_gap_ns: u64,
+    /// The step as last published (outcome running until the action ended).
+    pub event: StepEvent,
+    /// Gap cause reported by the watchdog.
+    pub cause: Option<GapCause>,
+    /// The watchdog's gap (proposal ready minus action end).
+    pub watchdog_gap: Nanos,
 }
 
 /// What the execution thread returns.
@@ -104,7 +100,7 @@ pub struct ExecOutcome {
     /// Step records.
     pub records: Vec<StepSlot>,
     /// Why it ended.
-    pub end: End,
+    pub end: Ending,
     /// The goal holds in the final state.
     pub success: bool,
     /// Start of the episode (first cycle).
@@ -123,12 +119,16 @@ pub struct ExecOutcome {
     pub server_errors: u32,
     /// Samples the execution thread's publishers could not send.
     pub publish_failures: u64,
+    /// Proposals and watchdog records that did not decode.
+    pub decode_errors: u64,
+    /// Why the running action could not be cancelled at the end, if it could not.
+    pub cancel_error: Option<String>,
+    /// Thinking of the step that was never dispatched (all its tries).
+    pub unaccepted_think: Nanos,
 }
 
 struct Outstanding {
-    job: u64,
-    grant: Grant,
-    reason: GrantReason,
+    plan: ThinkPlan,
 }
 
 struct Running {
@@ -164,16 +164,18 @@ struct Exec<'a, A: Actuator> {
     records: Vec<StepSlot>,
     handover: Box<LatencyHistogram>,
     outstanding: Option<Outstanding>,
-    ready: Option<(ProposalMsg, Grant)>,
+    ready: Option<(Proposal, ThinkPlan)>,
     running: Option<Running>,
     pending_reason: Option<GrantReason>,
-    pending_cause: Option<(u32, u32, u64)>,
+    /// A gap reported before its step was dispatched (the watchdog sees the proposal
+    /// first).
+    early_gap: Option<Gap>,
     next_job: u64,
-    history_job: u64,
+    history_job: Option<JobId>,
     tries: u32,
     exhausted: u32,
     server_errors_in_row: u32,
-    step_think_ns: u64,
+    step_think: Nanos,
     step_rejected: u32,
     last_end: Option<MonoTime>,
     live_v: Option<f64>,
@@ -181,7 +183,7 @@ struct Exec<'a, A: Actuator> {
     mispredictions: u32,
     invalid: u32,
     server_errors: u32,
-    end: Option<End>,
+    end: Option<Ending>,
 }
 
 /// Opens the execution thread's bus ports and prepares every buffer.
@@ -222,13 +224,13 @@ fn prepare<'a, A: Actuator>(
         ready: None,
         running: None,
         pending_reason: None,
-        pending_cause: None,
+        early_gap: None,
         next_job: 1,
-        history_job: 0,
+        history_job: None,
         tries: 0,
         exhausted: 0,
         server_errors_in_row: 0,
-        step_think_ns: 0,
+        step_think: Nanos::ZERO,
         step_rejected: 0,
         last_end: None,
         live_v: None,
@@ -263,11 +265,11 @@ pub fn run<A: Actuator>(
     stop: &AtomicBool,
     bus: &Bus,
     hook: Option<ExecHook>,
-) -> Result<ExecOutcome, BusError> {
+) -> Result<ExecOutcome, ExecStartError> {
     let mut ex = prepare(cfg, act, stop, bus)?;
-    let mut engine = CycleEngine::new(MonotonicClock, cfg.period)
-        .unwrap_or_else(|_| CycleEngine::new(MonotonicClock, Nanos::from_millis(1)).unwrap());
+    let mut engine = CycleEngine::new(MonotonicClock, cfg.period)?;
     ex.t0 = ex.clock.now();
+    ex.step_pub.publish(&ExecEvent::Start { at: ex.t0 });
     let never = AtomicBool::new(false);
     if let Some(h) = hook {
         h(ExecPhase::Started);
@@ -304,27 +306,34 @@ impl<A: Actuator> Exec<'_, A> {
         }
     }
 
-    fn fatal(&mut self, e: String) {
+    fn fail(&mut self, reason: EndReason, detail: String) {
         if self.end.is_none() {
-            self.end = Some(End::Fatal(e));
+            self.end = Some(Ending {
+                reason,
+                detail: Some(detail),
+            });
         }
+    }
+
+    fn end_with(&mut self, reason: EndReason) {
+        self.end = Some(Ending::plain(reason));
     }
 
     fn step_cycle(&mut self, now: MonoTime) {
         if self.stop.load(Ordering::Relaxed) {
-            self.end = Some(End::Interrupted);
-            return;
+            return self.end_with(EndReason::Interrupted);
         }
         if now.saturating_since(self.t0) > self.cfg.time_limit {
-            self.end = Some(End::TimeLimit);
-            return;
+            return self.end_with(EndReason::TimeLimit);
         }
         let status = match self.act.poll() {
             Ok(s) => s,
-            Err(e) => return self.fatal(format!("actuator: {e}")),
+            Err(e) => return self.fail(EndReason::ActuatorFault, format!("actuator: {e}")),
         };
         match status {
-            ActuatorStatus::Lost { .. } => return self.fatal("actuator lost".into()),
+            ActuatorStatus::Lost { .. } => {
+                return self.fail(EndReason::ActuatorFault, "actuator lost".into());
+            }
             ActuatorStatus::Done {
                 step,
                 outcome,
@@ -356,41 +365,26 @@ impl<A: Actuator> Exec<'_, A> {
         let Some(r) = self.running.take() else { return };
         let ok = outcome.is_success();
         if ok && let Err(e) = self.p.step(&mut self.actual, &r.action) {
-            return self.fatal(format!(
-                "the world model rejects executed step {}: {e}",
-                r.step
-            ));
+            return self.fail(
+                EndReason::WorldDiverged,
+                format!("the world model rejects executed step {}: {e}", r.step),
+            );
         }
         if world != 0 && world != self.actual.fingerprint() {
-            return self.fatal(format!(
+            return self.fail(EndReason::WorldDiverged, format!(
                 "world fingerprint after step {} is {world:#x}, the model says {:#x}: the robot's world diverged",
                 r.step,
                 self.actual.fingerprint()
             ));
         }
-        let fp = self.actual.fingerprint();
-        if let Some(slot) = self.records.get_mut(r.step as usize) {
-            slot.msg.kind = bus::STEP_DONE;
-            slot.msg.start_ns = start.0;
-            slot.msg.end_ns = end.0;
-            slot.msg.outcome = match outcome {
-                Outcome::Succeeded => 1,
-                Outcome::Failed { .. } => 2,
-                Outcome::Cancelled => 3,
-            };
-            slot.msg.world = fp;
-            let mut m = slot.msg;
-            self.step_pub.send(&mut m);
-        }
+        self.record_end(r.step, &outcome, start, end);
         self.last_end = Some(end);
         self.alloc.record(ok);
         if self.p.is_goal(&self.actual) {
-            self.end = Some(End::Goal);
-            return;
+            return self.end_with(EndReason::Goal);
         }
         if self.records.len() as u32 >= self.cfg.limit {
-            self.end = Some(End::StepLimit);
-            return;
+            return self.end_with(EndReason::StepLimit);
         }
         // Speculation check: the thought in flight, or the ready proposal, was about the
         // predicted state.
@@ -406,23 +400,35 @@ impl<A: Actuator> Exec<'_, A> {
         }
     }
 
+    /// Marks step `step` ended and publishes it.
+    fn record_end(&mut self, step: u32, outcome: &Outcome, start: MonoTime, end: MonoTime) {
+        let world = self.actual.fingerprint();
+        if let Some(slot) = self.records.get_mut(step as usize) {
+            let e = &mut slot.event;
+            e.outcome = outcome.into();
+            e.start = start;
+            e.end = Some(end);
+            e.world = world;
+            self.step_pub.publish(&ExecEvent::Step(*e));
+        }
+    }
+
     fn take_proposals(&mut self) {
         while let Some(p) = self.proposal_sub.take() {
-            let Some(o) = self.outstanding.take_if(|o| o.job == p.job) else {
+            let Some(o) = self.outstanding.take_if(|o| o.plan.job == p.job) else {
                 continue; // superseded job
             };
-            let think = p.ended_ns.saturating_sub(p.started_ns);
-            self.step_think_ns += think;
+            self.step_think += p.think_time();
             if p.live_tokens_per_s > 0.0 {
                 self.live_v = Some(p.live_tokens_per_s * self.cfg.time_scale);
             }
             match p.kind {
-                bus::PROPOSAL_VALID => {
+                ProposalKind::Valid => {
                     self.server_errors_in_row = 0;
                     self.ready_state.copy_from(&self.job_state);
-                    self.ready = Some((p, o.grant));
+                    self.ready = Some((p, o.plan));
                 }
-                bus::PROPOSAL_INVALID => {
+                ProposalKind::Invalid => {
                     self.server_errors_in_row = 0;
                     self.invalid += 1;
                     self.step_rejected += 1;
@@ -433,22 +439,24 @@ impl<A: Actuator> Exec<'_, A> {
                         self.exhausted += 1;
                         self.tries = 0;
                         if self.exhausted >= self.cfg.method.max_exhausted {
-                            self.end = Some(End::Exhausted);
-                            return;
+                            return self.end_with(EndReason::Exhausted);
                         }
                     }
                 }
-                _ => {
+                ProposalKind::ServerError => {
                     self.server_errors += 1;
                     self.server_errors_in_row += 1;
                     if self.server_errors_in_row >= self.cfg.max_server_errors {
-                        return self.fatal(format!(
-                            "server error ({} in a row): {}",
-                            self.server_errors_in_row,
-                            p.detail.as_str()
-                        ));
+                        return self.fail(
+                            EndReason::ServerErrors,
+                            format!(
+                                "server error ({} in a row): {}",
+                                self.server_errors_in_row,
+                                p.detail.as_str()
+                            ),
+                        );
                     }
-                    self.pending_reason = Some(o.reason);
+                    self.pending_reason = Some(o.plan.reason);
                 }
             }
         }
@@ -456,15 +464,13 @@ impl<A: Actuator> Exec<'_, A> {
 
     fn take_watchdog(&mut self) {
         while let Some(w) = self.gap_sub.take() {
-            if w.kind != bus::WD_GAP {
-                continue;
-            }
-            match self.records.get_mut(w.step as usize) {
+            let WatchdogEvent::Gap(g) = w else { continue };
+            match self.records.get_mut(g.step as usize) {
                 Some(slot) => {
-                    slot.cause = w.cause;
-                    slot.watchdog_gap_ns = w.gap_ns;
+                    slot.cause = Some(g.cause);
+                    slot.watchdog_gap = g.gap();
                 }
-                None => self.pending_cause = Some((w.step, w.cause, w.gap_ns)),
+                None => self.early_gap = Some(g),
             }
         }
     }
@@ -473,7 +479,7 @@ impl<A: Actuator> Exec<'_, A> {
         if self.running.is_some() || !self.act.status().is_ready() {
             return;
         }
-        let Some((prop, grant)) = self.ready.take() else {
+        let Some((prop, plan)) = self.ready.take() else {
             return;
         };
         let p = self.p;
@@ -493,57 +499,64 @@ impl<A: Actuator> Exec<'_, A> {
         let cmd = command_for(p, step, &action, &self.model);
         let acc = match self.act.submit(&cmd) {
             Ok(a) => a,
-            Err(e) => return self.fatal(format!("actuator refused step {step}: {e}")),
+            Err(e) => {
+                return self.fail(
+                    EndReason::ActuatorFault,
+                    format!("actuator refused step {step}: {e}"),
+                );
+            }
         };
         if let Err(e) = p.predict_into(&self.actual, &action, &mut self.predicted) {
-            return self.fatal(format!("cannot predict step {step}: {e}"));
+            return self.fail(EndReason::Fatal, format!("cannot predict step {step}: {e}"));
         }
         let start = acc.start;
-        let (gap_ns, handover_ns) = match self.last_end {
+        let (gap, handover) = match self.last_end {
             Some(le) => {
-                let gap = start.saturating_since(le).0;
+                let gap = start.saturating_since(le);
                 // The proposal was there when the last action ended: pure hand-over.
-                let h = if prop.ended_ns <= le.0 {
-                    self.clock.now().saturating_since(le).0
+                let h = if prop.ended <= le {
+                    self.clock.now().saturating_since(le)
                 } else {
-                    0
+                    Nanos::ZERO
                 };
                 (gap, h)
             }
-            None => (0, 0),
+            None => (Nanos::ZERO, Nanos::ZERO),
         };
-        if handover_ns > 0 {
-            self.handover.record(Nanos(handover_ns));
+        if handover > Nanos::ZERO {
+            self.handover.record(handover);
         }
-        let mut msg = StepMsg::zeroed();
-        msg.kind = bus::STEP_STARTED;
-        msg.step = step;
-        msg.job = prop.job;
-        msg.start_ns = start.0;
-        msg.expected_end_ns = acc.expected_end.0;
-        msg.gap_ns = gap_ns;
-        msg.handover_ns = handover_ns;
-        msg.tokens = prop.tokens;
-        msg.soft = prop.soft;
-        msg.hard = prop.hard;
-        msg.cut = prop.cut;
-        msg.alpha = grant.alpha;
-        msg.think_start_ns = prop.started_ns;
-        msg.think_end_ns = prop.ended_ns;
-        msg.think_ns = self.step_think_ns;
-        msg.rejected = self.step_rejected;
-        msg.stop = prop.stop;
-        msg.action = cmd.text;
-        let (cause, wgap) = match self.pending_cause.take() {
-            Some((s, c, g)) if s == step => (c, g),
-            _ => (0, 0),
+        let event = StepEvent {
+            step,
+            job: prop.job,
+            action: cmd.text,
+            outcome: StepOutcome::Running,
+            start,
+            expected_end: acc.expected_end,
+            end: None,
+            gap,
+            handover,
+            tokens: prop.tokens,
+            soft: plan.soft,
+            hard: plan.hard_cap,
+            alpha: plan.alpha,
+            thought_end: prop.end,
+            think_start: prop.started,
+            think_end: prop.ended,
+            think: self.step_think,
+            rejected: self.step_rejected,
+            world: 0,
+        };
+        let (cause, watchdog_gap) = match self.early_gap.take() {
+            Some(g) if g.step == step => (Some(g.cause), g.gap()),
+            _ => (None, Nanos::ZERO),
         };
         self.records.push(StepSlot {
-            msg,
+            event,
             cause,
-            watchdog_gap_ns: wgap,
+            watchdog_gap,
         });
-        self.step_pub.send(&mut msg);
+        self.step_pub.publish(&ExecEvent::Step(event));
         let nominal_s = cmd.nominal.as_secs_f64() / self.cfg.time_scale;
         self.running = Some(Running {
             step,
@@ -552,11 +565,11 @@ impl<A: Actuator> Exec<'_, A> {
             expected_end: acc.expected_end,
         });
         if self.cfg.method.history {
-            self.history_job = prop.job;
+            self.history_job = Some(prop.job);
         }
         self.tries = 0;
         self.exhausted = 0;
-        self.step_think_ns = 0;
+        self.step_think = Nanos::ZERO;
         self.step_rejected = 0;
         self.pending_reason = None;
     }
@@ -590,87 +603,119 @@ impl<A: Actuator> Exec<'_, A> {
             (_, Some(w)) => self.alloc.next(w, self.live_v),
             (_, None) => match self.records.last() {
                 Some(last) => {
-                    let exec_s = last.msg.expected_end_ns.saturating_sub(last.msg.start_ns) as f64
-                        / 1e9
+                    let e = &last.event;
+                    let exec_s = e.expected_end.saturating_since(e.start).as_secs_f64()
                         / self.cfg.time_scale;
                     self.alloc.next(exec_s, self.live_v)
                 }
                 None => self.alloc.first(self.live_v),
             },
         };
-        let cut_at = if window.is_some() && m.control.hard() && m.thinking {
+        let cut_at = (window.is_some() && m.control.hard() && m.thinking).then(|| {
             let margin = Nanos::from_secs_f64(g.answer_margin_s * self.cfg.time_scale);
             // At least b_min tokens of thought, even when the window is already short.
             let min_think = Nanos::from_secs_f64(
                 f64::from(m.budget.b_min) / g.v.max(1e-9) * self.cfg.time_scale,
             );
             let planned = MonoTime(action_end.0.saturating_sub(margin.0));
-            if planned < now + min_think {
-                now + min_think
-            } else {
-                planned
-            }
-        } else {
-            MonoTime::ZERO
+            planned.max(now + min_think)
+        });
+        let plan = ThinkPlan {
+            job: JobId(self.next_job),
+            step: next_step,
+            reason,
+            soft: g.soft,
+            hard_cap: m.hard_cap(&g),
+            tier: m.prompt_tier(&g),
+            think: m.thinking,
+            cut_at,
+            action_end: window.map(|_| action_end),
+            alpha: g.alpha,
+            v: g.v,
+            answer_margin_s: g.answer_margin_s,
+            tries: self.tries,
+            history_job: self.history_job,
+            issued: now,
         };
-        let (state_src, job) = (window.is_some(), self.next_job);
-        if state_src {
+        if window.is_some() {
             self.job_state.copy_from(&self.predicted);
         } else {
             self.job_state.copy_from(&self.actual);
         }
         let gm = &mut *self.grant_buf;
-        gm.reason = reason as u32;
-        gm.job = job;
-        gm.step = next_step;
-        gm.soft = g.soft;
-        gm.hard = g.hard;
-        gm.tries = self.tries;
-        gm.alpha = g.alpha;
-        gm.v = g.v;
-        gm.answer_margin_s = g.answer_margin_s;
-        gm.cut_at_ns = cut_at.0;
-        gm.action_end_ns = action_end.0;
-        gm.issued_ns = now.0;
-        gm.history_job = self.history_job;
+        gm.set_plan(&plan);
         match self.job_state.encode(&mut gm.state) {
             Ok(n) => gm.state_len = n as u32,
-            Err(e) => return self.fatal(format!("state does not fit the grant message: {e}")),
+            Err(e) => {
+                return self.fail(
+                    EndReason::Fatal,
+                    format!("state does not fit the grant message: {e}"),
+                );
+            }
         }
         self.grant_pub.send(gm);
         let _ = self.grant_notifier.notify();
         let _ = self.wake_notifier.notify();
-        self.outstanding = Some(Outstanding {
-            job,
-            grant: g,
-            reason,
-        });
+        self.outstanding = Some(Outstanding { plan });
         self.next_job += 1;
     }
 
+    /// Leaves the robot idle and safe: cancels the running action and waits (bounded)
+    /// for the actuator to confirm, so the trace records the cancelled step.
+    fn cancel_running(&mut self) -> Option<String> {
+        let r = self.running.take()?;
+        if let Err(e) = self.act.cancel(r.step) {
+            return Some(format!("cancel of step {} failed: {e}", r.step));
+        }
+        let until = self.clock.now() + CANCEL_CONFIRM_WAIT;
+        loop {
+            match self.act.poll() {
+                Ok(ActuatorStatus::Done {
+                    step,
+                    outcome,
+                    start,
+                    end,
+                    ..
+                }) if step == r.step => {
+                    self.record_end(step, &outcome, start, end);
+                    return None;
+                }
+                Ok(_) => {}
+                Err(e) => return Some(format!("step {} cancelled, then: {e}", r.step)),
+            }
+            let now = self.clock.now();
+            if now >= until {
+                return Some(format!(
+                    "step {} cancelled, but the actuator did not confirm within {} ms",
+                    r.step,
+                    CANCEL_CONFIRM_WAIT.0 / 1_000_000
+                ));
+            }
+            self.clock.sleep_until(now + Nanos::from_micros(200));
+        }
+    }
+
     fn finish(mut self, cycle: CycleStats) -> ExecOutcome {
-        let end = self.end.take().unwrap_or(End::Interrupted);
-        // Leave the robot idle and safe: nothing runs after the episode.
-        if let Some(r) = self.running.take() {
-            let _ = self.act.cancel(r.step);
-            let _ = self.act.poll();
+        let end = self
+            .end
+            .take()
+            .unwrap_or(Ending::plain(EndReason::Interrupted));
+        let cancel_error = self.cancel_running();
+        if let Some(e) = &cancel_error {
+            tracing::warn!("{e}");
         }
         let now = self.clock.now();
-        let mut msg = StepMsg::zeroed();
-        msg.kind = bus::EPISODE_END;
-        msg.step = self.records.len() as u32;
-        msg.outcome = end.code();
-        msg.end_ns = now.0;
-        msg.world = self.actual.fingerprint();
-        if let End::Fatal(e) = &end {
-            msg.action = bus::text(e);
-        }
-        self.step_pub.send(&mut msg);
+        self.step_pub.publish(&ExecEvent::End(EpisodeEnd {
+            reason: end.reason,
+            steps: self.records.len() as u32,
+            at: now,
+            world: self.actual.fingerprint(),
+            detail: fixed_text(end.detail.as_deref().unwrap_or("")),
+        }));
         // Stop the reasoning thread (and, through the watchdog, any thought in flight).
+        let stop = ThinkPlan::stop(JobId(self.next_job), self.records.len() as u32, now);
         let gm = &mut *self.grant_buf;
-        gm.reason = GrantReason::Stop as u32;
-        gm.job = self.next_job;
-        gm.issued_ns = now.0;
+        gm.set_plan(&stop);
         gm.state_len = 0;
         self.grant_pub.send(gm);
         let _ = self.grant_notifier.notify();
@@ -687,6 +732,9 @@ impl<A: Actuator> Exec<'_, A> {
             invalid: self.invalid,
             server_errors: self.server_errors,
             publish_failures: self.grant_pub.failed + self.step_pub.failed,
+            decode_errors: self.proposal_sub.decode_errors + self.gap_sub.decode_errors,
+            cancel_error,
+            unaccepted_think: self.step_think,
         }
     }
 }

@@ -18,20 +18,21 @@ pub mod bus;
 pub mod exec;
 pub mod reasoner;
 pub mod recorder;
+pub mod report;
 pub mod watchdog;
 
-use iceoryx2_bb_container::string::String as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crossbeam_channel::{RecvTimeoutError, bounded};
+use crossbeam_channel::{RecvTimeoutError, Sender, bounded};
 use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::ipc::{ClientConfig, Iceoryx2Actuator};
 use pace_drivers::rt::{RtConfig, RtPolicy};
 use pace_drivers::sim::SimActuator;
-use pace_drivers::time::{Clock, MonotonicClock, Nanos};
+use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
 use pace_drivers::timeline::{TimeModel, TimelineConfig};
 use pace_drivers::world::SimWorld;
 use pace_llm_bridge::{ServerConfig, Template};
@@ -39,7 +40,10 @@ use pace_sim::Problem;
 use serde::Serialize;
 
 use crate::config::MethodConfig;
-use exec::{End, ExecConfig, ExecOutcome};
+use crate::events::{EndReason, JobId, ThinkPlan};
+use exec::{ExecConfig, ExecOutcome};
+pub use report::StepRecord;
+use report::TimeBase;
 
 /// Which actuator the execution thread drives.
 #[derive(Debug, Clone)]
@@ -83,6 +87,8 @@ pub struct RunSpec {
     pub stop: Option<Arc<AtomicBool>>,
     /// Called on the execution thread around its cycles (instrumentation).
     pub exec_hook: Option<exec::ExecHook>,
+    /// The execution thread's cycle period (default [`PERIOD`], at least [`MIN_PERIOD`]).
+    pub period: Nanos,
 }
 
 impl RunSpec {
@@ -101,52 +107,9 @@ impl RunSpec {
             prefix: None,
             stop: None,
             exec_hook: None,
+            period: PERIOD,
         }
     }
-}
-
-/// One executed step.
-#[derive(Debug, Clone, Serialize)]
-pub struct StepRecord {
-    /// Step index.
-    pub step: u32,
-    /// Action text.
-    pub action: String,
-    /// Thinking time of the accepted thought (all tries of the step), nominal s.
-    pub think_s: f64,
-    /// Execution time, nominal s.
-    pub exec_s: f64,
-    /// Idle time of the actuator before this step started, nominal s.
-    pub gap_s: f64,
-    /// Cause of the gap, if any.
-    pub gap_cause: Option<String>,
-    /// Thinking tokens used / soft / hard budget of the accepted thought.
-    pub tokens: u32,
-    /// Soft budget.
-    pub soft: u32,
-    /// Hard budget.
-    pub hard: u32,
-    /// Alpha of the grant.
-    pub alpha: f64,
-    /// Whether the thought was cut (hard budget or deadline).
-    pub cut: bool,
-    /// How the accepted thought ended (bridge `StopReason`).
-    pub stop_reason: String,
-    /// Rejected proposals before this one.
-    pub rejected: u32,
-    /// Start of the accepted thought, nominal s since the run's start.
-    pub think_start_s: f64,
-    /// End of the accepted thought (answer parsed), nominal s since the run's start.
-    pub think_end_s: f64,
-    /// Start of execution, nominal s since the run's start.
-    pub start_s: f64,
-    /// End of execution, nominal s since the run's start.
-    pub end_s: f64,
-    /// How the action ended: succeeded, failed or cancelled.
-    pub outcome: String,
-    /// Action end to this dispatch when the proposal was ready at that end, us (0: it
-    /// was not ready).
-    pub handover_us: f64,
 }
 
 /// The episode summary (`pace run --json`).
@@ -201,6 +164,11 @@ pub struct Summary {
     pub end_lateness_us: Jitter,
     /// Trace samples lost to overflow (0 expected).
     pub trace_lost: u64,
+    /// Bus messages dropped because they did not decode (0 expected: another bus
+    /// version or an unknown code).
+    pub decode_errors: u64,
+    /// Why the running action could not be cancelled at the end, if it could not.
+    pub cancel_error: Option<String>,
     /// The run's iceoryx2 service prefix.
     pub prefix: String,
     /// Time scale.
@@ -210,7 +178,9 @@ pub struct Summary {
     /// Instance.
     pub instance: String,
     /// Why the episode ended.
-    pub end: String,
+    pub end: EndReason,
+    /// What went wrong, for the ends that are faults (server errors, actuator, world).
+    pub end_detail: Option<String>,
     /// Per-step records.
     pub records: Vec<StepRecord>,
 }
@@ -240,12 +210,11 @@ impl Jitter {
     }
 }
 
-/// Idle time below this (nominal s), or below two execution periods (2 ms wall), is
-/// hand-over latency, not a gap miss.
-pub const GAP_EPS_S: f64 = 0.01;
-
 /// The execution thread's cycle period (1 kHz).
 pub const PERIOD: Nanos = Nanos::from_millis(1);
+/// The shortest cycle period the engine keeps on these machines (the kernel's timer
+/// slack and wake-up latency are tens of microseconds).
+pub const MIN_PERIOD: Nanos = Nanos::from_micros(100);
 
 /// `SCHED_FIFO` priority of the execution thread (the watchdog runs one below it).
 pub const EXEC_FIFO_PRIORITY: i32 = 80;
@@ -256,102 +225,265 @@ pub const WATCHDOG_FIFO_PRIORITY: i32 = 79;
 /// about 40 tokens' time at the paper's 150 tokens/s.
 pub const STALL_LIMIT_S: f64 = 0.25;
 
+/// Deadline to stream closed longer than this (wall) is a late cut (a `cut_latency` gap).
+pub const CUT_LATENCY_LIMIT: Nanos = Nanos::from_millis(1);
+
 /// Consecutive server errors after which the episode ends (each is retried with a fresh
 /// request before).
 pub const MAX_SERVER_ERRORS: u32 = 3;
 
-fn join<T>(h: std::thread::JoinHandle<T>, what: &str) -> Result<T, String> {
-    h.join().map_err(|_| format!("the {what} thread panicked"))
-}
+/// An episode's wall-time limit is this many nominal seconds (10 h: far beyond any
+/// Robotouille episode) ...
+pub const EPISODE_TIME_LIMIT_S: f64 = 36_000.0;
+/// ... plus this much wall time, for start-up and slow servers at small time scales.
+pub const EPISODE_TIME_SLACK: Duration = Duration::from_secs(120);
+
+/// The step limit of a problem without one (an environment file with no task).
+pub const DEFAULT_STEP_LIMIT: u32 = 100;
+
+/// Robotouille's step limit is 1.5 x the task's optimal steps; a method's
+/// `step_limit_factor` scales the optimal steps instead.
+const ROBOTOUILLE_LIMIT_FACTOR: f64 = 1.5;
 
 /// How long the supervisor waits for a thread to stop after the episode ended.
 pub const STOP_TIMEOUT: Duration = Duration::from_secs(30);
 
+/// How long the recorder may take to write the episode's last records.
+const RECORDER_DRAIN: Duration = Duration::from_secs(2);
+
+/// Why an episode could not run (or could not be reported). An episode that ran and
+/// ended badly is a [`Summary`] with its [`EndReason`], not an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The spec cannot run.
+    #[error("{field}: {reason}")]
+    BadSpec {
+        /// The field at fault.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The run's iceoryx2 services could not be set up.
+    #[error("iceoryx2: {0}")]
+    Bus(#[from] bus::BusError),
+    /// The trace file could not be created or written.
+    #[error("trace {path}: {source}")]
+    Trace {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The reasoning session could not be created.
+    #[error("reasoning session: {0}")]
+    Session(String),
+    /// The external actuator could not be reached.
+    #[error("external actuator: {0}")]
+    Actuator(String),
+    /// The real-time policy is strict and could not be applied.
+    #[error("real-time policy (strict) of the {stage} thread: {reason}")]
+    RealTime {
+        /// The thread.
+        stage: &'static str,
+        /// What failed.
+        reason: String,
+    },
+    /// A thread could not be spawned.
+    #[error("cannot spawn the {stage} thread: {source}")]
+    Spawn {
+        /// The thread.
+        stage: &'static str,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A thread ended before it was ready.
+    #[error("the {0} thread ended at start")]
+    EndedAtStart(&'static str),
+    /// A thread panicked.
+    #[error("the {0} thread panicked")]
+    Panicked(&'static str),
+    /// A thread did not stop after the episode ended (left to the process's exit).
+    #[error("the {stage} thread did not stop within {} s of the episode's end", .waited.as_secs())]
+    NotStopping {
+        /// The thread.
+        stage: &'static str,
+        /// How long the supervisor waited.
+        waited: Duration,
+    },
+}
+
+/// A stage thread's start-up report: what it hands the supervisor once ready.
+struct Ready<R>(Sender<Result<R, RunError>>);
+
+impl<R> Ready<R> {
+    fn ok(&self, r: R) {
+        let _ = self.0.send(Ok(r));
+    }
+    fn fail(&self, e: RunError) {
+        let _ = self.0.send(Err(e));
+    }
+}
+
+/// Spawns stage thread `name` running `body`, and waits until the body reports ready
+/// (with a value, e.g. the reasoning session's cutter) or failed.
+fn spawn_stage<T, R, F>(name: &'static str, body: F) -> Result<(JoinHandle<T>, R), RunError>
+where
+    T: Send + 'static,
+    R: Send + 'static,
+    F: FnOnce(Ready<R>) -> T + Send + 'static,
+{
+    let (tx, rx) = bounded(1);
+    let handle = std::thread::Builder::new()
+        .name(format!("pace-{name}"))
+        .spawn(move || body(Ready(tx)))
+        .map_err(|source| RunError::Spawn {
+            stage: name,
+            source,
+        })?;
+    match rx.recv() {
+        Ok(Ok(r)) => Ok((handle, r)),
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => Err(match handle.join() {
+            Err(_) => RunError::Panicked(name),
+            Ok(_) => RunError::EndedAtStart(name),
+        }),
+    }
+}
+
+fn join<T>(h: JoinHandle<T>, stage: &'static str) -> Result<T, RunError> {
+    h.join().map_err(|_| RunError::Panicked(stage))
+}
+
 /// Joins `h` if it stops within [`STOP_TIMEOUT`]; a thread that does not is reported
 /// (and left to the process's exit) instead of hanging the caller.
-fn join_within<T>(h: std::thread::JoinHandle<T>, what: &str) -> Result<T, String> {
+fn join_within<T>(h: JoinHandle<T>, stage: &'static str) -> Result<T, RunError> {
     let until = std::time::Instant::now() + STOP_TIMEOUT;
     while !h.is_finished() {
         if std::time::Instant::now() > until {
-            return Err(format!(
-                "the {what} thread did not stop within {} s of the episode's end",
-                STOP_TIMEOUT.as_secs()
-            ));
+            return Err(RunError::NotStopping {
+                stage,
+                waited: STOP_TIMEOUT,
+            });
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    join(h, what)
+    join(h, stage)
+}
+
+impl RunSpec {
+    /// Checks what would otherwise fail late or silently, naming the field.
+    pub fn validate(&self) -> Result<(), RunError> {
+        let bad = |field, reason: String| Err(RunError::BadSpec { field, reason });
+        if !(self.time_scale.is_finite() && self.time_scale > 0.0) {
+            return bad(
+                "time_scale",
+                format!("must be > 0, not {}", self.time_scale),
+            );
+        }
+        let f = self.method.step_limit_factor;
+        if !(f.is_finite() && f > 0.0) {
+            return bad("method.step_limit_factor", format!("must be > 0, not {f}"));
+        }
+        if self.step_limit() == 0 {
+            return bad("method.step_limit_factor", "gives a step limit of 0".into());
+        }
+        if self.method.max_tries_per_step == 0 || self.method.max_exhausted == 0 {
+            return bad(
+                "method.max_tries_per_step / max_exhausted",
+                "must be >= 1".into(),
+            );
+        }
+        if self.period < MIN_PERIOD {
+            return bad(
+                "period",
+                format!(
+                    "{} us is shorter than the {} us the engine can keep",
+                    self.period.0 / 1000,
+                    MIN_PERIOD.0 / 1000
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// The episode's step limit: the task's optimal steps x the method's factor.
+    pub fn step_limit(&self) -> u32 {
+        self.problem
+            .step_limit()
+            .map(|l| {
+                ((f64::from(l) / ROBOTOUILLE_LIMIT_FACTOR) * self.method.step_limit_factor).round()
+                    as u32
+            })
+            .unwrap_or(DEFAULT_STEP_LIMIT)
+    }
 }
 
 /// Runs one episode: starts the recorder, reasoning, watchdog and execution threads on
 /// a fresh set of services, supervises them until the episode ends (goal, step limit,
-/// exhausted proposals, a fatal error, Ctrl-C / [`RunSpec::stop`]) and returns the
-/// summary. On Ctrl-C the summary's `end` is `interrupted` and the running action was
-/// cancelled.
-pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
-    if !(spec.time_scale.is_finite() && spec.time_scale > 0.0) {
-        return Err("the time scale must be > 0".into());
-    }
+/// exhausted proposals, a fault, Ctrl-C / [`RunSpec::stop`]) and returns the summary.
+/// On Ctrl-C the summary's `end` is [`EndReason::Interrupted`] and the running action
+/// was cancelled.
+pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
+    spec.validate()?;
     pace_drivers::ipc::quiet_iceoryx2_logs();
     let prefix = spec.prefix.clone().unwrap_or_else(bus::fresh_prefix);
     let p = spec.problem.clone();
     let m = &spec.method;
-    let limit = p
-        .step_limit()
-        .map(|l| ((l as f64 / 1.5) * m.step_limit_factor).round() as u32)
-        .unwrap_or(100)
-        .max(1);
     let stop = spec
         .stop
         .clone()
         .unwrap_or_else(|| Arc::new(AtomicBool::new(false)));
-    let supervisor = bus::Bus::open(&prefix, "pace-supervisor").map_err(|e| e.to_string())?;
+    let supervisor = bus::Bus::open(&prefix, "pace-supervisor")?;
     // Held for the whole run: a stop grant published here must outlive its readers' reads.
-    let mut stop_pub = supervisor.grant_pub().map_err(|e| e.to_string())?;
-    let stop_notifier = supervisor.grant_notifier().map_err(|e| e.to_string())?;
-    let t0 = MonotonicClock.now();
+    let mut stop_pub = supervisor.grant_pub()?;
+    let stop_notifier = supervisor.grant_notifier()?;
     let trace_file = match &spec.trace {
         Some(path) => Some(std::io::BufWriter::new(
-            std::fs::File::create(path)
-                .map_err(|e| format!("cannot create {}: {e}", path.display()))?,
+            std::fs::File::create(path).map_err(|source| RunError::Trace {
+                path: path.clone(),
+                source,
+            })?,
         )),
         None => None,
     };
 
     // The recorder first: it must be subscribed before anything is published.
     let recorder_stop = Arc::new(AtomicBool::new(false));
-    let (rec_ready_tx, rec_ready) = bounded::<Result<(), String>>(1);
-    let recorder = {
+    let (recorder, ()) = {
         let (prefix, stop, scale, progress) = (
             prefix.clone(),
             recorder_stop.clone(),
             spec.time_scale,
             spec.progress,
         );
-        std::thread::Builder::new()
-            .name("pace-recorder".into())
-            .spawn(move || -> Result<u64, String> {
-                let setup = bus::Bus::open(&prefix, "pace-recorder")
-                    .and_then(|b| recorder::Recorder::new(&b, t0.0, scale, true).map(|r| (b, r)));
-                let (_bus, rec) = match setup {
-                    Ok(x) => {
-                        let _ = rec_ready_tx.send(Ok(()));
-                        x
-                    }
-                    Err(e) => {
-                        let _ = rec_ready_tx.send(Err(e.to_string()));
-                        return Err(e.to_string());
-                    }
-                };
-                recorder::run(rec, trace_file, progress, &stop).map_err(|e| format!("trace: {e}"))
-            })
-            .map_err(|e| e.to_string())?
+        spawn_stage("recorder", move |ready| {
+            let setup = bus::Bus::open(&prefix, "pace-recorder").and_then(|b| {
+                recorder::Recorder::new(&b, MonoTime::ZERO, scale, true).map(|r| (b, r))
+            });
+            let (_bus, rec) = match setup {
+                Ok(x) => x,
+                Err(e) => {
+                    ready.fail(e.into());
+                    return Ok(recorder::RecorderCounts::default());
+                }
+            };
+            ready.ok(());
+            drop(ready);
+            recorder::run(rec, trace_file, progress, &stop)
+        })?
     };
-    rec_ready
-        .recv()
-        .map_err(|_| "the recorder thread ended".to_string())??;
+    let recorder = recorder;
+    let stop_others = |stop_pub: &mut bus::Pub<bus::GrantMsg>| {
+        let mut msg = bus::GrantMsg::zeroed();
+        msg.set_plan(&ThinkPlan::stop(JobId(u64::MAX), 0, MonotonicClock.now()));
+        stop_pub.send(&mut msg);
+        let _ = stop_notifier.notify();
+        recorder_stop.store(true, Ordering::Relaxed);
+    };
 
-    let (cut_tx, cut_rx) = bounded(1);
     let reasoning = {
         let cfg = reasoner::ReasonConfig {
             problem: p.clone(),
@@ -360,90 +492,97 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
             template: spec.template,
         };
         let (prefix, rt) = (prefix.clone(), spec.rt);
-        std::thread::Builder::new()
-            .name("pace-reasoning".into())
-            .spawn(move || {
-                let pin = RtConfig {
-                    core: 1,
-                    pin: if rt == RtPolicy::Off {
-                        RtPolicy::Off
-                    } else {
-                        RtPolicy::Warn
-                    },
-                    ..RtConfig::default()
-                };
-                let _ = pace_drivers::rt::apply(&pin);
-                let bus = match bus::Bus::open(&prefix, "pace-reasoning") {
-                    Ok(b) => b,
-                    Err(e) => {
-                        let _ = cut_tx.send(Err(e.to_string()));
-                        return Err(e.to_string());
-                    }
-                };
-                reasoner::run(&cfg, &bus, cut_tx)
-            })
-            .map_err(|e| e.to_string())?
+        spawn_stage("reasoning", move |ready| {
+            let pin = RtConfig {
+                core: 1,
+                pin: if rt == RtPolicy::Off {
+                    RtPolicy::Off
+                } else {
+                    RtPolicy::Warn
+                },
+                ..RtConfig::default()
+            };
+            let _ = pace_drivers::rt::apply(&pin);
+            match bus::Bus::open(&prefix, "pace-reasoning") {
+                Ok(b) => reasoner::run(&cfg, &b, |r| match r {
+                    Ok(c) => ready.ok(c),
+                    Err(e) => ready.fail(e),
+                }),
+                Err(e) => {
+                    ready.fail(e.into());
+                    Ok(Default::default())
+                }
+            }
+        })
     };
-    let cutter = match cut_rx.recv() {
-        Ok(Ok(c)) => c,
-        Ok(Err(e)) => {
-            recorder_stop.store(true, Ordering::Relaxed);
-            let _ = join(reasoning, "reasoning");
+    let (reasoning, cutter) = match reasoning {
+        Ok(x) => x,
+        Err(e) => {
+            stop_others(&mut stop_pub);
             let _ = join(recorder, "recorder");
             return Err(e);
         }
-        Err(_) => return Err("the reasoning thread ended at start".into()),
     };
 
-    let (wd_ready_tx, wd_ready) = bounded::<Result<(), String>>(1);
     let watchdog = {
         let (prefix, rt) = (prefix.clone(), spec.rt);
         let cfg = watchdog::WatchdogConfig {
             stall_limit: Nanos::from_secs_f64(STALL_LIMIT_S * spec.time_scale),
-            cut_latency_limit: Nanos::from_millis(1),
+            cut_latency_limit: CUT_LATENCY_LIMIT,
         };
-        std::thread::Builder::new()
-            .name("pace-watchdog".into())
-            .spawn(move || {
-                // The watchdog shares the execution thread's core, one priority below it:
-                // a cut must not wait behind ordinary threads under load.
-                let rt_cfg = RtConfig {
-                    core: 0,
-                    pin: rt,
-                    fifo: rt,
-                    fifo_priority: WATCHDOG_FIFO_PRIORITY,
-                    mlockall: RtPolicy::Off,
-                };
-                let bus = pace_drivers::rt::apply(&rt_cfg)
-                    .map_err(|e| format!("watchdog real-time policy (strict): {e}"))
-                    .and_then(|_| {
-                        bus::Bus::open(&prefix, "pace-watchdog").map_err(|e| e.to_string())
-                    });
-                match bus {
-                    Ok(b) => watchdog::run(cfg, &b, cutter, wd_ready_tx).map_err(|e| e.to_string()),
-                    Err(e) => {
-                        let _ = wd_ready_tx.send(Err(e.clone()));
-                        Err(e)
-                    }
+        spawn_stage("watchdog", move |ready| {
+            // The watchdog shares the execution thread's core, one priority below it:
+            // a cut must not wait behind ordinary threads under load.
+            let rt_cfg = RtConfig {
+                core: 0,
+                pin: rt,
+                fifo: rt,
+                fifo_priority: WATCHDOG_FIFO_PRIORITY,
+                mlockall: RtPolicy::Off,
+            };
+            if let Err(e) = pace_drivers::rt::apply(&rt_cfg) {
+                ready.fail(RunError::RealTime {
+                    stage: "watchdog",
+                    reason: e.to_string(),
+                });
+                return None;
+            }
+            let b = match bus::Bus::open(&prefix, "pace-watchdog") {
+                Ok(b) => b,
+                Err(e) => {
+                    ready.fail(e.into());
+                    return None;
                 }
-            })
-            .map_err(|e| e.to_string())?
+            };
+            let r = watchdog::run(cfg, MonotonicClock, &b, cutter, |r| match r {
+                Ok(()) => ready.ok(()),
+                Err(e) => ready.fail(e.into()),
+            });
+            Some(r)
+        })
     };
-    wd_ready
-        .recv()
-        .map_err(|_| "the watchdog thread ended at start".to_string())??;
+    let watchdog = match watchdog {
+        Ok((h, ())) => h,
+        Err(e) => {
+            stop_others(&mut stop_pub);
+            let _ = join_within(reasoning, "reasoning");
+            let _ = join(recorder, "recorder");
+            return Err(e);
+        }
+    };
 
     let exec_cfg = ExecConfig {
         problem: p.clone(),
         method: m.clone(),
         time_scale: spec.time_scale,
-        limit,
+        limit: spec.step_limit(),
         prefix: prefix.clone(),
-        period: PERIOD,
-        time_limit: Nanos::from_secs_f64(36_000.0 * spec.time_scale + 120.0),
+        period: spec.period,
+        time_limit: Nanos::from_secs_f64(EPISODE_TIME_LIMIT_S * spec.time_scale)
+            + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
         max_server_errors: MAX_SERVER_ERRORS,
     };
-    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, String>>(1);
+    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
     let execution = {
         let (stop, actuator, rt, scale, hook) = (
             stop.clone(),
@@ -455,48 +594,15 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
         std::thread::Builder::new()
             .name("pace-exec".into())
             .spawn(move || {
-                let r = (|| {
-                    let report = pace_drivers::rt::apply(&RtConfig::all(rt, 0, EXEC_FIFO_PRIORITY))
-                        .map_err(|e| format!("real-time policy (strict): {e}"))?;
-                    if report.degraded() {
-                        tracing::warn!("execution thread runs degraded: {report:?}");
-                    }
-                    let bus =
-                        bus::Bus::open(&exec_cfg.prefix, "pace-exec").map_err(|e| e.to_string())?;
-                    match actuator {
-                        ActuatorChoice::Simulated(faults) => {
-                            let world = SimWorld::new(exec_cfg.problem.clone());
-                            let mut initial = exec_cfg.problem.initial_state();
-                            SimWorld::prepare(&mut initial);
-                            let act = SimActuator::new(
-                                world,
-                                initial,
-                                MonotonicClock,
-                                TimelineConfig {
-                                    model: TimeModel::scaled(scale),
-                                    faults,
-                                    ..TimelineConfig::default()
-                                },
-                            );
-                            exec::run(&exec_cfg, act, &stop, &bus, hook).map_err(|e| e.to_string())
-                        }
-                        ActuatorChoice::External {
-                            prefix,
-                            connect_timeout,
-                        } => {
-                            let mut c = ClientConfig::new(&prefix);
-                            c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);
-                            let act = Iceoryx2Actuator::connect(c)
-                                .map_err(|e| format!("external actuator: {e}"))?;
-                            exec::run(&exec_cfg, act, &stop, &bus, hook).map_err(|e| e.to_string())
-                        }
-                    }
-                })();
+                let r = run_execution(&exec_cfg, actuator, rt, scale, &stop, hook);
                 let failed = r.is_err();
                 let _ = exec_tx.send(r);
                 failed
             })
-            .map_err(|e| e.to_string())?
+            .map_err(|source| RunError::Spawn {
+                stage: "execution",
+                source,
+            })?
     };
 
     // Supervise: Ctrl-C (iceoryx2 catches SIGINT/SIGTERM; the node reports it) stops the
@@ -510,43 +616,51 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
                     stop.store(true, Ordering::Relaxed);
                 }
             }
-            Err(RecvTimeoutError::Disconnected) => {
-                break Err("the execution thread panicked".into());
-            }
+            Err(RecvTimeoutError::Disconnected) => break Err(RunError::Panicked("execution")),
         }
     };
     let exec_failed_at_start = join(execution, "execution")?;
     if exec_failed_at_start {
         // No stop grant was published: end the others through the bus ourselves.
-        let mut msg = bus::GrantMsg::zeroed();
-        msg.reason = bus::GrantReason::Stop as u32;
-        stop_pub.send(&mut msg);
-        let _ = stop_notifier.notify();
-        recorder_stop.store(true, Ordering::Relaxed);
+        stop_others(&mut stop_pub);
     }
     let wd = join_within(watchdog, "watchdog")?;
     let rs = join_within(reasoning, "reasoning")?;
     // The recorder ends after the episode-end record; make sure it does.
-    let rec_deadline = std::time::Instant::now() + Duration::from_secs(2);
+    let rec_deadline = std::time::Instant::now() + RECORDER_DRAIN;
     while !recorder.is_finished() && std::time::Instant::now() < rec_deadline {
         std::thread::sleep(Duration::from_millis(5));
     }
     recorder_stop.store(true, Ordering::Relaxed);
-    let trace_lost = join(recorder, "recorder")?;
+    let recorded = join(recorder, "recorder")?;
     let outcome = outcome?;
-    let wd = wd?;
-    if let Err(e) = rs {
-        tracing::warn!("reasoning thread: {e}");
-    }
+    let wd = match wd {
+        Some(Ok(s)) => s,
+        Some(Err(e)) => return Err(e.into()),
+        None => return Err(RunError::EndedAtStart("watchdog")),
+    };
+    let reasoner_decode_errors = match rs {
+        Ok(r) => r.decode_errors,
+        Err(e) => {
+            tracing::warn!("reasoning thread: {e}");
+            0
+        }
+    };
+    let counts = recorded.as_ref().map(|c| *c).unwrap_or_default();
     let s = summarize(
         spec,
         &prefix,
         outcome,
         &wd,
-        *trace_lost.as_ref().unwrap_or(&0),
+        counts.lost,
+        counts.decode_errors + reasoner_decode_errors,
     );
     if let Some(path) = &spec.trace {
-        let mut v = serde_json::to_value(&s).unwrap_or_default();
+        let trace_err = |source| RunError::Trace {
+            path: path.clone(),
+            source,
+        };
+        let mut v = serde_json::to_value(&s).map_err(|e| trace_err(e.into()))?;
         if let Some(o) = v.as_object_mut() {
             o.remove("records");
             o.insert("kind".into(), "summary".into());
@@ -556,10 +670,67 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, String> {
             .append(true)
             .open(path)
             .and_then(|mut f| writeln!(f, "{v}"))
-            .map_err(|e| format!("trace {}: {e}", path.display()))?;
-        trace_lost?;
+            .map_err(trace_err)?;
+        recorded.map_err(trace_err)?;
     }
     Ok(s)
+}
+
+/// The execution thread's body: real-time policy, bus, actuator, then the loop.
+fn run_execution(
+    cfg: &ExecConfig,
+    actuator: ActuatorChoice,
+    rt: RtPolicy,
+    scale: f64,
+    stop: &AtomicBool,
+    hook: Option<exec::ExecHook>,
+) -> Result<ExecOutcome, RunError> {
+    let report =
+        pace_drivers::rt::apply(&RtConfig::all(rt, 0, EXEC_FIFO_PRIORITY)).map_err(|e| {
+            RunError::RealTime {
+                stage: "execution",
+                reason: e.to_string(),
+            }
+        })?;
+    if report.degraded() {
+        tracing::warn!("execution thread runs degraded: {report:?}");
+    }
+    let bus = bus::Bus::open(&cfg.prefix, "pace-exec")?;
+    let started = match actuator {
+        ActuatorChoice::Simulated(faults) => {
+            let world = SimWorld::new(cfg.problem.clone());
+            let mut initial = cfg.problem.initial_state();
+            SimWorld::prepare(&mut initial);
+            let act = SimActuator::new(
+                world,
+                initial,
+                MonotonicClock,
+                TimelineConfig {
+                    model: TimeModel::scaled(scale),
+                    faults,
+                    ..TimelineConfig::default()
+                },
+            );
+            exec::run(cfg, act, stop, &bus, hook)
+        }
+        ActuatorChoice::External {
+            prefix,
+            connect_timeout,
+        } => {
+            let mut c = ClientConfig::new(&prefix);
+            c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);
+            let act =
+                Iceoryx2Actuator::connect(c).map_err(|e| RunError::Actuator(e.to_string()))?;
+            exec::run(cfg, act, stop, &bus, hook)
+        }
+    };
+    started.map_err(|e| match e {
+        exec::ExecStartError::Bus(b) => RunError::Bus(b),
+        exec::ExecStartError::Cycle(c) => RunError::BadSpec {
+            field: "period",
+            reason: c.to_string(),
+        },
+    })
 }
 
 fn summarize(
@@ -568,66 +739,26 @@ fn summarize(
     o: ExecOutcome,
     wd: &watchdog::WatchdogStats,
     trace_lost: u64,
+    decode_errors: u64,
 ) -> Summary {
     let p = &spec.problem;
     let m = &spec.method;
-    let scale = spec.time_scale;
-    let nom = |ns: u64| ns as f64 / 1e9 / scale;
-    let since = |ns: u64| nom(ns.saturating_sub(o.t0.0));
-    let gap_eps = GAP_EPS_S.max(0.002 / scale);
+    let mut tb = TimeBase {
+        t0: o.t0,
+        scale: spec.time_scale,
+    };
     let records: Vec<StepRecord> = o
         .records
         .iter()
-        .map(|slot| {
-            let s = &slot.msg;
-            let gap_s = nom(s.gap_ns);
-            let cause = bus::GapCause::from_code(slot.cause).map(|c| c.name());
-            StepRecord {
-                step: s.step,
-                action: s.action.as_str().to_string(),
-                think_s: nom(s.think_ns),
-                exec_s: if s.end_ns > 0 {
-                    nom(s.end_ns.saturating_sub(s.start_ns))
-                } else {
-                    0.0
-                },
-                gap_s,
-                gap_cause: (gap_s > gap_eps && s.step > 0).then(|| {
-                    cause
-                        .unwrap_or(if m.pipelined() {
-                            "unattributed"
-                        } else {
-                            "serial"
-                        })
-                        .to_string()
-                }),
-                tokens: s.tokens,
-                soft: s.soft,
-                hard: s.hard,
-                alpha: s.alpha,
-                cut: s.cut != 0,
-                stop_reason: bus::stop_name(s.stop).to_string(),
-                rejected: s.rejected,
-                think_start_s: since(s.think_start_ns),
-                think_end_s: since(s.think_end_ns),
-                start_s: since(s.start_ns),
-                end_s: if s.end_ns > 0 { since(s.end_ns) } else { 0.0 },
-                outcome: match s.outcome {
-                    1 => "succeeded",
-                    2 => "failed",
-                    3 => "cancelled",
-                    _ => "running",
-                }
-                .to_string(),
-                handover_us: s.handover_ns as f64 / 1e3,
-            }
-        })
+        .map(|slot| StepRecord::new(&slot.event, slot.cause, m.pipelined(), &mut tb))
         .collect();
-    let think_s: f64 = records.iter().map(|r| r.think_s).sum();
+    // Thinking that never led to a dispatched step (e.g. three invalid proposals at
+    // step 0) is thinking all the same.
+    let unaccepted_think_s = tb.dur(o.unaccepted_think);
+    let think_s: f64 = records.iter().map(|r| r.think_s).sum::<f64>() + unaccepted_think_s;
     let exec_s: f64 = records.iter().map(|r| r.exec_s).sum();
     let gap_s: f64 = records.iter().skip(1).map(|r| r.gap_s).sum();
-    let mut model_t = 0.0;
-    let mut hidden = 0.0;
+    let (mut model_t, mut hidden) = (0.0, 0.0);
     for (i, r) in records.iter().enumerate() {
         if i == 0 || !m.pipelined() {
             model_t += r.think_s;
@@ -640,23 +771,33 @@ fn summarize(
             model_t += r.exec_s;
         }
     }
-    let lat = o.cycle.latency;
+    // With no step, the episode was the thinking alone; a server that never answered
+    // leaves nothing to measure.
+    let pipeline_measured_s = if records.is_empty() {
+        model_t = unaccepted_think_s;
+        unaccepted_think_s
+    } else {
+        tb.at(o.last_end).unwrap_or(0.0)
+    };
     let mut lateness = LatencyHistogram::new();
     let mut late_ends = 0u32;
-    for slot in o.records.iter().filter(|r| r.msg.end_ns > 0) {
-        let late = slot.msg.end_ns.saturating_sub(slot.msg.expected_end_ns);
-        lateness.record(Nanos(late));
-        if late > PERIOD.0 {
-            late_ends += 1;
+    for e in o.records.iter().map(|r| &r.event) {
+        if let Some(end) = e.end {
+            let late = end.saturating_since(e.expected_end);
+            lateness.record(late);
+            if late > spec.period {
+                late_ends += 1;
+            }
         }
     }
+    let lat = o.cycle.latency;
     Summary {
         success: o.success,
         steps: records.len() as u32,
         think_s,
         exec_s,
         gap_s,
-        pipeline_measured_s: since(o.last_end.0),
+        pipeline_measured_s,
         pipeline_model_s: model_t,
         serial_model_s: think_s + exec_s,
         hiding_rate: if think_s > 0.0 { hidden / think_s } else { 0.0 },
@@ -680,18 +821,18 @@ fn summarize(
         actuator_late_ends: late_ends,
         end_lateness_us: Jitter::of(&lateness),
         trace_lost,
+        decode_errors: decode_errors + o.decode_errors + wd.decode_errors,
+        cancel_error: o.cancel_error,
         prefix: prefix.to_string(),
-        time_scale: scale,
+        time_scale: spec.time_scale,
         method: m.name.clone(),
         instance: format!(
             "{} seed {}",
             p.task().unwrap_or("?"),
             p.seed().map(|s| s.to_string()).unwrap_or_default()
         ),
-        end: match &o.end {
-            End::Fatal(e) => e.clone(),
-            e => e.describe(),
-        },
+        end: o.end.reason,
+        end_detail: o.end.detail,
         records,
     }
 }

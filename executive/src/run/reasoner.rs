@@ -9,16 +9,20 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::Sender;
-use pace_drivers::time::{Clock, MonoTime, MonotonicClock};
+use pace_drivers::api::fixed_text;
+use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
 use pace_drivers::world::action_id;
 use pace_llm_bridge::{
     Cutter, Delimiters, EventKind, ServerConfig, Session, StopReason, Template, ThinkRequest,
 };
 use pace_sim::{Problem, State};
 
-use super::bus::{self, Bus, GrantMsg, GrantReason, ProgressMsg, ProposalMsg};
+use super::RunError;
+use super::bus::{self, Bus, GrantMsg};
 use crate::config::MethodConfig;
+use crate::events::{
+    GrantReason, JobId, Phase, Progress, Proposal, ProposalKind, ThinkPlan, ThoughtEnd,
+};
 use crate::prompt::{self, History, PromptParts};
 
 /// What the reasoning thread needs.
@@ -48,6 +52,8 @@ pub struct ReasonStats {
     pub superseded_grants: u64,
     /// Publications that failed.
     pub publish_failures: u64,
+    /// Grants that did not decode (another bus version, unknown code).
+    pub decode_errors: u64,
 }
 
 /// Instants to `CLOCK_MONOTONIC` nanoseconds (both clocks are the same on Linux; the
@@ -65,8 +71,8 @@ impl MonoMap {
             mono: MonotonicClock.now(),
         }
     }
-    fn ns(&self, i: Instant) -> u64 {
-        self.mono.0 + i.saturating_duration_since(self.instant).as_nanos() as u64
+    fn at(&self, i: Instant) -> MonoTime {
+        MonoTime(self.mono.0 + i.saturating_duration_since(self.instant).as_nanos() as u64)
     }
 }
 
@@ -75,8 +81,8 @@ impl MonoMap {
 pub fn run(
     cfg: &ReasonConfig,
     bus: &Bus,
-    ready: Sender<Result<Cutter, String>>,
-) -> Result<ReasonStats, String> {
+    ready: impl FnOnce(Result<Cutter, RunError>),
+) -> Result<ReasonStats, RunError> {
     let ports = (|| {
         Ok::<_, bus::BusError>((
             bus.grant_sub()?,
@@ -89,117 +95,85 @@ pub fn run(
     let (mut grants, listener, mut progress, mut proposals, wake) = match ports {
         Ok(p) => p,
         Err(e) => {
-            let _ = ready.send(Err(e.to_string()));
-            return Err(e.to_string());
+            ready(Err(e.clone().into()));
+            return Err(e.into());
         }
     };
     let mut session = match Session::new(cfg.server.clone()) {
         Ok(s) => s,
         Err(e) => {
-            let _ = ready.send(Err(format!("reasoning session: {e}")));
-            return Err(e.to_string());
+            ready(Err(RunError::Session(e.to_string())));
+            return Err(RunError::Session(e.to_string()));
         }
     };
-    let _ = ready.send(Ok(session.cutter()));
-    drop(ready);
+    ready(Ok(session.cutter()));
     let speed = session.speed();
     let clock = MonoMap::new();
     let p = &*cfg.problem;
     let delims = Delimiters::default();
-    let mut history: VecDeque<(u64, History)> = VecDeque::with_capacity(HISTORY_KEPT);
+    let mut history: VecDeque<(JobId, History)> = VecDeque::with_capacity(HISTORY_KEPT);
     let mut last_invalid: Option<(u32, String)> = None;
     let mut stats = ReasonStats::default();
     loop {
-        let mut newest: Option<GrantMsg> = None;
-        while let Some(g) = grants.take() {
+        let mut newest: Option<(ThinkPlan, GrantMsg)> = None;
+        while let Some(g) = grants.take_both() {
             if newest.is_some() {
                 stats.superseded_grants += 1;
             }
             newest = Some(g);
         }
-        let Some(grant) = newest else {
+        stats.decode_errors = grants.decode_errors;
+        let Some((plan, grant)) = newest else {
             let _ = listener.timed_wait(|_| {}, Duration::from_millis(20));
             continue;
         };
-        match grant.grant_reason() {
-            Some(GrantReason::Stop) => break,
-            None => continue,
-            Some(_) => {}
-        }
-        if grant.version != bus::BUS_VERSION {
-            continue;
+        if plan.reason == GrantReason::Stop {
+            break;
         }
         stats.thoughts += 1;
         let started = Instant::now();
-        let mut out = ProposalMsg {
-            version: bus::BUS_VERSION,
-            kind: bus::PROPOSAL_ERROR,
-            seq: 0,
-            job: grant.job,
-            step: grant.step,
-            tokens: 0,
-            soft: grant.soft,
-            hard: grant.hard,
-            stop: 0,
-            cut: 0,
-            feedback: 0,
-            reserved: 0,
-            action_id: 0,
-            started_ns: clock.ns(started),
-            thinking_end_ns: 0,
-            ended_ns: 0,
-            cut_latency_ns: 0,
-            max_token_wait_ns: 0,
-            live_tokens_per_s: 0.0,
-            answer: bus::text(""),
-            detail: bus::text(""),
-        };
+        let mut out = Proposal::for_plan(&plan, ProposalKind::ServerError, clock.at(started));
         let state = match p.decode_state(grant.state_bytes()) {
             Ok(s) => s,
             Err(e) => {
-                out.detail = bus::text(&format!("grant {}: {e}", grant.job));
-                out.ended_ns = clock.ns(Instant::now());
-                if !proposals.send(&mut out) {
+                out.detail = fixed_text(&format!("grant {}: {e}", plan.job));
+                out.ended = clock.at(Instant::now());
+                out.thinking_end = out.ended;
+                if !proposals.publish(&out) {
                     stats.publish_failures += 1;
                 }
                 let _ = wake.notify();
                 continue;
             }
         };
-        let hist = history
-            .iter()
-            .find(|(j, _)| *j == grant.history_job && grant.history_job != 0)
+        let hist = plan
+            .history_job
+            .and_then(|j| history.iter().find(|(h, _)| *h == j))
             .map(|(_, h)| h);
-        let feedback = match (&last_invalid, grant.grant_reason()) {
-            (Some((step, f)), Some(GrantReason::RetryInvalid)) if *step == grant.step => {
-                Some(f.as_str())
-            }
+        let feedback = match (&last_invalid, plan.reason) {
+            (Some((step, f)), GrantReason::RetryInvalid) if *step == plan.step => Some(f.as_str()),
             _ => None,
         };
-        out.feedback = u32::from(feedback.is_some());
-        let req = request(cfg, &state, &grant, hist, feedback, &delims);
+        out.feedback = feedback.is_some();
+        let req = request(cfg, &state, &plan, hist, feedback, &delims);
 
         // Progress, and the longest wait for a token (time to first token included).
         let mut last_at = started;
         let mut max_wait = Duration::ZERO;
-        let mut last_phase = bus::PHASE_STARTED;
-        let mut pm = ProgressMsg {
-            version: bus::BUS_VERSION,
-            phase: bus::PHASE_STARTED,
-            seq: 0,
-            job: grant.job,
+        let mut pm = Progress {
+            job: plan.job,
+            phase: Phase::Started,
             tokens: 0,
-            reserved: 0,
-            at_ns: clock.ns(started),
+            at: clock.at(started),
         };
-        progress.send(&mut pm);
+        progress.publish(&pm);
         let mut thinking_end: Option<Instant> = None;
         let result = session.think_with(&req, &mut |ev| {
             let phase = match ev.kind {
-                EventKind::Thinking => bus::PHASE_THINKING,
-                EventKind::Answer => bus::PHASE_ANSWER,
+                EventKind::Thinking => Phase::Thinking,
+                EventKind::Answer => Phase::Answer,
             };
-            if phase == bus::PHASE_THINKING {
+            if phase == Phase::Thinking {
                 // Waits between tokens; the time to first token (prefill) is not a stall.
                 if ev.tokens > 1 {
                     max_wait = max_wait.max(ev.at.saturating_duration_since(last_at));
@@ -208,17 +182,17 @@ pub fn run(
             } else if thinking_end.is_none() {
                 thinking_end = Some(ev.at);
             }
-            if phase != last_phase || ev.tokens % PROGRESS_EVERY == 0 {
-                last_phase = phase;
+            if phase != pm.phase || ev.tokens % PROGRESS_EVERY == 0 {
                 pm.phase = phase;
                 pm.tokens = ev.tokens;
-                pm.at_ns = clock.ns(ev.at);
-                progress.send(&mut pm);
+                pm.at = clock.at(ev.at);
+                progress.publish(&pm);
             }
         });
         let ended = Instant::now();
-        out.ended_ns = clock.ns(ended);
-        out.max_token_wait_ns = max_wait.as_nanos() as u64;
+        out.ended = clock.at(ended);
+        out.thinking_end = out.ended;
+        out.max_token_wait = Nanos(max_wait.as_nanos() as u64);
         let snap = speed.snapshot();
         if snap.samples > 0 {
             out.live_tokens_per_s = snap.tokens_per_s;
@@ -228,35 +202,30 @@ pub fn run(
                 out.tokens = o.thinking_tokens;
                 // The watchdog is the only cutter of an accepted thought: its cuts are
                 // deadline cuts (cuts of superseded jobs are never accepted).
-                out.stop = match o.stop_reason {
-                    StopReason::Cut => bus::stop_code(StopReason::DeadlineCut),
-                    r => bus::stop_code(r),
+                out.end = match o.stop_reason {
+                    StopReason::Cut => ThoughtEnd::DeadlineCut,
+                    r => r.into(),
                 };
-                out.cut = u32::from(matches!(
-                    o.stop_reason,
-                    StopReason::HardBudget | StopReason::DeadlineCut | StopReason::Cut
-                ));
-                out.cut_latency_ns = o
+                out.cut_latency = o
                     .timings
                     .cut_latency_us
-                    .map(|us| (us * 1000.0) as u64)
-                    .unwrap_or(0);
+                    .map_or(Nanos::ZERO, |us| Nanos((us * 1000.0) as u64));
                 let think_end =
                     started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
-                out.thinking_end_ns = clock.ns(think_end);
+                out.thinking_end = clock.at(think_end);
                 // A thought cut while the server was silent: that silence counts too.
-                let tail = think_end.saturating_duration_since(last_at);
-                out.max_token_wait_ns = out.max_token_wait_ns.max(tail.as_nanos() as u64);
-                out.answer = bus::text(&o.answer);
+                let tail = Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
+                out.max_token_wait = out.max_token_wait.max(tail);
+                out.answer = fixed_text(&o.answer);
                 match prompt::parse_answer(p, &state, &o.answer) {
                     Ok(a) => {
-                        out.kind = bus::PROPOSAL_VALID;
+                        out.kind = ProposalKind::Valid;
                         out.action_id = action_id(p, &a).0;
                         if history.len() == HISTORY_KEPT {
                             history.pop_front();
                         }
                         history.push_back((
-                            grant.job,
+                            plan.job,
                             History {
                                 reasoning: o.thinking,
                                 action: p.action_text(&a),
@@ -264,28 +233,26 @@ pub fn run(
                         ));
                     }
                     Err(e) => {
-                        out.kind = bus::PROPOSAL_INVALID;
+                        out.kind = ProposalKind::Invalid;
                         let f = e.to_string();
-                        out.detail = bus::text(&f);
-                        last_invalid = Some((grant.step, f));
+                        out.detail = fixed_text(&f);
+                        last_invalid = Some((plan.step, f));
                     }
                 }
             }
             Err(pace_llm_bridge::ThinkError::EmptyAnswer) => {
                 // The model's fault, not the server's: feedback, like any invalid answer.
-                out.kind = bus::PROPOSAL_INVALID;
+                out.kind = ProposalKind::Invalid;
                 let f = prompt::AnswerError::NoAction.to_string();
-                out.detail = bus::text(&f);
-                out.thinking_end_ns = out.ended_ns;
-                last_invalid = Some((grant.step, f));
+                out.detail = fixed_text(&f);
+                last_invalid = Some((plan.step, f));
             }
             Err(e) => {
-                out.kind = bus::PROPOSAL_ERROR;
-                out.detail = bus::text(&e.to_string());
-                out.thinking_end_ns = out.ended_ns;
+                out.kind = ProposalKind::ServerError;
+                out.detail = fixed_text(&e.to_string());
             }
         }
-        if !proposals.send(&mut out) {
+        if !proposals.publish(&out) {
             stats.publish_failures += 1;
         }
         let _ = wake.notify();
@@ -296,42 +263,35 @@ pub fn run(
 fn request(
     cfg: &ReasonConfig,
     state: &State,
-    grant: &GrantMsg,
+    plan: &ThinkPlan,
     history: Option<&History>,
     feedback: Option<&str>,
     delims: &Delimiters,
 ) -> ThinkRequest {
     let p = &*cfg.problem;
-    let m = &cfg.method;
     let obs = p.state_text(state);
     let valid = p.valid_action_texts(state);
-    let budget_text = crate::budget::Tier::of(grant.soft).instruction(grant.soft);
+    let budget_text = plan.budget_text();
     let user = prompt::user_message(&PromptParts {
         goal: p.goal_description(),
         observation: &obs,
         valid_actions: &valid,
         history,
         feedback,
-        budget_text: (m.thinking && m.control.soft()).then_some(&budget_text),
+        budget_text: budget_text.as_deref(),
     });
-    // Non-thinking methods get no thinking block at all.
-    let tpl = if m.thinking {
+    // A plan without thinking gets no thinking block at all.
+    let tpl = if plan.think {
         cfg.template
     } else {
         Template::Plain
     };
     let text = tpl.apply(Some(prompt::SYSTEM), &user, delims);
-    let hard = if !m.thinking {
-        0
-    } else if m.control.hard() {
-        grant.hard.min(m.max_think_tokens)
-    } else {
-        m.max_think_tokens
-    };
-    let mut req = ThinkRequest::new(text, hard.max(1));
-    req.thinking = m.thinking && tpl.thinks() && hard > 0;
-    req.soft_budget = grant.soft;
-    req.c_output = m.budget.c_output;
+    let mut req = ThinkRequest::new(text, plan.hard_cap.max(1));
+    req.thinking = plan.think && tpl.thinks() && plan.hard_cap > 0;
+    req.soft_budget = plan.soft;
+    req.c_output = cfg.method.budget.c_output;
+    req.tag = plan.job.0;
     // No stop sequence: a model may open its answer with a newline (SmolLM2 does); the
     // answer is bounded by c_output and parsed from its `Action:` line.
     req.answer_stop = Vec::new();

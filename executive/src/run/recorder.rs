@@ -8,12 +8,15 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::time::Duration;
 
+use pace_drivers::time::MonoTime;
 use serde_json::{Value, json};
 
-use super::bus::{
-    self, Bus, BusError, GapCause, GrantMsg, GrantReason, ProgressMsg, ProposalMsg, StepMsg,
-    WatchdogMsg,
-};
+use super::bus::{self, Bus, BusError, GrantMsg, ProgressMsg, ProposalMsg, StepMsg, WatchdogMsg};
+use super::report::{StepRecord, TimeBase};
+use crate::events::{ExecEvent, GapCause, GrantReason, JobId, WatchdogEvent};
+
+/// Plans remembered for the budget fields of proposal records.
+const PLANS_KEPT: usize = 64;
 
 /// The reader's ports.
 #[derive(Debug)]
@@ -23,9 +26,10 @@ pub struct Recorder {
     gaps: bus::Sub<WatchdogMsg>,
     steps: bus::Sub<StepMsg>,
     progress: Option<bus::Sub<ProgressMsg>>,
-    t0_ns: u64,
-    time_scale: f64,
-    causes: HashMap<u32, u32>,
+    tb: TimeBase,
+    pipelined: bool,
+    causes: HashMap<u32, GapCause>,
+    budgets: HashMap<JobId, (u32, u32)>,
 }
 
 /// One record produced by [`Recorder::poll`].
@@ -43,9 +47,10 @@ pub struct Record {
 
 impl Recorder {
     /// Subscribes to the run's services; times are reported in nominal seconds since
-    /// `t0_ns` (`CLOCK_MONOTONIC`; 0: since the first message seen). `progress` also
-    /// reads the (throttled) thinking progress.
-    pub fn new(bus: &Bus, t0_ns: u64, time_scale: f64, progress: bool) -> Result<Self, BusError> {
+    /// `t0` (`MonoTime::ZERO`: since the first message seen). `progress` also reads the
+    /// (throttled) thinking progress. Whether the method is serial is learnt from its
+    /// grants.
+    pub fn new(bus: &Bus, t0: MonoTime, time_scale: f64, progress: bool) -> Result<Self, BusError> {
         Ok(Recorder {
             grants: bus.grant_sub()?,
             proposals: bus.proposal_sub()?,
@@ -56,9 +61,13 @@ impl Recorder {
             } else {
                 None
             },
-            t0_ns,
-            time_scale,
+            tb: TimeBase {
+                t0,
+                scale: time_scale,
+            },
+            pipelined: true,
             causes: HashMap::new(),
+            budgets: HashMap::new(),
         })
     }
 
@@ -71,133 +80,106 @@ impl Recorder {
             + self.progress.as_ref().map_or(0, |p| p.lost)
     }
 
-    fn t(&mut self, ns: u64) -> Value {
-        if ns == 0 {
-            return Value::Null;
-        }
-        if self.t0_ns == 0 {
-            self.t0_ns = ns;
-        }
-        let s = (ns as f64 - self.t0_ns as f64) / 1e9 / self.time_scale;
-        json!((s * 1e6).round() / 1e6)
-    }
-
-    fn dur(&self, ns: u64) -> f64 {
-        (ns as f64 / 1e9 / self.time_scale * 1e6).round() / 1e6
+    /// Samples that did not decode so far, over all services.
+    pub fn decode_errors(&self) -> u64 {
+        self.grants.decode_errors
+            + self.proposals.decode_errors
+            + self.gaps.decode_errors
+            + self.steps.decode_errors
+            + self.progress.as_ref().map_or(0, |p| p.decode_errors)
     }
 
     /// Everything that arrived since the last call, in service order (grants, proposals,
     /// watchdog, steps); `f` gets each record.
     pub fn poll(&mut self, f: &mut dyn FnMut(Record)) {
+        // Step events first into a buffer: an episode start sets the time origin before
+        // the grants of the same poll are timed.
+        let mut exec_events = Vec::new();
+        while let Some(e) = self.steps.take() {
+            if let ExecEvent::Start { at } = e {
+                if self.tb.t0 == MonoTime::ZERO {
+                    self.tb.t0 = at;
+                }
+                f(plain(
+                    json!({"kind": "episode_start", "t_s": self.tb.at(at)}),
+                ));
+            } else {
+                exec_events.push(e);
+            }
+        }
         while let Some(g) = self.grants.take() {
-            let reason = g.grant_reason().map_or("unknown", GrantReason::name);
+            if g.reason == GrantReason::Serial {
+                self.pipelined = false;
+            }
+            if self.budgets.len() >= PLANS_KEPT {
+                self.budgets.clear();
+            }
+            self.budgets.insert(g.job, (g.soft, g.hard_cap));
             let v = json!({
-                "kind": "grant", "job": g.job, "step": g.step, "reason": reason,
-                "soft": g.soft, "hard": g.hard, "alpha": g.alpha, "v": g.v,
+                "kind": "grant", "job": g.job.0, "step": g.step, "reason": g.reason,
+                "soft": g.soft, "hard": g.hard_cap, "tier": g.tier, "think": g.think,
+                "alpha": g.alpha, "v": g.v,
                 "answer_margin_s": g.answer_margin_s, "tries": g.tries,
-                "cut_at_s": self.t(g.cut_at_ns), "action_end_s": self.t(g.action_end_ns),
-                "t_s": self.t(g.issued_ns),
+                "cut_at_s": g.cut_at.and_then(|t| self.tb.at(t)),
+                "action_end_s": g.action_end.and_then(|t| self.tb.at(t)),
+                "t_s": self.tb.at(g.issued),
             });
             f(plain(v));
         }
         if let Some(mut ps) = self.progress.take() {
             while let Some(p) = ps.take() {
-                let phase = match p.phase {
-                    bus::PHASE_STARTED => "started",
-                    bus::PHASE_THINKING => "thinking",
-                    _ => "answer",
-                };
-                let v = json!({"kind": "progress", "job": p.job, "phase": phase,
-                    "tokens": p.tokens, "t_s": self.t(p.at_ns)});
+                let v = json!({"kind": "progress", "job": p.job.0, "phase": p.phase,
+                    "tokens": p.tokens, "t_s": self.tb.at(p.at)});
                 f(plain(v));
             }
             self.progress = Some(ps);
         }
         while let Some(p) = self.proposals.take() {
-            let kind = match p.kind {
-                bus::PROPOSAL_VALID => "proposal",
-                bus::PROPOSAL_INVALID => "rejected",
-                _ => "server_error",
-            };
+            let (soft, hard) = self.budgets.remove(&p.job).unwrap_or_default();
             let v = json!({
-                "kind": kind, "job": p.job, "step": p.step, "tokens": p.tokens,
-                "soft": p.soft, "hard": p.hard, "stop_reason": bus::stop_name(p.stop),
-                "cut": p.cut != 0, "feedback_given": p.feedback != 0, "answer": p.answer.as_str(), "detail": p.detail.as_str(),
-                "think_s": self.dur(p.ended_ns.saturating_sub(p.started_ns)),
-                "cut_latency_us": p.cut_latency_ns as f64 / 1e3,
-                "max_token_wait_s": self.dur(p.max_token_wait_ns),
-                "start_s": self.t(p.started_ns), "t_s": self.t(p.ended_ns),
+                "kind": p.kind, "job": p.job.0, "step": p.step, "tokens": p.tokens,
+                "soft": soft, "hard": hard, "stop_reason": p.end,
+                "cut": p.end.is_cut(), "feedback_given": p.feedback,
+                "answer": p.answer.as_str(), "detail": p.detail.as_str(),
+                "think_s": self.tb.dur(p.think_time()),
+                "cut_latency_us": p.cut_latency.0 as f64 / 1e3,
+                "max_token_wait_s": self.tb.dur(p.max_token_wait),
+                "start_s": self.tb.at(p.started), "t_s": self.tb.at(p.ended),
             });
             f(plain(v));
         }
         while let Some(w) = self.gaps.take() {
-            let v = if w.kind == bus::WD_CUT {
-                let why = match w.cause {
-                    1 => "deadline",
-                    2 => "superseded",
-                    _ => "stop",
-                };
-                json!({"kind": "cut", "job": w.job, "step": w.step, "why": why,
-                    "deadline_s": self.t(w.deadline_ns), "t_s": self.t(w.at_ns),
-                    "lateness_us": w.at_ns.saturating_sub(w.deadline_ns) as f64 / 1e3})
-            } else {
-                self.causes.insert(w.step, w.cause);
-                let cause = GapCause::from_code(w.cause).map_or("unknown", GapCause::name);
-                json!({"kind": "gap", "job": w.job, "step": w.step, "cause": cause,
-                    "deadline_s": self.t(w.deadline_ns), "ready_s": self.t(w.at_ns),
-                    "gap_s": self.dur(w.gap_ns)})
+            let v = match w {
+                WatchdogEvent::Cut(c) => json!({"kind": "cut", "job": c.job.0, "step": c.step,
+                    "why": c.cause, "deadline_s": self.tb.at(c.deadline), "t_s": self.tb.at(c.at),
+                    "lateness_us": c.at.saturating_since(c.deadline).0 as f64 / 1e3}),
+                WatchdogEvent::Gap(g) => {
+                    self.causes.insert(g.step, g.cause);
+                    json!({"kind": "gap", "job": g.job.0, "step": g.step, "cause": g.cause,
+                        "deadline_s": self.tb.at(g.deadline), "ready_s": self.tb.at(g.ready),
+                        "gap_s": self.tb.dur(g.gap())})
+                }
             };
             f(plain(v));
         }
-        while let Some(s) = self.steps.take() {
-            match s.kind {
-                bus::STEP_STARTED => {
-                    let v = json!({"kind": "dispatch", "step": s.step, "job": s.job,
-                        "action": s.action.as_str(), "t_s": self.t(s.start_ns),
-                        "expected_end_s": self.t(s.expected_end_ns),
-                        "handover_us": s.handover_ns as f64 / 1e3});
+        for e in exec_events {
+            match e {
+                ExecEvent::Start { .. } => {}
+                ExecEvent::Step(s) if s.end.is_none() => {
+                    let v = json!({"kind": "dispatch", "step": s.step, "job": s.job.0,
+                        "action": s.action.as_str(), "t_s": self.tb.at(s.start),
+                        "expected_end_s": self.tb.at(s.expected_end),
+                        "handover_us": s.handover.0 as f64 / 1e3});
                     f(plain(v));
                 }
-                bus::STEP_DONE => {
-                    let cause = self
-                        .causes
-                        .get(&s.step)
-                        .and_then(|c| GapCause::from_code(*c))
-                        .map(GapCause::name);
-                    let outcome = match s.outcome {
-                        1 => "succeeded",
-                        2 => "failed",
-                        _ => "cancelled",
-                    };
-                    let gap_s = self.dur(s.gap_ns);
-                    let line = format!(
-                        "step {:>3}  {:<40} {outcome:<9} think {:>5}/{:<5} gap {gap_s:>6.2}s{}{}",
-                        s.step,
-                        s.action.as_str(),
-                        s.tokens,
-                        s.soft,
-                        cause.map(|c| format!(" ({c})")).unwrap_or_default(),
-                        if s.cut != 0 {
-                            format!("  cut ({})", bus::stop_name(s.stop))
-                        } else {
-                            String::new()
-                        }
-                    );
-                    let v = json!({
-                        "kind": "step", "step": s.step, "job": s.job,
-                        "action": s.action.as_str(), "outcome": outcome,
-                        "think_s": self.dur(s.think_ns),
-                        "exec_s": self.dur(s.end_ns.saturating_sub(s.start_ns)),
-                        "gap_s": gap_s, "gap_cause": cause,
-                        "tokens": s.tokens, "soft": s.soft, "hard": s.hard, "alpha": s.alpha,
-                        "cut": s.cut != 0, "stop_reason": bus::stop_name(s.stop),
-                        "rejected": s.rejected,
-                        "think_start_s": self.t(s.think_start_ns),
-                        "think_end_s": self.t(s.think_end_ns),
-                        "start_s": self.t(s.start_ns), "end_s": self.t(s.end_ns),
-                        "handover_us": s.handover_ns as f64 / 1e3,
-                        "world": format!("{:016x}", s.world),
-                    });
+                ExecEvent::Step(s) => {
+                    let cause = self.causes.get(&s.step).copied();
+                    let r = StepRecord::new(&s, cause, self.pipelined, &mut self.tb);
+                    let line = progress_line(&r);
+                    let mut v = serde_json::to_value(&r).unwrap_or_default();
+                    if let Some(o) = v.as_object_mut() {
+                        o.insert("kind".into(), "step".into());
+                    }
                     f(Record {
                         value: v,
                         flush: true,
@@ -205,18 +187,10 @@ impl Recorder {
                         line: Some(line),
                     });
                 }
-                _ => {
-                    let end = match s.outcome {
-                        bus::END_GOAL => "goal",
-                        bus::END_STEP_LIMIT => "step limit",
-                        bus::END_EXHAUSTED => "proposals exhausted",
-                        bus::END_INTERRUPTED => "interrupted",
-                        bus::END_TIME_LIMIT => "time limit",
-                        _ => "fatal",
-                    };
-                    let v = json!({"kind": "episode_end", "end": end, "steps": s.step,
-                        "detail": s.action.as_str(), "t_s": self.t(s.end_ns),
-                        "world": format!("{:016x}", s.world)});
+                ExecEvent::End(end) => {
+                    let v = json!({"kind": "episode_end", "end": end.reason, "steps": end.steps,
+                        "detail": end.detail.as_str(), "t_s": self.tb.at(end.at),
+                        "world": format!("{:016x}", end.world)});
                     f(Record {
                         value: v,
                         flush: true,
@@ -227,6 +201,34 @@ impl Recorder {
             }
         }
     }
+}
+
+/// The per-step line `pace run` prints.
+pub fn progress_line(r: &StepRecord) -> String {
+    format!(
+        "step {:>3}  {:<40} {:<9} think {:>5}/{:<5} gap {:>6.2}s{}{}",
+        r.step,
+        r.action,
+        r.outcome.as_str(),
+        r.tokens,
+        r.soft,
+        r.gap_s,
+        r.gap_cause.map(|c| format!(" ({c})")).unwrap_or_default(),
+        if r.cut {
+            format!("  cut ({})", r.stop_reason)
+        } else {
+            String::new()
+        }
+    )
+}
+
+/// What the recorder could not record.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RecorderCounts {
+    /// Samples lost to overflow.
+    pub lost: u64,
+    /// Samples that did not decode.
+    pub decode_errors: u64,
 }
 
 fn plain(value: Value) -> Record {
@@ -240,13 +242,13 @@ fn plain(value: Value) -> Record {
 
 /// Runs the in-process recorder until the episode-end record (plus a short drain for
 /// late records) or `stop`: writes the trace (if any) and prints progress lines (if
-/// `progress`). Returns the samples lost to overflow.
+/// `progress`). Returns the samples lost and undecodable.
 pub fn run(
     mut rec: Recorder,
     mut trace: Option<std::io::BufWriter<std::fs::File>>,
     progress: bool,
     stop: &std::sync::atomic::AtomicBool,
-) -> std::io::Result<u64> {
+) -> std::io::Result<RecorderCounts> {
     let mut ended_at: Option<std::time::Instant> = None;
     let mut err: Option<std::io::Error> = None;
     loop {
@@ -279,12 +281,15 @@ pub fn run(
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let lost = rec.lost();
+    let counts = RecorderCounts {
+        lost: rec.lost(),
+        decode_errors: rec.decode_errors(),
+    };
     if let Some(w) = trace.as_mut() {
-        if lost > 0 {
-            writeln!(w, "{}", json!({"kind": "lost", "count": lost}))?;
+        if counts.lost > 0 {
+            writeln!(w, "{}", json!({"kind": "lost", "count": counts.lost}))?;
         }
         w.flush()?;
     }
-    Ok(lost)
+    Ok(counts)
 }
