@@ -271,13 +271,14 @@ pub fn run<A: Actuator>(
     ex.t0 = ex.clock.now();
     ex.step_pub.publish(&ExecEvent::Start { at: ex.t0 });
     let never = AtomicBool::new(false);
+    let sent_at_start = ex.grant_pub.sent() + ex.step_pub.sent();
     if let Some(h) = hook {
         h(ExecPhase::Started);
     }
     engine.run(&never, |tick| ex.cycle(tick));
     if let Some(h) = hook {
         h(ExecPhase::Ended {
-            published: ex.grant_pub.sent() + ex.step_pub.sent(),
+            published: ex.grant_pub.sent() + ex.step_pub.sent() - sent_at_start,
         });
     }
     Ok(ex.finish(engine.stats()))
