@@ -1,5 +1,7 @@
 //! The embedded Robotouille data: the domain, the base tasks, the 200 generated instances
-//! and the index that gives each task its configured optimal steps and step limit.
+//! and the index that gives each task its configured optimal steps and step limit, with
+//! the loaders that default to them. Everything that reads the embedded files lives here,
+//! so the domain compiler and the problem loader know nothing of them.
 
 use std::sync::{Arc, OnceLock};
 
@@ -10,8 +12,8 @@ use crate::problem::Problem;
 
 include!(concat!(env!("OUT_DIR"), "/embedded.rs"));
 
-pub(crate) const DOMAIN_FILE: &str = "domain/robotouille.json";
-pub(crate) const DOMAIN_JSON: &str = include_str!("../data/robotouille/domain/robotouille.json");
+const DOMAIN_FILE: &str = "domain/robotouille.json";
+const DOMAIN_JSON: &str = include_str!("../data/robotouille/domain/robotouille.json");
 
 /// One benchmark task of the embedded index.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -26,6 +28,14 @@ pub struct TaskInfo {
     pub step_limit: u32,
     /// The testing seeds with a generated instance.
     pub seeds: Vec<u64>,
+}
+
+impl Domain {
+    /// The embedded Robotouille domain.
+    pub fn robotouille() -> Self {
+        Self::from_json(DOMAIN_FILE, DOMAIN_JSON)
+            .expect("the embedded Robotouille domain compiles (checked by tests)")
+    }
 }
 
 fn embedded(path: &str) -> Option<&'static str> {
@@ -112,6 +122,20 @@ impl Problem {
             problem.config_optimal_steps = Some(info.optimal_steps);
         }
         Ok(problem)
+    }
+
+    /// Loads an environment JSON file from disk with the embedded domain (or `domain`).
+    pub fn load_env_file(
+        domain: Option<Arc<Domain>>,
+        path: &std::path::Path,
+    ) -> Result<Self, LoadError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| LoadError::Io {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        let domain = domain.unwrap_or_else(|| Arc::new(Domain::robotouille()));
+        Self::from_env_json(domain, &file, &text)
     }
 
     /// Every embedded generated instance as (task, seed), in index order.

@@ -234,12 +234,6 @@ impl Domain {
         Compiler { file }.compile(json)
     }
 
-    /// The embedded Robotouille domain.
-    pub fn robotouille() -> Self {
-        Self::from_json(crate::data::DOMAIN_FILE, crate::data::DOMAIN_JSON)
-            .expect("the embedded Robotouille domain compiles (checked by tests)")
-    }
-
     pub fn name(&self) -> &str {
         &self.name
     }

@@ -189,20 +189,6 @@ impl Problem {
         Self::from_env(domain, file, env)
     }
 
-    /// Loads an environment JSON file from disk with the embedded domain (or `domain`).
-    pub fn load_env_file(
-        domain: Option<Arc<Domain>>,
-        path: &std::path::Path,
-    ) -> Result<Self, LoadError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| LoadError::Io {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
-        let domain = domain.unwrap_or_else(|| Arc::new(Domain::robotouille()));
-        Self::from_env_json(domain, &file, &text)
-    }
-
     fn from_env(domain: Arc<Domain>, file: &str, env: EnvJson) -> Result<Self, LoadError> {
         let invalid = |used_in: String, message: String| LoadError::Invalid {
             file: file.to_owned(),
