@@ -33,7 +33,6 @@ mod codec;
 mod data;
 mod domain;
 mod error;
-mod goal;
 mod json;
 mod kitchen;
 pub mod plan;

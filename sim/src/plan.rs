@@ -16,9 +16,8 @@ use rustc_hash::FxBuildHasher;
 
 use crate::domain::{DELAYED_GOAL_TIME, EffectKind, TypeIdx};
 use crate::error::PlanError;
-use crate::goal::Goal;
 use crate::kitchen::KitchenPreds;
-use crate::problem::{Action, ObjId, Problem, State};
+use crate::problem::{Action, Goal, ObjId, Problem, State};
 use crate::recipe::Recipe;
 
 /// Bounds on a search. Hitting one is a [`PlanError`], never a wrong answer.
@@ -1057,7 +1056,11 @@ impl Heuristic {
     /// heuristic was built for.
     pub fn estimate(&self, problem: &Problem, state: &State) -> u32 {
         let Some(pr) = self.preds else {
-            return u32::from(!self.fallback_goal.holds(problem, state));
+            return u32::from(
+                !self
+                    .fallback_goal
+                    .holds(|p, args| state.get(problem.atom(p, args))),
+            );
         };
         // Every call overwrites the buffers, so a poisoned lock's contents are fine; a
         // concurrent call (the lock is busy) just uses buffers of its own.

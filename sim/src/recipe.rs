@@ -11,9 +11,8 @@ use std::hash::BuildHasher;
 
 use rustc_hash::FxBuildHasher;
 
-use crate::goal::Goal;
 use crate::kitchen::KitchenPreds;
-use crate::problem::{Action, ObjId, Problem, State};
+use crate::problem::{Action, Goal, ObjId, Problem, State};
 
 const NO: ObjId = ObjId::MAX;
 

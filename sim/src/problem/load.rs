@@ -4,11 +4,11 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use super::goal::{Goal, GoalLit, GoalVar, MAX_GOAL_VARS};
 use super::{MAX_OBJECTS, ObjId, ObjectInfo, Problem, State};
 use crate::domain::{Domain, MAX_ARITY, TypeIdx};
 use crate::error::LoadError;
-use crate::goal::Goal;
-use crate::json::EnvJson;
+use crate::json::{EnvJson, GoalLiteralJson};
 
 /// Creation slots reserved per created base name: enough for every container to be filled
 /// at every station twice over; a creation beyond this is a clear [`StepError`].
@@ -324,7 +324,153 @@ impl Problem {
             }
         }
         problem.initial = state;
-        problem.goal = Goal::compile(&problem, file, &env.goal)?;
+        problem.goal = compile_goal(&problem, file, &env.goal)?;
         Ok(problem)
     }
+}
+
+/// Resolves the goal of an environment file against the problem's objects.
+fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Result<Goal, LoadError> {
+    let domain = problem.domain();
+    let mut vars: Vec<GoalVar> = Vec::new();
+    // (kind, id) pairs in order of use, shadowed ones included, for the per-kind check.
+    let mut kind_ids: Vec<(String, i64)> = Vec::new();
+    let mut var_types = Vec::new();
+    let mut lits = Vec::new();
+    for (gi, g) in raw.iter().enumerate() {
+        let where_ = format!("goal[{gi}]");
+        let pred =
+            *domain
+                .pred_by_name
+                .get(&g.predicate)
+                .ok_or_else(|| LoadError::UnknownPredicate {
+                    file: file.to_owned(),
+                    name: g.predicate.clone(),
+                    used_in: where_.clone(),
+                })?;
+        let pdef = &domain.predicates[pred as usize];
+        if g.args.len() != pdef.params.len() || g.ids.len() != pdef.params.len() {
+            return Err(LoadError::Invalid {
+                file: file.to_owned(),
+                used_in: where_,
+                message: format!(
+                    "`{}` takes {} arguments; got {} args and {} ids",
+                    g.predicate,
+                    pdef.params.len(),
+                    g.args.len(),
+                    g.ids.len()
+                ),
+            });
+        }
+        let mut lit_vars = Vec::new();
+        for (slot, (kind, &id)) in g.args.iter().zip(&g.ids).enumerate() {
+            if !kind_ids.iter().any(|(k, i)| k == kind && *i == id) {
+                kind_ids.push((kind.clone(), id));
+            }
+            let v = match vars.iter().position(|v| v.id == id) {
+                Some(v) => v,
+                None => {
+                    vars.push(GoalVar {
+                        id,
+                        kind: kind.clone(),
+                        candidates: Vec::new(),
+                        group: 0,
+                    });
+                    var_types.push(pdef.params[slot]);
+                    vars.len() - 1
+                }
+            };
+            if var_types[v] != pdef.params[slot] {
+                return Err(LoadError::Invalid {
+                    file: file.to_owned(),
+                    used_in: where_,
+                    message: format!(
+                        "goal id {id} is used as a {} and as a {}",
+                        domain.types[var_types[v] as usize],
+                        domain.types[pdef.params[slot] as usize]
+                    ),
+                });
+            }
+            lit_vars.push(v);
+        }
+        lits.push(GoalLit {
+            pred,
+            vars: lit_vars,
+        });
+    }
+
+    if vars.len() > MAX_GOAL_VARS {
+        return Err(LoadError::Invalid {
+            file: file.to_owned(),
+            used_in: "goal".to_owned(),
+            message: format!(
+                "{} goal ids; at most {MAX_GOAL_VARS} are supported",
+                vars.len()
+            ),
+        });
+    }
+    // Candidates per kind, computed once from the initial objects.
+    let initial = problem.initial_state();
+    let candidates_of = |kind: &str, ty: u8, n_ids: usize| -> Vec<ObjId> {
+        let found: Vec<ObjId> = problem
+            .objects_of_type(&initial, ty)
+            .filter(|&o| problem.object_name(o).contains(kind))
+            .collect();
+        if !found.is_empty() {
+            return found;
+        }
+        // Fabricated names `kind1..kindN` refer to objects created later.
+        (1..=n_ids)
+            .filter_map(|i| problem.object_by_name(&format!("{kind}{i}")))
+            .collect()
+    };
+    let mut kinds: Vec<String> = Vec::new();
+    for (v, var) in vars.clone().iter().enumerate() {
+        let group = match kinds.iter().position(|k| *k == var.kind) {
+            Some(g) => g,
+            None => {
+                kinds.push(var.kind.clone());
+                kinds.len() - 1
+            }
+        };
+        let n_ids = kind_ids.iter().filter(|(k, _)| *k == var.kind).count();
+        vars[v].candidates = candidates_of(&var.kind, var_types[v], n_ids);
+        vars[v].group = group;
+        if vars[v].candidates.is_empty() {
+            return Err(LoadError::UnsatisfiableGoal {
+                file: file.to_owned(),
+                reason: format!(
+                    "no object can ever be a `{}` (goal id {}): none exists and none can be created",
+                    var.kind, var.id
+                ),
+            });
+        }
+    }
+    // Every kind, shadowed uses included, needs as many candidates as it has ids, or
+    // Robotouille's expansion is empty.
+    for (kind, _) in &kind_ids {
+        let n_ids = kind_ids.iter().filter(|(k, _)| k == kind).count();
+        let ty = raw
+            .iter()
+            .find_map(|g| {
+                g.args.iter().position(|a| a == kind).map(|slot| {
+                    domain.predicates[domain.pred_by_name[&g.predicate] as usize].params[slot]
+                })
+            })
+            .unwrap_or(0);
+        let found = problem
+            .objects_of_type(&initial, ty)
+            .filter(|&o| problem.object_name(o).contains(kind.as_str()))
+            .count();
+        if found > 0 && found < n_ids {
+            return Err(LoadError::UnsatisfiableGoal {
+                file: file.to_owned(),
+                reason: format!(
+                    "the goal needs {n_ids} different `{kind}` objects but there are only {found}"
+                ),
+            });
+        }
+    }
+
+    Ok(Goal::new(vars, lits))
 }

@@ -3,10 +3,12 @@
 //! operations on it have rooms of their own:
 //!
 //! - `state`: object slots, grounded actions, states and the effects under way in them;
+//! - `goal`: the compiled goal and its test;
 //! - `load`: building a problem from an environment;
 //! - `ground`: valid actions, the validity test, action strings;
 //! - `step`: the transition function.
 
+mod goal;
 mod ground;
 mod load;
 mod state;
@@ -17,8 +19,8 @@ use std::fmt::Write as _;
 use std::sync::Arc;
 
 use crate::domain::{ActionCategory, BIND_SLOTS, Domain, Lit, MAX_ARITY, TypeIdx};
-use crate::goal::Goal;
 
+pub(crate) use goal::Goal;
 pub use state::{Action, MAX_OBJECTS, ObjId, State, StepOutcome};
 pub(crate) use state::{ActiveEffect, NONE, NodeState};
 
@@ -214,7 +216,7 @@ impl Problem {
     /// Whether the goal holds: some injective binding of the goal's variables (per kind)
     /// makes every goal literal true.
     pub fn is_goal(&self, state: &State) -> bool {
-        self.goal.holds(self, state)
+        self.goal.holds(|p, args| state.get(self.atom(p, args)))
     }
 
     /// Every true ground predicate as `name(arg1, arg2)`, sorted as plain strings (the
