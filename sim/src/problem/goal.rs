@@ -4,7 +4,7 @@
 //! a state only through the truth of ground predicates, so it needs nothing of the
 //! problem; the loader (`load`) resolves the file's goal against the problem's objects.
 
-use super::ObjId;
+use super::state::ObjId;
 
 /// Most distinct goal ids a goal may use (Robotouille's largest uses 12).
 pub const MAX_GOAL_VARS: usize = 64;
