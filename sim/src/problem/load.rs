@@ -8,82 +8,151 @@ use super::goal::{Goal, GoalLit, GoalVar, MAX_GOAL_VARS};
 use super::{MAX_OBJECTS, ObjId, ObjectInfo, Problem, State};
 use crate::domain::{Domain, MAX_ARITY, TypeIdx};
 use crate::error::LoadError;
-use crate::json::{EnvJson, GoalLiteralJson};
+use crate::json::{EntityJson, EnvJson, GoalLiteralJson};
 
 /// Creation slots reserved per created base name: enough for every container to be filled
-/// at every station twice over; a creation beyond this is a clear [`StepError`].
+/// at every station twice over; a creation beyond this is a clear
+/// [`StepError`](crate::StepError).
 fn creation_capacity(containers: usize, stations: usize) -> usize {
     (2 * (containers + 1) * stations).clamp(4, 64)
 }
 
-impl Problem {
-    /// Builds a problem from an environment JSON text (a Robotouille base task or a
-    /// generated instance). `file` names the source in errors.
-    pub fn from_env_json(domain: Arc<Domain>, file: &str, text: &str) -> Result<Self, LoadError> {
-        let env: EnvJson = crate::json::parse(file, text)?;
-        Self::from_env(domain, file, env)
-    }
+/// Positions in [`Fields`], which are also the domain's type indices (checked on load).
+const STATION: usize = 0;
+const ITEM: usize = 1;
+const PLAYER: usize = 2;
+const CONTAINER: usize = 3;
+const MEAL: usize = 4;
 
-    fn from_env(domain: Arc<Domain>, file: &str, env: EnvJson) -> Result<Self, LoadError> {
-        let invalid = |used_in: String, message: String| LoadError::Invalid {
-            file: file.to_owned(),
+/// One entity of the environment, whatever its type.
+struct Ent {
+    kind: String,
+    x: i64,
+    y: i64,
+    level: i64,
+    preds: Vec<String>,
+    dir: [i64; 2],
+}
+
+/// The environment's entities per object type (type name, entities), in the domain's type
+/// order, each type's entities in position order (Robotouille's object order).
+type Fields<'e> = [(&'e str, Vec<Ent>)];
+
+/// The entities of `env` as [`Fields`].
+fn entities(env: &EnvJson) -> Vec<(&'static str, Vec<Ent>)> {
+    let to_ents = |v: &[EntityJson]| -> Vec<Ent> {
+        v.iter()
+            .map(|e| Ent {
+                kind: e.name.clone(),
+                x: e.x,
+                y: e.y,
+                level: e.stack_level,
+                preds: e.predicates.clone(),
+                dir: [0, 0],
+            })
+            .collect()
+    };
+    let mut fields: Vec<(&str, Vec<Ent>)> = vec![
+        ("station", to_ents(&env.stations)),
+        ("item", to_ents(&env.items)),
+        (
+            "player",
+            env.players
+                .iter()
+                .map(|p| Ent {
+                    kind: p.name.clone(),
+                    x: p.x,
+                    y: p.y,
+                    level: 0,
+                    preds: Vec::new(),
+                    dir: p.direction,
+                })
+                .collect(),
+        ),
+        ("container", to_ents(&env.containers)),
+        ("meal", to_ents(&env.meals)),
+    ];
+    for (_, ents) in &mut fields {
+        ents.sort_by_key(|e| (e.x, e.y));
+    }
+    fields
+}
+
+/// The object slots of a problem, laid out type by type.
+struct Slots {
+    objects: Vec<ObjectInfo>,
+    type_range: Vec<std::ops::Range<ObjId>>,
+    type_initial: Vec<u16>,
+    creation_slots: Vec<Vec<ObjId>>,
+    /// Per field, the slot of each entity.
+    field_ids: Vec<Vec<ObjId>>,
+}
+
+/// The ground-predicate layout: a dense mixed-radix block per predicate, as
+/// (`pred_origin`, `pred_stride`, words of a state's bits), as `Problem` keeps it.
+fn bit_layout(
+    domain: &Domain,
+    type_range: &[std::ops::Range<ObjId>],
+) -> (Vec<usize>, Vec<[u32; MAX_ARITY]>, usize) {
+    let mut pred_origin = Vec::new();
+    let mut pred_stride = Vec::new();
+    let mut nbits = 0usize;
+    for p in &domain.predicates {
+        let mut stride = [0u32; MAX_ARITY];
+        let mut size = 1usize;
+        let mut origin = nbits;
+        for (i, t) in p.params.iter().enumerate().rev() {
+            stride[i] = size as u32;
+            let r = &type_range[*t as usize];
+            origin = origin.wrapping_sub(r.start as usize * size);
+            size *= r.len();
+        }
+        pred_origin.push(origin);
+        pred_stride.push(stride);
+        nbits += size;
+    }
+    let nwords = nbits.div_ceil(64).max(1);
+    (pred_origin, pred_stride, nwords)
+}
+
+/// What the loading steps share: the domain, and the file that errors name.
+struct Loader<'a> {
+    domain: &'a Domain,
+    file: &'a str,
+}
+
+impl Loader<'_> {
+    fn invalid(&self, used_in: String, message: String) -> LoadError {
+        LoadError::Invalid {
+            file: self.file.to_owned(),
             used_in,
             message,
-        };
-        let ty = |name: &str| {
+        }
+    }
+
+    fn pred(&self, name: &str, used_in: &str) -> Result<u16, LoadError> {
+        self.domain
+            .pred_by_name
+            .get(name)
+            .copied()
+            .ok_or_else(|| LoadError::UnknownPredicate {
+                file: self.file.to_owned(),
+                name: name.to_owned(),
+                used_in: used_in.to_owned(),
+            })
+    }
+
+    /// The domain has the environment's object types, in the environment's order.
+    fn check_types(&self, fields: &Fields<'_>) -> Result<(), LoadError> {
+        let domain = self.domain;
+        for (field, _) in fields {
             domain
-                .type_index(name)
+                .type_index(field)
                 .ok_or_else(|| LoadError::UnknownObjectType {
-                    file: file.to_owned(),
-                    name: name.to_owned(),
+                    file: self.file.to_owned(),
+                    name: (*field).to_owned(),
                     used_in: "the environment".to_owned(),
-                })
-        };
-        struct Ent {
-            kind: String,
-            x: i64,
-            y: i64,
-            level: i64,
-            preds: Vec<String>,
-            dir: [i64; 2],
-        }
-        let to_ents = |v: &[crate::json::EntityJson]| -> Vec<Ent> {
-            v.iter()
-                .map(|e| Ent {
-                    kind: e.name.clone(),
-                    x: e.x,
-                    y: e.y,
-                    level: e.stack_level,
-                    preds: e.predicates.clone(),
-                    dir: [0, 0],
-                })
-                .collect()
-        };
-        let mut fields: Vec<(&str, Vec<Ent>)> = vec![
-            ("station", to_ents(&env.stations)),
-            ("item", to_ents(&env.items)),
-            (
-                "player",
-                env.players
-                    .iter()
-                    .map(|p| Ent {
-                        kind: p.name.clone(),
-                        x: p.x,
-                        y: p.y,
-                        level: 0,
-                        preds: Vec::new(),
-                        dir: p.direction,
-                    })
-                    .collect(),
-            ),
-            ("container", to_ents(&env.containers)),
-            ("meal", to_ents(&env.meals)),
-        ];
-        for (_, ents) in &mut fields {
-            ents.sort_by_key(|e| (e.x, e.y));
-        }
-        for (field, _) in &fields {
-            ty(field)?;
+                })?;
         }
         if domain.types.len() != fields.len()
             || fields
@@ -91,7 +160,7 @@ impl Problem {
                 .zip(&domain.types)
                 .any(|((f, _), t)| *f != t.as_str())
         {
-            return Err(invalid(
+            return Err(self.invalid(
                 "object_types".into(),
                 format!(
                     "environments need the object types station, item, player, container, meal; the domain has {:?}",
@@ -99,12 +168,13 @@ impl Problem {
                 ),
             ));
         }
+        Ok(())
+    }
 
-        let ncontainers = env.containers.len();
-        let nstations = env.stations.len();
-        let cap = creation_capacity(ncontainers, nstations);
-
-        // Lay out object slots type by type.
+    /// Lays out object slots type by type: each type's entities, then `cap` creation slots
+    /// per creation base of the type.
+    fn lay_out_objects(&self, fields: &Fields<'_>, cap: usize) -> Result<Slots, LoadError> {
+        let domain = self.domain;
         let mut objects = Vec::new();
         let mut type_range = Vec::new();
         let mut type_initial = Vec::new();
@@ -149,7 +219,7 @@ impl Problem {
             field_ids.push(ids);
         }
         if objects.len() > MAX_OBJECTS {
-            return Err(invalid(
+            return Err(self.invalid(
                 "the environment".into(),
                 format!(
                     "{} object slots exceed the limit of {MAX_OBJECTS}",
@@ -157,26 +227,40 @@ impl Problem {
                 ),
             ));
         }
+        Ok(Slots {
+            objects,
+            type_range,
+            type_initial,
+            creation_slots,
+            field_ids,
+        })
+    }
+}
 
-        // Ground-predicate layout: a dense mixed-radix block per predicate.
-        let mut pred_origin = Vec::new();
-        let mut pred_stride = Vec::new();
-        let mut nbits = 0usize;
-        for p in &domain.predicates {
-            let mut stride = [0u32; MAX_ARITY];
-            let mut size = 1usize;
-            let mut origin = nbits;
-            for (i, t) in p.params.iter().enumerate().rev() {
-                stride[i] = size as u32;
-                let r = &type_range[*t as usize];
-                origin = origin.wrapping_sub(r.start as usize * size);
-                size *= r.len();
-            }
-            pred_origin.push(origin);
-            pred_stride.push(stride);
-            nbits += size;
-        }
-        let nwords = nbits.div_ceil(64).max(1);
+impl Problem {
+    /// Builds a problem from an environment JSON text (a Robotouille base task or a
+    /// generated instance). `file` names the source in errors.
+    pub fn from_env_json(domain: Arc<Domain>, file: &str, text: &str) -> Result<Self, LoadError> {
+        let env: EnvJson = crate::json::parse(file, text)?;
+        Self::from_env(domain, file, env)
+    }
+
+    fn from_env(domain: Arc<Domain>, file: &str, env: EnvJson) -> Result<Self, LoadError> {
+        let load = Loader {
+            domain: &domain,
+            file,
+        };
+        let fields = entities(&env);
+        load.check_types(&fields)?;
+        let cap = creation_capacity(env.containers.len(), env.stations.len());
+        let Slots {
+            objects,
+            type_range,
+            type_initial,
+            creation_slots,
+            field_ids,
+        } = load.lay_out_objects(&fields, cap)?;
+        let (pred_origin, pred_stride, nwords) = bit_layout(&domain, &type_range);
         let name_to_obj = objects
             .iter()
             .enumerate()
@@ -207,133 +291,198 @@ impl Problem {
             config_optimal_steps: None,
             category_override: HashMap::new(),
         };
-
-        // Initial true predicates (Robotouille's builder).
-        let mut state = problem.initial.clone();
-        let pred = |name: &str, used_in: &str| -> Result<u16, LoadError> {
-            domain
-                .pred_by_name
-                .get(name)
-                .copied()
-                .ok_or_else(|| LoadError::UnknownPredicate {
-                    file: file.to_owned(),
-                    name: name.to_owned(),
-                    used_in: used_in.to_owned(),
-                })
+        let mut facts = InitialFacts {
+            problem: &problem,
+            load: &load,
+            fields: &fields,
+            ids: &field_ids,
+            state: problem.initial.clone(),
         };
-        let set = |state: &mut State, p: u16, args: &[ObjId]| {
-            let bit = problem.atom(p, args);
-            state.set(bit, true);
-        };
-        for (fi, (field, ents)) in fields.iter().enumerate() {
-            for (e, &id) in ents.iter().zip(&field_ids[fi]) {
-                let used_in = format!("{field} `{}`", problem.objects[id as usize].name);
-                set(&mut state, pred(&format!("is{}", e.kind), &used_in)?, &[id]);
-                for extra in &e.preds {
-                    let p = pred(extra, &format!("the predicates of {used_in}"))?;
-                    if domain.predicates[p as usize].params.len() != 1 {
-                        return Err(invalid(
-                            used_in.clone(),
-                            format!("`{extra}` is not a unary predicate"),
-                        ));
-                    }
-                    set(&mut state, p, &[id]);
-                }
-            }
-        }
-        let at = |fi: usize, x: i64, y: i64| -> Vec<usize> {
-            fields[fi]
-                .1
-                .iter()
-                .enumerate()
-                .filter(|(_, e)| e.x == x && e.y == y)
-                .map(|(i, _)| i)
-                .collect()
-        };
-        let (st, it, pl, co, me) = (0, 1, 2, 3, 4);
-        let p_in = pred("in", "containers")?;
-        let p_cempty = pred("container_empty", "containers")?;
-        for (ci, c) in fields[co].1.iter().enumerate() {
-            let cid = field_ids[co][ci];
-            let meals = at(me, c.x, c.y);
-            if meals.is_empty() {
-                set(&mut state, p_cempty, &[cid]);
-            }
-            for m in meals {
-                set(&mut state, p_in, &[field_ids[me][m], cid]);
-            }
-        }
-        let p_loc = pred("loc", "stations")?;
-        let p_vacant = pred("vacant", "stations")?;
-        let p_item_at = pred("item_at", "stations")?;
-        let p_container_at = pred("container_at", "stations")?;
-        let p_station_empty = pred("station_empty", "stations")?;
-        let p_item_on = pred("item_on", "stations")?;
-        let p_atop = pred("atop", "stations")?;
-        let p_clear = pred("clear", "stations")?;
-        for (si, s) in fields[st].1.iter().enumerate() {
-            let sid = field_ids[st][si];
-            let mut occupied = false;
-            for (pi, p) in fields[pl].1.iter().enumerate() {
-                if p.x + p.dir[0] == s.x && p.y + p.dir[1] == s.y {
-                    set(&mut state, p_loc, &[field_ids[pl][pi], sid]);
-                    occupied = true;
-                }
-            }
-            if !occupied {
-                set(&mut state, p_vacant, &[sid]);
-            }
-            let items = at(it, s.x, s.y);
-            let containers = at(co, s.x, s.y);
-            for &i in &items {
-                set(&mut state, p_item_at, &[field_ids[it][i], sid]);
-            }
-            for &c in &containers {
-                set(&mut state, p_container_at, &[field_ids[co][c], sid]);
-            }
-            if items.is_empty() && containers.is_empty() {
-                set(&mut state, p_station_empty, &[sid]);
-            }
-            let mut stack = items.clone();
-            stack.sort_by_key(|&i| fields[it].1[i].level);
-            if let Some(&bottom) = stack.first() {
-                set(&mut state, p_item_on, &[field_ids[it][bottom], sid]);
-            }
-            for pair in stack.windows(2) {
-                set(
-                    &mut state,
-                    p_atop,
-                    &[field_ids[it][pair[1]], field_ids[it][pair[0]]],
-                );
-            }
-            if let Some(&top) = stack.last() {
-                set(&mut state, p_clear, &[field_ids[it][top]]);
-            }
-        }
-        let p_has_item = pred("has_item", "players")?;
-        let p_has_container = pred("has_container", "players")?;
-        let p_nothing = pred("nothing", "players")?;
-        for (pi, p) in fields[pl].1.iter().enumerate() {
-            let pid = field_ids[pl][pi];
-            if let Some(&i) = at(it, p.x, p.y).first() {
-                set(&mut state, p_has_item, &[pid, field_ids[it][i]]);
-            } else if let Some(&c) = at(co, p.x, p.y).first() {
-                set(&mut state, p_has_container, &[pid, field_ids[co][c]]);
-            } else {
-                set(&mut state, p_nothing, &[pid]);
-            }
-        }
-        problem.initial = state;
+        facts.kinds()?;
+        facts.containers()?;
+        facts.stations()?;
+        facts.players()?;
+        problem.initial = facts.state;
         problem.goal = compile_goal(&problem, file, &env.goal)?;
         Ok(problem)
     }
 }
 
+/// Writes the initial true predicates (Robotouille's builder) into `state`.
+struct InitialFacts<'a> {
+    problem: &'a Problem,
+    load: &'a Loader<'a>,
+    fields: &'a Fields<'a>,
+    /// Per field, the slot of each entity.
+    ids: &'a [Vec<ObjId>],
+    state: State,
+}
+
+impl InitialFacts<'_> {
+    fn set(&mut self, p: u16, args: &[ObjId]) {
+        let bit = self.problem.atom(p, args);
+        self.state.set(bit, true);
+    }
+
+    /// The entities of field `fi` at position (x, y).
+    fn at(&self, fi: usize, x: i64, y: i64) -> Vec<usize> {
+        self.fields[fi]
+            .1
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.x == x && e.y == y)
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// Each entity's kind (`isstation`, ...) and the unary predicates listed with it.
+    fn kinds(&mut self) -> Result<(), LoadError> {
+        let (load, fields, ids) = (self.load, self.fields, self.ids);
+        for (fi, (field, ents)) in fields.iter().enumerate() {
+            for (e, &id) in ents.iter().zip(&ids[fi]) {
+                let used_in = format!("{field} `{}`", self.problem.objects[id as usize].name);
+                let is_kind = load.pred(&format!("is{}", e.kind), &used_in)?;
+                self.set(is_kind, &[id]);
+                for extra in &e.preds {
+                    let p = load.pred(extra, &format!("the predicates of {used_in}"))?;
+                    if load.domain.predicates[p as usize].params.len() != 1 {
+                        return Err(load.invalid(
+                            used_in.clone(),
+                            format!("`{extra}` is not a unary predicate"),
+                        ));
+                    }
+                    self.set(p, &[id]);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The meals in each container, or its being empty.
+    fn containers(&mut self) -> Result<(), LoadError> {
+        let (fields, ids) = (self.fields, self.ids);
+        let p_in = self.load.pred("in", "containers")?;
+        let p_cempty = self.load.pred("container_empty", "containers")?;
+        for (ci, c) in fields[CONTAINER].1.iter().enumerate() {
+            let cid = ids[CONTAINER][ci];
+            let meals = self.at(MEAL, c.x, c.y);
+            if meals.is_empty() {
+                self.set(p_cempty, &[cid]);
+            }
+            for m in meals {
+                self.set(p_in, &[ids[MEAL][m], cid]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Per station: the player facing it, the items (a stack ordered by stack level) and
+    /// containers on it.
+    fn stations(&mut self) -> Result<(), LoadError> {
+        let (load, fields, ids) = (self.load, self.fields, self.ids);
+        let p_loc = load.pred("loc", "stations")?;
+        let p_vacant = load.pred("vacant", "stations")?;
+        let p_item_at = load.pred("item_at", "stations")?;
+        let p_container_at = load.pred("container_at", "stations")?;
+        let p_station_empty = load.pred("station_empty", "stations")?;
+        let p_item_on = load.pred("item_on", "stations")?;
+        let p_atop = load.pred("atop", "stations")?;
+        let p_clear = load.pred("clear", "stations")?;
+        for (si, s) in fields[STATION].1.iter().enumerate() {
+            let sid = ids[STATION][si];
+            let mut occupied = false;
+            for (pi, p) in fields[PLAYER].1.iter().enumerate() {
+                if p.x + p.dir[0] == s.x && p.y + p.dir[1] == s.y {
+                    self.set(p_loc, &[ids[PLAYER][pi], sid]);
+                    occupied = true;
+                }
+            }
+            if !occupied {
+                self.set(p_vacant, &[sid]);
+            }
+            let items = self.at(ITEM, s.x, s.y);
+            let containers = self.at(CONTAINER, s.x, s.y);
+            for &i in &items {
+                self.set(p_item_at, &[ids[ITEM][i], sid]);
+            }
+            for &c in &containers {
+                self.set(p_container_at, &[ids[CONTAINER][c], sid]);
+            }
+            if items.is_empty() && containers.is_empty() {
+                self.set(p_station_empty, &[sid]);
+            }
+            let mut stack = items.clone();
+            stack.sort_by_key(|&i| fields[ITEM].1[i].level);
+            if let Some(&bottom) = stack.first() {
+                self.set(p_item_on, &[ids[ITEM][bottom], sid]);
+            }
+            for pair in stack.windows(2) {
+                self.set(p_atop, &[ids[ITEM][pair[1]], ids[ITEM][pair[0]]]);
+            }
+            if let Some(&top) = stack.last() {
+                self.set(p_clear, &[ids[ITEM][top]]);
+            }
+        }
+        Ok(())
+    }
+
+    /// What each player holds: an item at its position, else a container, else nothing.
+    fn players(&mut self) -> Result<(), LoadError> {
+        let (load, fields, ids) = (self.load, self.fields, self.ids);
+        let p_has_item = load.pred("has_item", "players")?;
+        let p_has_container = load.pred("has_container", "players")?;
+        let p_nothing = load.pred("nothing", "players")?;
+        for (pi, p) in fields[PLAYER].1.iter().enumerate() {
+            let pid = ids[PLAYER][pi];
+            if let Some(&i) = self.at(ITEM, p.x, p.y).first() {
+                self.set(p_has_item, &[pid, ids[ITEM][i]]);
+            } else if let Some(&c) = self.at(CONTAINER, p.x, p.y).first() {
+                self.set(p_has_container, &[pid, ids[CONTAINER][c]]);
+            } else {
+                self.set(p_nothing, &[pid]);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A goal's variables and literals as the file writes them, before candidates are known.
+struct GoalDraft {
+    vars: Vec<GoalVar>,
+    /// The type of each variable (that of its first use).
+    var_types: Vec<TypeIdx>,
+    /// (kind, id) pairs in order of use, shadowed ones included, for the per-kind check.
+    kind_ids: Vec<(String, i64)>,
+    lits: Vec<GoalLit>,
+}
+
 /// Resolves the goal of an environment file against the problem's objects.
 fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Result<Goal, LoadError> {
-    let domain = problem.domain();
+    let mut draft = goal_literals(problem.domain(), file, raw)?;
+    if draft.vars.len() > MAX_GOAL_VARS {
+        return Err(LoadError::Invalid {
+            file: file.to_owned(),
+            used_in: "goal".to_owned(),
+            message: format!(
+                "{} goal ids; at most {MAX_GOAL_VARS} are supported",
+                draft.vars.len()
+            ),
+        });
+    }
+    // Candidates per kind, computed once from the initial objects.
+    let initial = problem.initial_state();
+    bind_candidates(problem, &initial, file, &mut draft)?;
+    check_kind_counts(problem, &initial, file, raw, &draft.kind_ids)?;
+    Ok(Goal::new(draft.vars, draft.lits))
+}
+
+/// The goal literals with their variables, one per goal id, typed by first use.
+fn goal_literals(
+    domain: &Domain,
+    file: &str,
+    raw: &[GoalLiteralJson],
+) -> Result<GoalDraft, LoadError> {
     let mut vars: Vec<GoalVar> = Vec::new();
-    // (kind, id) pairs in order of use, shadowed ones included, for the per-kind check.
     let mut kind_ids: Vec<(String, i64)> = Vec::new();
     let mut var_types = Vec::new();
     let mut lits = Vec::new();
@@ -398,22 +547,25 @@ fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Resul
             vars: lit_vars,
         });
     }
+    Ok(GoalDraft {
+        vars,
+        var_types,
+        kind_ids,
+        lits,
+    })
+}
 
-    if vars.len() > MAX_GOAL_VARS {
-        return Err(LoadError::Invalid {
-            file: file.to_owned(),
-            used_in: "goal".to_owned(),
-            message: format!(
-                "{} goal ids; at most {MAX_GOAL_VARS} are supported",
-                vars.len()
-            ),
-        });
-    }
-    // Candidates per kind, computed once from the initial objects.
-    let initial = problem.initial_state();
+/// Gives each variable its candidates (the initial objects whose names contain its kind,
+/// else the fabricated names of objects created later) and its kind group.
+fn bind_candidates(
+    problem: &Problem,
+    initial: &State,
+    file: &str,
+    draft: &mut GoalDraft,
+) -> Result<(), LoadError> {
     let candidates_of = |kind: &str, ty: u8, n_ids: usize| -> Vec<ObjId> {
         let found: Vec<ObjId> = problem
-            .objects_of_type(&initial, ty)
+            .objects_of_type(initial, ty)
             .filter(|&o| problem.object_name(o).contains(kind))
             .collect();
         if !found.is_empty() {
@@ -424,6 +576,12 @@ fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Resul
             .filter_map(|i| problem.object_by_name(&format!("{kind}{i}")))
             .collect()
     };
+    let GoalDraft {
+        vars,
+        var_types,
+        kind_ids,
+        ..
+    } = draft;
     let mut kinds: Vec<String> = Vec::new();
     for (v, var) in vars.clone().iter().enumerate() {
         let group = match kinds.iter().position(|k| *k == var.kind) {
@@ -446,9 +604,20 @@ fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Resul
             });
         }
     }
-    // Every kind, shadowed uses included, needs as many candidates as it has ids, or
-    // Robotouille's expansion is empty.
-    for (kind, _) in &kind_ids {
+    Ok(())
+}
+
+/// Every kind, shadowed uses included, needs as many candidates as it has ids, or
+/// Robotouille's expansion is empty.
+fn check_kind_counts(
+    problem: &Problem,
+    initial: &State,
+    file: &str,
+    raw: &[GoalLiteralJson],
+    kind_ids: &[(String, i64)],
+) -> Result<(), LoadError> {
+    let domain = problem.domain();
+    for (kind, _) in kind_ids {
         let n_ids = kind_ids.iter().filter(|(k, _)| k == kind).count();
         let ty = raw
             .iter()
@@ -459,7 +628,7 @@ fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Resul
             })
             .unwrap_or(0);
         let found = problem
-            .objects_of_type(&initial, ty)
+            .objects_of_type(initial, ty)
             .filter(|&o| problem.object_name(o).contains(kind.as_str()))
             .count();
         if found > 0 && found < n_ids {
@@ -471,6 +640,5 @@ fn compile_goal(problem: &Problem, file: &str, raw: &[GoalLiteralJson]) -> Resul
             });
         }
     }
-
-    Ok(Goal::new(vars, lits))
+    Ok(())
 }
