@@ -277,6 +277,46 @@ impl Compiler<'_> {
         if types.len() > u8::MAX as usize {
             return Err(self.invalid("object_types", "too many object types"));
         }
+        let (predicates, pred_by_name) = self.compile_predicates(&json, &types)?;
+        let param_type = self.param_types(&json, &predicates, &pred_by_name)?;
+
+        let mut creation_bases: Vec<(String, TypeIdx)> = Vec::new();
+        let mut actions = Vec::new();
+        for (ai, a) in json.action_defs.iter().enumerate() {
+            actions.push(self.compile_action(
+                ai,
+                a,
+                &predicates,
+                &pred_by_name,
+                &param_type,
+                &types,
+                &mut creation_bases,
+            )?);
+        }
+        if actions.len() > u8::MAX as usize {
+            return Err(self.invalid("action_defs", "too many actions"));
+        }
+        let hoist_players = !creation_bases.iter().any(|&(_, t)| t == PLAYER_TYPE);
+        for a in &mut actions {
+            (a.ground, a.nullary) = ground_plan(&a.param_types, &a.precons, hoist_players);
+        }
+        Ok(Domain {
+            name: json.name,
+            types,
+            predicates,
+            pred_by_name,
+            actions,
+            creation_bases,
+        })
+    }
+
+    /// The predicate definitions, with their argument types and descriptors, and an index
+    /// by name.
+    fn compile_predicates(
+        &self,
+        json: &DomainJson,
+        types: &[String],
+    ) -> Result<(Vec<PredicateDef>, HashMap<String, u16>), LoadError> {
         let type_of = |name: &str, used_in: String| -> Result<TypeIdx, LoadError> {
             types
                 .iter()
@@ -329,9 +369,17 @@ impl Compiler<'_> {
                 descriptors,
             });
         }
+        Ok((predicates, pred_by_name))
+    }
 
-        // Parameter names are global to the file: each gets its type from the first
-        // predicate argument slot where it appears.
+    /// Parameter names are global to the file: each gets its type from the first
+    /// predicate argument slot where it appears.
+    fn param_types(
+        &self,
+        json: &DomainJson,
+        predicates: &[PredicateDef],
+        pred_by_name: &HashMap<String, u16>,
+    ) -> Result<HashMap<String, TypeIdx>, LoadError> {
         let mut param_type: HashMap<String, TypeIdx> = HashMap::new();
         for (ai, a) in json.action_defs.iter().enumerate() {
             let mut visit = |lit: &LiteralJson, where_: String| -> Result<(), LoadError> {
@@ -385,35 +433,7 @@ impl Compiler<'_> {
             }
             walk(&a.sfx, &base, &mut visit)?;
         }
-
-        let mut creation_bases: Vec<(String, TypeIdx)> = Vec::new();
-        let mut actions = Vec::new();
-        for (ai, a) in json.action_defs.iter().enumerate() {
-            actions.push(self.compile_action(
-                ai,
-                a,
-                &predicates,
-                &pred_by_name,
-                &param_type,
-                &types,
-                &mut creation_bases,
-            )?);
-        }
-        if actions.len() > u8::MAX as usize {
-            return Err(self.invalid("action_defs", "too many actions"));
-        }
-        let hoist_players = !creation_bases.iter().any(|&(_, t)| t == PLAYER_TYPE);
-        for a in &mut actions {
-            (a.ground, a.nullary) = ground_plan(&a.param_types, &a.precons, hoist_players);
-        }
-        Ok(Domain {
-            name: json.name,
-            types,
-            predicates,
-            pred_by_name,
-            actions,
-            creation_bases,
-        })
+        Ok(param_type)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -428,34 +448,7 @@ impl Compiler<'_> {
         creation_bases: &mut Vec<(String, TypeIdx)>,
     ) -> Result<ActionDef, LoadError> {
         let base = format!("action_defs[{ai}] (`{}`)", a.name);
-        // Parameters in order of first appearance: precons, immediate fx, top-level sfx.
-        let mut names: Vec<String> = Vec::new();
-        let mut add = |n: &str| {
-            if !names.iter().any(|x| x == n) {
-                names.push(n.to_owned());
-            }
-        };
-        for l in a.precons.iter().chain(&a.immediate_fx) {
-            for p in &l.params {
-                add(p);
-            }
-        }
-        for s in &a.sfx {
-            add(&s.param);
-        }
-        if names.len() > MAX_PARAMS {
-            return Err(self.invalid(base, format!("more than {MAX_PARAMS} parameters")));
-        }
-        let mut types_of_params = Vec::new();
-        for n in &names {
-            let ty = *param_type.get(n).ok_or_else(|| {
-                self.invalid(
-                    &base,
-                    format!("parameter `{n}` never appears in a predicate, so it has no type"),
-                )
-            })?;
-            types_of_params.push(ty);
-        }
+        let (names, types_of_params) = self.action_params(a, &base, param_type)?;
 
         let lit =
             |l: &LiteralJson, where_: String, created: Option<&str>| -> Result<Lit, LoadError> {
@@ -513,55 +506,21 @@ impl Compiler<'_> {
             .map(|(i, l)| lit(l, format!("{base}.immediate_fx[{i}]"), None))
             .collect::<Result<Vec<_>, _>>()?;
 
-        let mut effects = Vec::new();
-        for (si, s) in a.sfx.iter().enumerate() {
-            let mut nodes = Vec::new();
-            self.flatten(
-                s,
-                &format!("{base}.sfx[{si}]"),
-                None,
-                &names,
-                &lit,
-                &mut nodes,
-                types,
-                creation_bases,
-            )?;
-            if nodes.len() > MAX_EFFECT_NODES {
-                return Err(self.invalid(
-                    format!("{base}.sfx[{si}]"),
-                    format!("more than {MAX_EFFECT_NODES} nested special effects"),
-                ));
-            }
-            let creations = nodes
-                .iter()
-                .filter(|n| matches!(n.kind, EffectKind::Creation { .. }))
-                .count();
-            if creations > 1 {
-                return Err(self.invalid(
-                    format!("{base}.sfx[{si}]"),
-                    "more than one creation in one special-effect tree",
-                ));
-            }
-            let mut identity_slots: Vec<u8> = Vec::new();
-            for n in &nodes {
-                for l in n.conditions.iter().chain(&n.fx) {
-                    for &a in &l.args[..l.arity as usize] {
-                        if a as usize != CREATED_SLOT && !identity_slots.contains(&a) {
-                            identity_slots.push(a);
-                        }
-                    }
-                }
-                if n.param_slot as usize != CREATED_SLOT && !identity_slots.contains(&n.param_slot)
-                {
-                    identity_slots.push(n.param_slot);
-                }
-            }
-            effects.push(EffectTree {
-                nodes,
-                identity_slots,
-                creates: creations == 1,
-            });
-        }
+        let effects = a
+            .sfx
+            .iter()
+            .enumerate()
+            .map(|(si, s)| {
+                self.effect_tree(
+                    s,
+                    &format!("{base}.sfx[{si}]"),
+                    &names,
+                    &lit,
+                    types,
+                    creation_bases,
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
 
         let template = Template::parse(&a.language_description, |n| {
             names.iter().position(|x| x == n)
@@ -581,6 +540,98 @@ impl Compiler<'_> {
             effects,
             template,
             category,
+        })
+    }
+
+    /// The action's parameters in order of first appearance (precons, immediate fx,
+    /// top-level sfx), with their types.
+    fn action_params(
+        &self,
+        a: &ActionDefJson,
+        base: &str,
+        param_type: &HashMap<String, TypeIdx>,
+    ) -> Result<(Vec<String>, Vec<TypeIdx>), LoadError> {
+        let mut names: Vec<String> = Vec::new();
+        let mut add = |n: &str| {
+            if !names.iter().any(|x| x == n) {
+                names.push(n.to_owned());
+            }
+        };
+        for l in a.precons.iter().chain(&a.immediate_fx) {
+            for p in &l.params {
+                add(p);
+            }
+        }
+        for s in &a.sfx {
+            add(&s.param);
+        }
+        if names.len() > MAX_PARAMS {
+            return Err(self.invalid(base, format!("more than {MAX_PARAMS} parameters")));
+        }
+        let mut types_of_params = Vec::new();
+        for n in &names {
+            let ty = *param_type.get(n).ok_or_else(|| {
+                self.invalid(
+                    base,
+                    format!("parameter `{n}` never appears in a predicate, so it has no type"),
+                )
+            })?;
+            types_of_params.push(ty);
+        }
+        Ok((names, types_of_params))
+    }
+
+    /// One top-level special effect, flattened, with the slots that identify it.
+    fn effect_tree(
+        &self,
+        s: &SfxJson,
+        where_: &str,
+        names: &[String],
+        lit: &LitCompiler<'_>,
+        types: &[String],
+        creation_bases: &mut Vec<(String, TypeIdx)>,
+    ) -> Result<EffectTree, LoadError> {
+        let mut nodes = Vec::new();
+        self.flatten(
+            s,
+            where_,
+            None,
+            names,
+            lit,
+            &mut nodes,
+            types,
+            creation_bases,
+        )?;
+        if nodes.len() > MAX_EFFECT_NODES {
+            return Err(self.invalid(
+                where_,
+                format!("more than {MAX_EFFECT_NODES} nested special effects"),
+            ));
+        }
+        let creations = nodes
+            .iter()
+            .filter(|n| matches!(n.kind, EffectKind::Creation { .. }))
+            .count();
+        if creations > 1 {
+            return Err(self.invalid(where_, "more than one creation in one special-effect tree"));
+        }
+        let mut identity_slots: Vec<u8> = Vec::new();
+        for n in &nodes {
+            for l in n.conditions.iter().chain(&n.fx) {
+                for &a in &l.args[..l.arity as usize] {
+                    if a as usize != CREATED_SLOT && !identity_slots.contains(&a) {
+                        identity_slots.push(a);
+                    }
+                }
+            }
+            if n.param_slot as usize != CREATED_SLOT && !identity_slots.contains(&n.param_slot) {
+                identity_slots.push(n.param_slot);
+            }
+        }
+        Ok(EffectTree {
+            nodes,
+            identity_slots,
+            creates: creations == 1,
         })
     }
 
