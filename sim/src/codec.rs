@@ -14,8 +14,7 @@
 
 use crate::domain::{BIND_SLOTS, MAX_EFFECT_NODES};
 use crate::error::StepError;
-use crate::problem::{ActiveEffect, NONE, NodeState};
-use crate::{Action, Problem, State, StepOutcome};
+use crate::problem::{Action, ActiveEffect, NONE, NodeState, Problem, State, StepOutcome};
 
 /// Why [`State::encode`] failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
