@@ -72,10 +72,12 @@ impl Visited {
         }
     }
 
+    #[inline]
     pub(super) fn hash(&self, s: &State) -> u64 {
         self.hasher.hash_one(s)
     }
 
+    #[inline]
     pub(super) fn find(&self, hash: u64, s: &State) -> Option<u32> {
         self.table
             .find(hash, |&id| self.states[id as usize] == *s)

@@ -68,6 +68,7 @@ impl Problem {
     }
 
     /// The bit of the ground predicate `p(args)`. Arguments must have the right types.
+    #[inline]
     pub(crate) fn atom(&self, p: u16, args: &[ObjId]) -> usize {
         let stride = &self.pred_stride[p as usize];
         let mut bit = self.pred_origin[p as usize];
@@ -154,6 +155,7 @@ impl Problem {
     }
 
     /// Whether the object slot exists in `state` (initial objects always do).
+    #[inline]
     pub fn exists(&self, state: &State, obj: ObjId) -> bool {
         match self.objects.get(obj as usize) {
             Some(o) if o.creation_base.is_none() => true,
@@ -173,6 +175,7 @@ impl Problem {
     }
 
     /// Existing objects of one type in state order.
+    #[inline]
     pub(crate) fn objects_of_type<'a>(
         &'a self,
         state: &'a State,

@@ -46,6 +46,7 @@ pub(crate) struct ActiveEffect {
 }
 
 impl ActiveEffect {
+    #[inline]
     pub(super) fn same_effect(&self, other: &ActiveEffect) -> bool {
         self.action == other.action
             && self.tree == other.tree
@@ -110,10 +111,14 @@ impl State {
         self.bits == other.bits && self.created == other.created && self.turn == other.turn
     }
 
+    // The hottest call of every search; the hint keeps it inlined into the other modules'
+    // code units where no cross-unit inlining runs (the incremental test profile).
+    #[inline]
     pub(crate) fn get(&self, bit: usize) -> bool {
         self.bits[bit / 64] >> (bit % 64) & 1 == 1
     }
 
+    #[inline]
     pub(super) fn set(&mut self, bit: usize, value: bool) {
         let mask = 1u64 << (bit % 64);
         if value {

@@ -109,12 +109,14 @@ impl Recipe {
 
 impl World<'_> {
     /// A goal item stands alone on `s` and is (or is about to be) processed there.
+    #[inline]
     pub(super) fn at_work(&self, s: ObjId) -> bool {
         let x = self.bottom_at(s);
         x != NO && self.working.contains(&x)
     }
 
     /// Whether the pile on `s` holds any of `items`.
+    #[inline]
     pub(super) fn pile_holds(&self, s: ObjId, items: &[ObjId]) -> bool {
         let mut y = self.bottom_at(s);
         while y != NO {
@@ -127,6 +129,7 @@ impl World<'_> {
     }
 
     /// Items stacked above `x`.
+    #[inline]
     pub(super) fn pile_above(&self, x: ObjId) -> u32 {
         let mut n = 0;
         let mut y = self.above[x as usize];
@@ -138,6 +141,7 @@ impl World<'_> {
     }
 
     /// The item directly on station `s` (the bottom of its pile).
+    #[inline]
     pub(super) fn bottom_at(&self, s: ObjId) -> ObjId {
         self.items
             .iter()
@@ -146,6 +150,7 @@ impl World<'_> {
             .unwrap_or(NO)
     }
 
+    #[inline]
     pub(super) fn top_of_pile(&self, x: ObjId) -> ObjId {
         let mut t = x;
         while self.above[t as usize] != NO {
@@ -154,6 +159,7 @@ impl World<'_> {
         t
     }
 
+    #[inline]
     pub(super) fn station_free(&self, s: ObjId) -> bool {
         self.bottom_at(s) == NO
             && !self

@@ -44,11 +44,13 @@ pub(super) struct Scene<'a> {
 
 impl Scene<'_> {
     /// Whether the ground predicate `p(args)` holds.
+    #[inline]
     pub fn get(&self, p: u16, args: &[ObjId]) -> bool {
         self.state.get(self.problem.atom(p, args))
     }
 
     /// Whether `s` is a station with the property `kind` (`isboard`, ...).
+    #[inline]
     pub fn is_station_kind(&self, s: ObjId, kind: u16) -> bool {
         s != ObjId::MAX && self.get(kind, &[s])
     }
