@@ -4,7 +4,7 @@
 
 use super::goal::{ItemRole, KitchenGoal};
 use super::stacks::Scene;
-use crate::domain::{DELAYED_GOAL_TIME, EffectKind};
+use crate::domain::{DELAYED_GOAL_TIME, EffectKind, EffectTree};
 use crate::kitchen::KitchenPreds;
 use crate::problem::{ActiveEffect, ObjId, Problem, State};
 
@@ -29,13 +29,13 @@ impl SoupScene<'_, '_> {
     }
 
     /// The special-effect tree of an effect under way.
-    fn tree_of(&self, e: &ActiveEffect) -> &crate::domain::EffectTree {
+    fn tree_of(&self, e: &ActiveEffect) -> &EffectTree {
         &self.sc.problem.domain.actions[e.action as usize].effects[e.tree as usize]
     }
 }
 
 /// Passive ticks already counted by the delayed node of an effect.
-fn ticks(tree: &crate::domain::EffectTree, e: &ActiveEffect) -> u32 {
+fn ticks(tree: &EffectTree, e: &ActiveEffect) -> u32 {
     tree.nodes
         .iter()
         .zip(&e.nodes)
@@ -47,11 +47,11 @@ fn ticks(tree: &crate::domain::EffectTree, e: &ActiveEffect) -> u32 {
 
 /// What one pot's fill and boil still take.
 struct PotWork {
-    /// Actions.
+    /// Actions still to take.
     c: u32,
     /// The timing chain: steps no plan can overlap.
     chain: u32,
-    /// It has to be moved before the pour.
+    /// It goes onto a sink or a stove first, so the pour needs a pick (and a move).
     moved: bool,
     /// Its interval before the fill is still to come.
     prefill: bool,
