@@ -127,10 +127,12 @@ pub struct ExecOutcome {
     pub unaccepted_think: Nanos,
 }
 
+#[derive(Debug)]
 struct Outstanding {
     plan: ThinkPlan,
 }
 
+#[derive(Debug)]
 struct Running {
     step: u32,
     action: Action,
@@ -138,23 +140,33 @@ struct Running {
     expected_end: MonoTime,
 }
 
-/// Everything the cycle body uses, allocated up front.
-struct Exec<'a, A: Actuator> {
+/// The execution thread's inputs and outputs, as the core sees them: the real-time shell
+/// implements it on the bus ([`BusIo`]), tests and the virtual-time mode in memory.
+/// Implementations must not allocate on the real-time path.
+pub trait ExecIo {
+    /// The next proposal that arrived, if any (never blocks).
+    fn next_proposal(&mut self) -> Option<Proposal>;
+    /// The next gap record of the watchdog, if any (never blocks).
+    fn next_gap(&mut self) -> Option<Gap>;
+    /// Hands `plan` and the state to think about to the reasoning side; an error (the
+    /// state does not fit the message) ends the episode.
+    fn plan(&mut self, plan: &ThinkPlan, state: &State) -> Result<(), String>;
+    /// Reports a step, the start or the end.
+    fn event(&mut self, e: &ExecEvent);
+}
+
+/// The execution thread's decisions: the actuator timeline, the speculation check, the
+/// budget allocator and the hand-over, driven by [`ExecCore::cycle`] on any [`Clock`].
+/// Everything it touches is allocated in [`ExecCore::new`].
+#[derive(Debug)]
+pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     cfg: &'a ExecConfig,
     p: &'a Problem,
     act: A,
-    clock: MonotonicClock,
+    clock: C,
+    io: I,
     model: TimeModel,
     alloc: BudgetAllocator,
-    stop: &'a AtomicBool,
-
-    grant_pub: bus::Pub<GrantMsg>,
-    step_pub: bus::Pub<StepMsg>,
-    proposal_sub: bus::Sub<ProposalMsg>,
-    gap_sub: bus::Sub<WatchdogMsg>,
-    grant_notifier: iceoryx2::port::notifier::Notifier<pace_drivers::ipc::Svc>,
-    wake_notifier: iceoryx2::port::notifier::Notifier<pace_drivers::ipc::Svc>,
-    grant_buf: Box<GrantMsg>,
 
     actual: State,
     predicted: State,
@@ -186,60 +198,87 @@ struct Exec<'a, A: Actuator> {
     end: Option<Ending>,
 }
 
-/// Opens the execution thread's bus ports and prepares every buffer.
-fn prepare<'a, A: Actuator>(
-    cfg: &'a ExecConfig,
-    act: A,
-    stop: &'a AtomicBool,
-    bus: &Bus,
-) -> Result<Exec<'a, A>, BusError> {
-    let p = &*cfg.problem;
-    let st = || {
-        let mut s = p.initial_state();
-        s.reserve(STATE_RESERVE, STATE_RESERVE);
-        s
-    };
-    Ok(Exec {
-        cfg,
-        p,
-        act,
-        clock: MonotonicClock,
-        model: TimeModel::scaled(cfg.time_scale),
-        alloc: BudgetAllocator::new(cfg.method.budget.clone()),
-        stop,
-        grant_pub: bus.grant_pub()?,
-        step_pub: bus.step_pub()?,
-        proposal_sub: bus.proposal_sub()?,
-        gap_sub: bus.gap_sub()?,
-        grant_notifier: bus.grant_notifier()?,
-        wake_notifier: bus.wake_notifier()?,
-        grant_buf: Box::new(GrantMsg::zeroed()),
-        actual: st(),
-        predicted: st(),
-        job_state: st(),
-        ready_state: st(),
-        records: Vec::with_capacity(cfg.limit as usize + 1),
-        handover: Box::new(LatencyHistogram::new()),
-        outstanding: None,
-        ready: None,
-        running: None,
-        pending_reason: None,
-        early_gap: None,
-        next_job: 1,
-        history_job: None,
-        tries: 0,
-        exhausted: 0,
-        server_errors_in_row: 0,
-        step_think: Nanos::ZERO,
-        step_rejected: 0,
-        last_end: None,
-        live_v: None,
-        t0: MonoTime::ZERO,
-        mispredictions: 0,
-        invalid: 0,
-        server_errors: 0,
-        end: None,
-    })
+impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
+    /// A core for `cfg` driving `act` on `clock`, talking through `io`; every buffer
+    /// is allocated here.
+    pub fn new(cfg: &'a ExecConfig, act: A, clock: C, io: I) -> Self {
+        let p = &*cfg.problem;
+        let st = || {
+            let mut s = p.initial_state();
+            s.reserve(STATE_RESERVE, STATE_RESERVE);
+            s
+        };
+        ExecCore {
+            cfg,
+            p,
+            act,
+            clock,
+            io,
+            model: TimeModel::scaled(cfg.time_scale),
+            alloc: BudgetAllocator::new(cfg.method.budget.clone()),
+            actual: st(),
+            predicted: st(),
+            job_state: st(),
+            ready_state: st(),
+            records: Vec::with_capacity(cfg.limit as usize + 1),
+            handover: Box::new(LatencyHistogram::new()),
+            outstanding: None,
+            ready: None,
+            running: None,
+            pending_reason: None,
+            early_gap: None,
+            next_job: 1,
+            history_job: None,
+            tries: 0,
+            exhausted: 0,
+            server_errors_in_row: 0,
+            step_think: Nanos::ZERO,
+            step_rejected: 0,
+            last_end: None,
+            live_v: None,
+            t0: MonoTime::ZERO,
+            mispredictions: 0,
+            invalid: 0,
+            server_errors: 0,
+            end: None,
+        }
+    }
+
+    /// The time origin: reports the episode's start.
+    pub fn start(&mut self) {
+        self.t0 = self.clock.now();
+        self.io.event(&ExecEvent::Start { at: self.t0 });
+    }
+
+    /// The io (tests feed proposals and read plans through it).
+    pub fn io_mut(&mut self) -> &mut I {
+        &mut self.io
+    }
+
+    /// The io.
+    pub fn io(&self) -> &I {
+        &self.io
+    }
+
+    /// The actuator.
+    pub fn actuator(&self) -> &A {
+        &self.act
+    }
+
+    /// Whether the episode has ended (the next [`ExecCore::cycle`] breaks).
+    pub fn ended(&self) -> Option<&Ending> {
+        self.end.as_ref()
+    }
+
+    /// The steps dispatched so far.
+    pub fn steps(&self) -> &[StepSlot] {
+        &self.records
+    }
+
+    /// When the running action is expected to end, if one runs.
+    pub fn running_until(&self) -> Option<MonoTime> {
+        self.running.as_ref().map(|r| r.expected_end)
+    }
 }
 
 /// Where the execution thread is, for [`ExecHook`]s.
@@ -258,6 +297,75 @@ pub enum ExecPhase {
 /// counting-allocator test, which counts this thread's allocations in between).
 pub type ExecHook = fn(ExecPhase);
 
+/// The bus side of the execution thread: non-blocking takes, safe-overflow publishes,
+/// one preallocated grant message.
+#[derive(Debug)]
+pub struct BusIo {
+    grant_pub: bus::Pub<GrantMsg>,
+    step_pub: bus::Pub<StepMsg>,
+    proposal_sub: bus::Sub<ProposalMsg>,
+    gap_sub: bus::Sub<WatchdogMsg>,
+    grant_notifier: iceoryx2::port::notifier::Notifier<pace_drivers::ipc::Svc>,
+    wake_notifier: iceoryx2::port::notifier::Notifier<pace_drivers::ipc::Svc>,
+    grant_buf: Box<GrantMsg>,
+}
+
+impl BusIo {
+    /// Opens the execution thread's ports.
+    pub fn open(bus: &Bus) -> Result<Self, BusError> {
+        Ok(BusIo {
+            grant_pub: bus.grant_pub()?,
+            step_pub: bus.step_pub()?,
+            proposal_sub: bus.proposal_sub()?,
+            gap_sub: bus.gap_sub()?,
+            grant_notifier: bus.grant_notifier()?,
+            wake_notifier: bus.wake_notifier()?,
+            grant_buf: Box::new(GrantMsg::zeroed()),
+        })
+    }
+
+    fn sent(&self) -> u64 {
+        self.grant_pub.sent() + self.step_pub.sent()
+    }
+}
+
+impl ExecIo for BusIo {
+    fn next_proposal(&mut self) -> Option<Proposal> {
+        self.proposal_sub.take()
+    }
+
+    fn next_gap(&mut self) -> Option<Gap> {
+        // Cut records are for the trace; the execution thread needs the gaps.
+        loop {
+            match self.gap_sub.take()? {
+                WatchdogEvent::Gap(g) => return Some(g),
+                WatchdogEvent::Cut(_) => {}
+            }
+        }
+    }
+
+    fn plan(&mut self, plan: &ThinkPlan, state: &State) -> Result<(), String> {
+        let gm = &mut *self.grant_buf;
+        gm.set_plan(plan);
+        if plan.reason == GrantReason::Stop {
+            gm.state_len = 0;
+        } else {
+            match state.encode(&mut gm.state) {
+                Ok(n) => gm.state_len = n as u32,
+                Err(e) => return Err(format!("state does not fit the grant message: {e}")),
+            }
+        }
+        self.grant_pub.send(gm);
+        let _ = self.grant_notifier.notify();
+        let _ = self.wake_notifier.notify();
+        Ok(())
+    }
+
+    fn event(&mut self, e: &ExecEvent) {
+        self.step_pub.publish(e);
+    }
+}
+
 /// Runs the episode on the calling thread (the execution thread) until it ends.
 pub fn run<A: Actuator>(
     cfg: &ExecConfig,
@@ -266,31 +374,37 @@ pub fn run<A: Actuator>(
     bus: &Bus,
     hook: Option<ExecHook>,
 ) -> Result<ExecOutcome, ExecStartError> {
-    let mut ex = prepare(cfg, act, stop, bus)?;
+    let io = BusIo::open(bus)?;
     let mut engine = CycleEngine::new(MonotonicClock, cfg.period)?;
-    ex.t0 = ex.clock.now();
-    ex.step_pub.publish(&ExecEvent::Start { at: ex.t0 });
+    let mut core = ExecCore::new(cfg, act, MonotonicClock, io);
+    core.start();
     let never = AtomicBool::new(false);
-    let sent_at_start = ex.grant_pub.sent() + ex.step_pub.sent();
+    let sent_at_start = core.io.sent();
     if let Some(h) = hook {
         h(ExecPhase::Started);
     }
-    engine.run(&never, |tick| ex.cycle(tick));
+    engine.run(&never, |tick| {
+        core.cycle(tick, stop.load(Ordering::Relaxed))
+    });
     if let Some(h) = hook {
         h(ExecPhase::Ended {
-            published: ex.grant_pub.sent() + ex.step_pub.sent() - sent_at_start,
+            published: core.io.sent() - sent_at_start,
         });
     }
-    Ok(ex.finish(engine.stats()))
+    let (mut outcome, io) = core.finish(engine.stats());
+    outcome.publish_failures = io.grant_pub.failed + io.step_pub.failed;
+    outcome.decode_errors = io.proposal_sub.decode_errors + io.gap_sub.decode_errors;
+    Ok(outcome)
 }
 
-impl<A: Actuator> Exec<'_, A> {
-    fn cycle(&mut self, tick: &Tick) -> ControlFlow<()> {
+impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
+    /// One cycle at `tick`: the step, and a second one at the running action's end if
+    /// that comes before the next cycle (so the actuator does not idle for the rest of
+    /// the period). `stop`: a stop was requested (Ctrl-C).
+    pub fn cycle(&mut self, tick: &Tick, stop: bool) -> ControlFlow<()> {
         if self.end.is_none() {
-            self.step_cycle(tick.woke);
+            self.step_cycle(tick.woke, stop);
         }
-        // An action ending before the next cycle: wake at its end and hand over then, so
-        // the actuator does not idle for the rest of the period.
         let next = tick.deadline + self.cfg.period;
         if self.end.is_none()
             && let Some(r) = &self.running
@@ -298,7 +412,7 @@ impl<A: Actuator> Exec<'_, A> {
             && r.expected_end > self.clock.now()
         {
             self.clock.sleep_until(r.expected_end);
-            self.step_cycle(self.clock.now());
+            self.step_cycle(self.clock.now(), stop);
         }
         if self.end.is_some() {
             ControlFlow::Break(())
@@ -320,8 +434,8 @@ impl<A: Actuator> Exec<'_, A> {
         self.end = Some(Ending::plain(reason));
     }
 
-    fn step_cycle(&mut self, now: MonoTime) {
-        if self.stop.load(Ordering::Relaxed) {
+    fn step_cycle(&mut self, now: MonoTime, stop: bool) {
+        if stop {
             return self.end_with(EndReason::Interrupted);
         }
         if now.saturating_since(self.t0) > self.cfg.time_limit {
@@ -410,12 +524,12 @@ impl<A: Actuator> Exec<'_, A> {
             e.start = start;
             e.end = Some(end);
             e.world = world;
-            self.step_pub.publish(&ExecEvent::Step(*e));
+            self.io.event(&ExecEvent::Step(*e));
         }
     }
 
     fn take_proposals(&mut self) {
-        while let Some(p) = self.proposal_sub.take() {
+        while let Some(p) = self.io.next_proposal() {
             let Some(o) = self.outstanding.take_if(|o| o.plan.job == p.job) else {
                 continue; // superseded job
             };
@@ -464,8 +578,7 @@ impl<A: Actuator> Exec<'_, A> {
     }
 
     fn take_watchdog(&mut self) {
-        while let Some(w) = self.gap_sub.take() {
-            let WatchdogEvent::Gap(g) = w else { continue };
+        while let Some(g) = self.io.next_gap() {
             match self.records.get_mut(g.step as usize) {
                 Some(slot) => {
                     slot.cause = Some(g.cause);
@@ -514,19 +627,17 @@ impl<A: Actuator> Exec<'_, A> {
         let (gap, handover) = match self.last_end {
             Some(le) => {
                 let gap = start.saturating_since(le);
-                // The proposal was there when the last action ended: pure hand-over.
-                let h = if prop.ended <= le {
-                    self.clock.now().saturating_since(le)
-                } else {
-                    Nanos::ZERO
-                };
+                // The proposal was there when the last action ended: pure hand-over
+                // (recorded even when it took no time at all, as on a mock clock).
+                let h = (prop.ended <= le).then(|| self.clock.now().saturating_since(le));
                 (gap, h)
             }
-            None => (Nanos::ZERO, Nanos::ZERO),
+            None => (Nanos::ZERO, None),
         };
-        if handover > Nanos::ZERO {
-            self.handover.record(handover);
+        if let Some(h) = handover {
+            self.handover.record(h);
         }
+        let handover = handover.unwrap_or(Nanos::ZERO);
         let event = StepEvent {
             step,
             job: prop.job,
@@ -548,16 +659,17 @@ impl<A: Actuator> Exec<'_, A> {
             rejected: self.step_rejected,
             world: 0,
         };
-        let (cause, watchdog_gap) = match self.early_gap.take() {
-            Some(g) if g.step == step => (Some(g.cause), g.gap()),
-            _ => (None, Nanos::ZERO),
+        // A gap of a later step stays until that step is dispatched.
+        let (cause, watchdog_gap) = match self.early_gap.take_if(|g| g.step == step) {
+            Some(g) => (Some(g.cause), g.gap()),
+            None => (None, Nanos::ZERO),
         };
         self.records.push(StepSlot {
             event,
             cause,
             watchdog_gap,
         });
-        self.step_pub.publish(&ExecEvent::Step(event));
+        self.io.event(&ExecEvent::Step(event));
         let nominal_s = cmd.nominal.as_secs_f64() / self.cfg.time_scale;
         self.running = Some(Running {
             step,
@@ -643,20 +755,9 @@ impl<A: Actuator> Exec<'_, A> {
         } else {
             self.job_state.copy_from(&self.actual);
         }
-        let gm = &mut *self.grant_buf;
-        gm.set_plan(&plan);
-        match self.job_state.encode(&mut gm.state) {
-            Ok(n) => gm.state_len = n as u32,
-            Err(e) => {
-                return self.fail(
-                    EndReason::Fatal,
-                    format!("state does not fit the grant message: {e}"),
-                );
-            }
+        if let Err(e) = self.io.plan(&plan, &self.job_state) {
+            return self.fail(EndReason::Fatal, e);
         }
-        self.grant_pub.send(gm);
-        let _ = self.grant_notifier.notify();
-        let _ = self.wake_notifier.notify();
         self.outstanding = Some(Outstanding { plan });
         self.next_job += 1;
     }
@@ -696,7 +797,9 @@ impl<A: Actuator> Exec<'_, A> {
         }
     }
 
-    fn finish(mut self, cycle: CycleStats) -> ExecOutcome {
+    /// Ends the episode: cancels the running action (waiting for its confirmation),
+    /// reports the end, stops the reasoning side; returns the outcome and the io.
+    pub fn finish(mut self, cycle: CycleStats) -> (ExecOutcome, I) {
         let end = self
             .end
             .take()
@@ -706,7 +809,7 @@ impl<A: Actuator> Exec<'_, A> {
             tracing::warn!("{e}");
         }
         let now = self.clock.now();
-        self.step_pub.publish(&ExecEvent::End(EpisodeEnd {
+        self.io.event(&ExecEvent::End(EpisodeEnd {
             reason: end.reason,
             steps: self.records.len() as u32,
             at: now,
@@ -715,13 +818,8 @@ impl<A: Actuator> Exec<'_, A> {
         }));
         // Stop the reasoning thread (and, through the watchdog, any thought in flight).
         let stop = ThinkPlan::stop(JobId(self.next_job), self.records.len() as u32, now);
-        let gm = &mut *self.grant_buf;
-        gm.set_plan(&stop);
-        gm.state_len = 0;
-        self.grant_pub.send(gm);
-        let _ = self.grant_notifier.notify();
-        let _ = self.wake_notifier.notify();
-        ExecOutcome {
+        let _ = self.io.plan(&stop, &self.actual);
+        let outcome = ExecOutcome {
             success: self.p.is_goal(&self.actual),
             last_end: self.last_end.unwrap_or(now),
             records: self.records,
@@ -732,10 +830,11 @@ impl<A: Actuator> Exec<'_, A> {
             mispredictions: self.mispredictions,
             invalid: self.invalid,
             server_errors: self.server_errors,
-            publish_failures: self.grant_pub.failed + self.step_pub.failed,
-            decode_errors: self.proposal_sub.decode_errors + self.gap_sub.decode_errors,
+            publish_failures: 0,
+            decode_errors: 0,
             cancel_error,
             unaccepted_think: self.step_think,
-        }
+        };
+        (outcome, self.io)
     }
 }

@@ -13,7 +13,8 @@ use pace_drivers::api::fixed_text;
 use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
 use pace_drivers::world::action_id;
 use pace_llm_bridge::{
-    Cutter, Delimiters, EventKind, ServerConfig, Session, StopReason, Template, ThinkRequest,
+    Cutter, Delimiters, EventKind, ServerConfig, Session, StopReason, Template, ThinkError,
+    ThinkOutcome, ThinkRequest,
 };
 use pace_sim::{Problem, State};
 
@@ -76,6 +77,107 @@ impl MonoMap {
     }
 }
 
+/// The reasoning thread's decisions, apart from the session itself: the prompt for a
+/// plan (history, feedback, budget text, caps from the plan), and the proposal from what
+/// the session returned (answer parsing, feedback for the retry, history kept).
+#[derive(Debug)]
+pub struct ReasonCore {
+    cfg: ReasonConfig,
+    delims: Delimiters,
+    history: VecDeque<(JobId, History)>,
+    last_invalid: Option<(u32, String)>,
+}
+
+impl ReasonCore {
+    /// A core with no history.
+    pub fn new(cfg: ReasonConfig) -> Self {
+        ReasonCore {
+            cfg,
+            delims: Delimiters::default(),
+            history: VecDeque::with_capacity(HISTORY_KEPT),
+            last_invalid: None,
+        }
+    }
+
+    /// The request that carries out `plan` on `state`, and whether its prompt carries
+    /// feedback about a rejected answer.
+    pub fn request(&self, plan: &ThinkPlan, state: &State) -> (ThinkRequest, bool) {
+        let hist = plan
+            .history_job
+            .and_then(|j| self.history.iter().find(|(h, _)| *h == j))
+            .map(|(_, h)| h);
+        let feedback = match (&self.last_invalid, plan.reason) {
+            (Some((step, f)), GrantReason::RetryInvalid) if *step == plan.step => Some(f.as_str()),
+            _ => None,
+        };
+        (
+            request(&self.cfg, state, plan, hist, feedback, &self.delims),
+            feedback.is_some(),
+        )
+    }
+
+    /// Fills `out` (started at `out.started`) from the session's result for `plan` on
+    /// `state`: the kind, the action, the answer or the error, the thought's end.
+    pub fn conclude(
+        &mut self,
+        plan: &ThinkPlan,
+        state: &State,
+        result: Result<ThinkOutcome, ThinkError>,
+        out: &mut Proposal,
+    ) {
+        let p = &*self.cfg.problem;
+        match result {
+            Ok(o) => {
+                out.tokens = o.thinking_tokens;
+                // The watchdog is the only cutter of an accepted thought: its cuts are
+                // deadline cuts (cuts of superseded jobs are never accepted).
+                out.end = match o.stop_reason {
+                    StopReason::Cut => ThoughtEnd::DeadlineCut,
+                    r => r.into(),
+                };
+                out.cut_latency = o
+                    .timings
+                    .cut_latency_us
+                    .map_or(Nanos::ZERO, |us| Nanos((us * 1000.0) as u64));
+                out.thinking_end =
+                    out.started + Nanos::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
+                out.answer = fixed_text(&o.answer);
+                match prompt::parse_answer(p, state, &o.answer) {
+                    Ok(a) => {
+                        out.kind = ProposalKind::Valid;
+                        out.action_id = action_id(p, &a).0;
+                        if self.history.len() == HISTORY_KEPT {
+                            self.history.pop_front();
+                        }
+                        self.history.push_back((
+                            plan.job,
+                            History {
+                                reasoning: o.thinking,
+                                action: p.action_text(&a),
+                            },
+                        ));
+                    }
+                    Err(e) => self.reject(plan, out, e.to_string()),
+                }
+            }
+            // The model's fault, not the server's: feedback, like any invalid answer.
+            Err(ThinkError::EmptyAnswer) => {
+                self.reject(plan, out, prompt::AnswerError::NoAction.to_string());
+            }
+            Err(e) => {
+                out.kind = ProposalKind::ServerError;
+                out.detail = fixed_text(&e.to_string());
+            }
+        }
+    }
+
+    fn reject(&mut self, plan: &ThinkPlan, out: &mut Proposal, feedback: String) {
+        out.kind = ProposalKind::Invalid;
+        out.detail = fixed_text(&feedback);
+        self.last_invalid = Some((plan.step, feedback));
+    }
+}
+
 /// Runs the reasoning thread until a stop grant. `ready` gets the session's cutter (or
 /// the reason the session could not be created) before the first grant is read.
 pub fn run(
@@ -110,9 +212,7 @@ pub fn run(
     let speed = session.speed();
     let clock = MonoMap::new();
     let p = &*cfg.problem;
-    let delims = Delimiters::default();
-    let mut history: VecDeque<(JobId, History)> = VecDeque::with_capacity(HISTORY_KEPT);
-    let mut last_invalid: Option<(u32, String)> = None;
+    let mut core = ReasonCore::new(cfg.clone());
     let mut stats = ReasonStats::default();
     loop {
         let mut newest: Option<(ThinkPlan, GrantMsg)> = None;
@@ -146,16 +246,8 @@ pub fn run(
                 continue;
             }
         };
-        let hist = plan
-            .history_job
-            .and_then(|j| history.iter().find(|(h, _)| *h == j))
-            .map(|(_, h)| h);
-        let feedback = match (&last_invalid, plan.reason) {
-            (Some((step, f)), GrantReason::RetryInvalid) if *step == plan.step => Some(f.as_str()),
-            _ => None,
-        };
-        out.feedback = feedback.is_some();
-        let req = request(cfg, &state, &plan, hist, feedback, &delims);
+        let (req, feedback) = core.request(&plan, &state);
+        out.feedback = feedback;
 
         // Progress, and the longest wait for a token (time to first token included).
         let mut last_at = started;
@@ -197,60 +289,15 @@ pub fn run(
         if snap.samples > 0 {
             out.live_tokens_per_s = snap.tokens_per_s;
         }
-        match result {
-            Ok(o) => {
-                out.tokens = o.thinking_tokens;
-                // The watchdog is the only cutter of an accepted thought: its cuts are
-                // deadline cuts (cuts of superseded jobs are never accepted).
-                out.end = match o.stop_reason {
-                    StopReason::Cut => ThoughtEnd::DeadlineCut,
-                    r => r.into(),
-                };
-                out.cut_latency = o
-                    .timings
-                    .cut_latency_us
-                    .map_or(Nanos::ZERO, |us| Nanos((us * 1000.0) as u64));
-                let think_end =
-                    started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
-                out.thinking_end = clock.at(think_end);
-                // A thought cut while the server was silent: that silence counts too.
-                let tail = Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
-                out.max_token_wait = out.max_token_wait.max(tail);
-                out.answer = fixed_text(&o.answer);
-                match prompt::parse_answer(p, &state, &o.answer) {
-                    Ok(a) => {
-                        out.kind = ProposalKind::Valid;
-                        out.action_id = action_id(p, &a).0;
-                        if history.len() == HISTORY_KEPT {
-                            history.pop_front();
-                        }
-                        history.push_back((
-                            plan.job,
-                            History {
-                                reasoning: o.thinking,
-                                action: p.action_text(&a),
-                            },
-                        ));
-                    }
-                    Err(e) => {
-                        out.kind = ProposalKind::Invalid;
-                        let f = e.to_string();
-                        out.detail = fixed_text(&f);
-                        last_invalid = Some((plan.step, f));
-                    }
-                }
-            }
-            Err(pace_llm_bridge::ThinkError::EmptyAnswer) => {
-                // The model's fault, not the server's: feedback, like any invalid answer.
-                out.kind = ProposalKind::Invalid;
-                let f = prompt::AnswerError::NoAction.to_string();
-                out.detail = fixed_text(&f);
-                last_invalid = Some((plan.step, f));
-            }
-            Err(e) => {
-                out.kind = ProposalKind::ServerError;
-                out.detail = fixed_text(&e.to_string());
-            }
+        let think_end = result
+            .as_ref()
+            .ok()
+            .map(|o| started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0));
+        core.conclude(&plan, &state, result, &mut out);
+        if let Some(think_end) = think_end {
+            // A thought cut while the server was silent: that silence counts too.
+            let tail = Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
+            out.max_token_wait = out.max_token_wait.max(tail);
         }
         if !proposals.publish(&out) {
             stats.publish_failures += 1;
@@ -301,4 +348,185 @@ fn request(
     // stays unset so that every deadline cut is measured the same way.
     req.deadline = None;
     req
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::budget::Tier;
+    use iceoryx2_bb_container::string::String as _;
+    use pace_llm_bridge::{Dialect, EndedBy, ThinkEnd, ThinkTimings, TokenSource};
+
+    fn core() -> (ReasonCore, State) {
+        let problem =
+            Arc::new(Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap());
+        let state = problem.initial_state();
+        let cfg = ReasonConfig {
+            problem,
+            method: MethodConfig::preset("pace").unwrap(),
+            server: ServerConfig::new("http://127.0.0.1:9", Dialect::Vllm),
+            template: Template::ChatMl,
+        };
+        (ReasonCore::new(cfg), state)
+    }
+
+    fn plan(job: u64, step: u32, reason: GrantReason) -> ThinkPlan {
+        ThinkPlan {
+            job: JobId(job),
+            step,
+            reason,
+            soft: 540,
+            hard_cap: 648,
+            tier: Some(Tier::Plan),
+            think: true,
+            cut_at: None,
+            action_end: None,
+            alpha: 1.0,
+            v: 150.0,
+            answer_margin_s: 0.4,
+            tries: 0,
+            history_job: None,
+            issued: MonoTime(1),
+        }
+    }
+
+    fn outcome(answer: &str, thinking: &str, stop: StopReason) -> ThinkOutcome {
+        ThinkOutcome {
+            stop_reason: stop,
+            ended_by: EndedBy::Model,
+            thinking: thinking.into(),
+            thinking_tokens: 42,
+            token_source: TokenSource::Usage,
+            thinking_chunks: 42,
+            answer: answer.into(),
+            answer_tokens: 5,
+            soft_budget: 540,
+            hard_budget: 648,
+            timings: ThinkTimings {
+                thinking_ms: 250.0,
+                cut_latency_us: Some(120.0),
+                ..ThinkTimings::default()
+            },
+            tokens_per_s: Some(150.0),
+            server_timings: None,
+            think_end: ThinkEnd::Portable,
+        }
+    }
+
+    fn first_valid(core: &ReasonCore, state: &State) -> String {
+        core.cfg.problem.valid_action_texts(state)[0].clone()
+    }
+
+    #[test]
+    fn the_request_carries_out_the_plan() {
+        let (core, state) = core();
+        let p = plan(1, 0, GrantReason::First);
+        let (req, feedback) = core.request(&p, &state);
+        assert!(!feedback);
+        assert!(req.thinking);
+        assert_eq!((req.hard_budget, req.soft_budget, req.tag), (648, 540, 1));
+        assert!(req.prompt.contains("Thinking budget: about 540 tokens"));
+        // No tier: no budget text; no thinking: no thinking block.
+        let quiet = ThinkPlan {
+            tier: None,
+            think: false,
+            hard_cap: 0,
+            ..p
+        };
+        let (req, _) = core.request(&quiet, &state);
+        assert!(!req.thinking);
+        assert!(!req.prompt.contains("Thinking budget"));
+        assert!(!req.prompt.contains("<think>"));
+    }
+
+    #[test]
+    fn a_rejected_answer_is_fed_back_on_the_retry_of_its_step_only() {
+        let (mut core, state) = core();
+        let p = plan(1, 3, GrantReason::Pipelined);
+        let mut out = Proposal::for_plan(&p, ProposalKind::ServerError, MonoTime(10));
+        core.conclude(
+            &p,
+            &state,
+            Ok(outcome(
+                "Action: juggle the cheese",
+                "hmm",
+                StopReason::Natural,
+            )),
+            &mut out,
+        );
+        assert_eq!(out.kind, ProposalKind::Invalid);
+        let feedback = out.detail.as_str().to_string();
+        assert!(!feedback.is_empty());
+        let (req, given) = core.request(&plan(2, 3, GrantReason::RetryInvalid), &state);
+        assert!(given && req.prompt.contains(&feedback), "{feedback}");
+        // Not on another step, nor without a retry reason.
+        assert!(
+            !core
+                .request(&plan(3, 4, GrantReason::RetryInvalid), &state)
+                .1
+        );
+        assert!(
+            !core
+                .request(&plan(3, 3, GrantReason::Misprediction), &state)
+                .1
+        );
+    }
+
+    #[test]
+    fn a_valid_answer_becomes_the_history_of_a_later_prompt() {
+        let (mut core, state) = core();
+        let action = first_valid(&core, &state);
+        let p = plan(5, 0, GrantReason::First);
+        let mut out = Proposal::for_plan(&p, ProposalKind::ServerError, MonoTime(1_000));
+        core.conclude(
+            &p,
+            &state,
+            Ok(outcome(
+                &format!("Action: {action}"),
+                "zebra reasoning",
+                StopReason::Cut,
+            )),
+            &mut out,
+        );
+        assert_eq!(out.kind, ProposalKind::Valid);
+        assert_ne!(out.action_id, 0);
+        // A watchdog cut of an accepted thought is a deadline cut.
+        assert_eq!(out.end, ThoughtEnd::DeadlineCut);
+        assert_eq!((out.tokens, out.cut_latency), (42, Nanos(120_000)));
+        assert_eq!(out.thinking_end, MonoTime(1_000) + Nanos::from_millis(250));
+        let later = ThinkPlan {
+            history_job: Some(JobId(5)),
+            ..plan(6, 1, GrantReason::Pipelined)
+        };
+        assert!(
+            core.request(&later, &state)
+                .0
+                .prompt
+                .contains("zebra reasoning")
+        );
+        assert!(
+            !core
+                .request(&plan(6, 1, GrantReason::Pipelined), &state)
+                .0
+                .prompt
+                .contains("zebra")
+        );
+    }
+
+    #[test]
+    fn errors_are_server_errors_except_an_empty_answer() {
+        let (mut core, state) = core();
+        let p = plan(1, 0, GrantReason::First);
+        let mut out = Proposal::for_plan(&p, ProposalKind::Valid, MonoTime(1));
+        core.conclude(&p, &state, Err(ThinkError::EmptyAnswer), &mut out);
+        assert_eq!(out.kind, ProposalKind::Invalid);
+        core.conclude(
+            &p,
+            &state,
+            Err(ThinkError::InvalidRequest("bad".into())),
+            &mut out,
+        );
+        assert_eq!(out.kind, ProposalKind::ServerError);
+        assert!(out.detail.as_str().contains("bad"));
+    }
 }

@@ -1,0 +1,379 @@
+//! The execution core on a mock clock: every decision of the execution thread, checked
+//! deterministically, with the simulated actuator on the same clock and a scripted
+//! reasoner in place of the bridge.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use iceoryx2_bb_container::string::String as _;
+use pace_drivers::api::fixed_text;
+use pace_drivers::cycle::CycleEngine;
+use pace_drivers::sim::SimActuator;
+use pace_drivers::time::{Clock, MockClock, MockClockHandle, MonoTime, Nanos};
+use pace_drivers::timeline::{FaultPlan, TimeModel, TimelineConfig};
+use pace_drivers::world::{SimWorld, action_id};
+use pace_executive::config::MethodConfig;
+use pace_executive::events::{
+    EndReason, ExecEvent, Gap, GapCause, GrantReason, Proposal, ProposalKind, StepOutcome,
+    ThinkPlan, ThoughtEnd,
+};
+use pace_executive::run::exec::{ExecConfig, ExecCore, ExecIo, ExecOutcome};
+use pace_sim::{Problem, State};
+
+/// What the scripted reasoner answers to a plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Answer {
+    /// The planner's next action for the plan's state, after this long.
+    Right(Nanos),
+    /// An action that is not valid.
+    Invalid(Nanos),
+    /// A server error.
+    ServerError(Nanos),
+    /// No answer at all (a thought that never ends).
+    Silent,
+}
+
+struct TestIo {
+    clock: MockClock,
+    problem: Arc<Problem>,
+    script: Box<dyn FnMut(&ThinkPlan) -> Answer>,
+    plans: Vec<ThinkPlan>,
+    events: Vec<ExecEvent>,
+    due: VecDeque<(MonoTime, Proposal)>,
+    gaps: VecDeque<Gap>,
+}
+
+impl ExecIo for TestIo {
+    fn next_proposal(&mut self) -> Option<Proposal> {
+        let now = self.clock.now();
+        let i = self.due.iter().position(|(at, _)| *at <= now)?;
+        self.due.remove(i).map(|(_, p)| p)
+    }
+
+    fn next_gap(&mut self) -> Option<Gap> {
+        self.gaps.pop_front()
+    }
+
+    fn plan(&mut self, plan: &ThinkPlan, state: &State) -> Result<(), String> {
+        self.plans.push(*plan);
+        if plan.reason == GrantReason::Stop {
+            return Ok(());
+        }
+        let (kind, delay, action) = match (self.script)(plan) {
+            Answer::Right(d) => {
+                let a = pace_sim::plan::next_action(&self.problem, state)
+                    .map_err(|e| e.to_string())?
+                    .ok_or("no action at the goal")?;
+                (ProposalKind::Valid, d, Some(a))
+            }
+            Answer::Invalid(d) => (ProposalKind::Invalid, d, None),
+            Answer::ServerError(d) => (ProposalKind::ServerError, d, None),
+            Answer::Silent => return Ok(()),
+        };
+        let mut p = Proposal::for_plan(plan, kind, plan.issued);
+        p.ended = plan.issued + delay;
+        p.thinking_end = p.ended;
+        p.end = ThoughtEnd::Natural;
+        p.tokens = plan.soft.min(50);
+        if let Some(a) = action {
+            p.action_id = action_id(&self.problem, &a).0;
+        } else {
+            p.detail = fixed_text("juggle is not a valid action");
+        }
+        self.due.push_back((p.ended, p));
+        Ok(())
+    }
+
+    fn event(&mut self, e: &ExecEvent) {
+        self.events.push(*e);
+    }
+}
+
+type Core<'a> = ExecCore<'a, SimActuator<SimWorld, MockClock>, MockClock, TestIo>;
+
+struct Episode {
+    cfg: ExecConfig,
+    clock: MockClock,
+    handle: MockClockHandle,
+    faults: FaultPlan,
+}
+
+const SCALE: f64 = 0.01;
+const PERIOD: Nanos = Nanos::from_millis(1);
+
+impl Episode {
+    fn new(method: &str, limit: u32) -> Self {
+        let problem =
+            Arc::new(Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap());
+        let (clock, handle) = MockClock::mock();
+        Episode {
+            cfg: ExecConfig {
+                problem,
+                method: MethodConfig::preset(method).unwrap(),
+                time_scale: SCALE,
+                limit,
+                prefix: "unused".into(),
+                period: PERIOD,
+                time_limit: Nanos::from_secs_f64(3600.0),
+                max_server_errors: 3,
+            },
+            clock,
+            handle,
+            faults: FaultPlan::default(),
+        }
+    }
+
+    fn core(&self, script: impl FnMut(&ThinkPlan) -> Answer + 'static) -> Core<'_> {
+        let world = SimWorld::new(self.cfg.problem.clone());
+        let mut initial = self.cfg.problem.initial_state();
+        SimWorld::prepare(&mut initial);
+        let act = SimActuator::new(
+            world,
+            initial,
+            self.clock.clone(),
+            TimelineConfig {
+                model: TimeModel::scaled(SCALE),
+                faults: self.faults.clone(),
+                ..TimelineConfig::default()
+            },
+        );
+        let io = TestIo {
+            clock: self.clock.clone(),
+            problem: self.cfg.problem.clone(),
+            script: Box::new(script),
+            plans: Vec::new(),
+            events: Vec::new(),
+            due: VecDeque::new(),
+            gaps: VecDeque::new(),
+        };
+        ExecCore::new(&self.cfg, act, self.clock.clone(), io)
+    }
+
+    /// Runs cycles until the core ends or `max_cycles` pass; `stop_at` requests a stop
+    /// from that instant on.
+    fn run(
+        &self,
+        mut core: Core<'_>,
+        max_cycles: u64,
+        stop_at: Option<MonoTime>,
+    ) -> (ExecOutcome, TestIo) {
+        let mut engine = CycleEngine::new(self.clock.clone(), PERIOD).unwrap();
+        core.start();
+        for _ in 0..max_cycles {
+            let tick = engine.wait();
+            let stop = stop_at.is_some_and(|t| self.clock.now() >= t);
+            if core.cycle(&tick, stop).is_break() {
+                break;
+            }
+            engine.end_cycle();
+        }
+        core.finish(engine.stats())
+    }
+}
+
+fn ms(n: u64) -> Nanos {
+    Nanos::from_millis(n)
+}
+
+fn steps(io: &TestIo) -> Vec<(u32, StepOutcome)> {
+    io.events
+        .iter()
+        .filter_map(|e| match e {
+            ExecEvent::Step(s) if s.end.is_some() => Some((s.step, s.outcome)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_ready_proposal_is_dispatched_at_the_action_end_and_the_next_thought_overlaps() {
+    let ep = Episode::new("pace", 4);
+    // Every thought takes 5 ms wall (0.5 nominal s): ready long before a 30 ms move ends.
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    let (out, io) = ep.run(core, 10_000, None);
+    assert_eq!(out.end.reason, EndReason::StepLimit, "{:?}", out.end);
+    assert_eq!(out.records.len(), 4);
+    // The first plan has no window; the next ones are pipelined with a deadline cut
+    // before the running action's end.
+    assert_eq!(io.plans[0].reason, GrantReason::First);
+    assert_eq!(io.plans[0].soft, 50);
+    assert!(io.plans[0].cut_at.is_none() && io.plans[0].action_end.is_none());
+    let p1 = io.plans[1];
+    assert_eq!(p1.reason, GrantReason::Pipelined);
+    let (cut_at, end) = (p1.cut_at.unwrap(), p1.action_end.unwrap());
+    let margin = Nanos::from_secs_f64(p1.answer_margin_s * SCALE);
+    assert_eq!(cut_at, MonoTime(end.0 - margin.0));
+    assert_eq!(end, out.records[0].event.expected_end);
+    // Hand-overs: every later step started at its predecessor's end (within the cycle
+    // the mock clock woke in), with no gap and a recorded hand-over latency.
+    for w in out.records.windows(2) {
+        let (a, b) = (&w[0].event, &w[1].event);
+        assert_eq!(b.gap, b.start.saturating_since(a.end.unwrap()));
+        assert!(b.gap <= PERIOD, "{:?}", b.gap);
+        assert!(b.think_end <= a.end.unwrap());
+    }
+    assert_eq!(out.handover.summary().count, 3);
+    assert_eq!(steps(&io).len(), 4);
+    assert!(steps(&io).iter().all(|(_, o)| *o == StepOutcome::Succeeded));
+    // Stop plan last, beyond every job.
+    let last = io.plans.last().unwrap();
+    assert_eq!(last.reason, GrantReason::Stop);
+    assert!(
+        io.plans[..io.plans.len() - 1]
+            .iter()
+            .all(|p| p.job < last.job)
+    );
+    assert!(
+        matches!(io.events.last(), Some(ExecEvent::End(e)) if e.reason == EndReason::StepLimit)
+    );
+}
+
+#[test]
+fn a_failed_action_is_a_misprediction_and_the_thought_restarts_from_the_real_state() {
+    let mut ep = Episode::new("pace", 4);
+    ep.faults = FaultPlan::fail_steps(&[1]).unwrap();
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    let (out, io) = ep.run(core, 20_000, None);
+    assert_eq!(steps(&io)[1], (1, StepOutcome::Failed));
+    assert_eq!(out.mispredictions, 1);
+    let re = io
+        .plans
+        .iter()
+        .find(|p| p.reason == GrantReason::Misprediction)
+        .expect("a re-plan after the failure");
+    // Re-thought with no window: the actuator is idle.
+    assert!(re.cut_at.is_none() && re.action_end.is_none());
+    assert_eq!(re.step, 2);
+    // A failure raises alpha for the next plan (x1.5 from 0.8 after one success, ...).
+    let before = io
+        .plans
+        .iter()
+        .rev()
+        .find(|p| p.step == 2 && p.reason == GrantReason::Pipelined)
+        .unwrap();
+    assert!(re.alpha > before.alpha, "{} > {}", re.alpha, before.alpha);
+    // The step after the failure starts after a gap.
+    assert!(out.records[2].event.gap > PERIOD);
+}
+
+#[test]
+fn invalid_answers_are_retried_with_feedback_and_exhaust_the_episode() {
+    let ep = Episode::new("pace", 10);
+    let core = ep.core(|p| {
+        if p.step == 0 {
+            Answer::Right(ms(2))
+        } else {
+            Answer::Invalid(ms(2))
+        }
+    });
+    let (out, io) = ep.run(core, 50_000, None);
+    assert_eq!(out.end.reason, EndReason::Exhausted);
+    // 3 exhausted steps x 5 tries each.
+    assert_eq!(out.invalid, 15);
+    let retries: Vec<u32> = io
+        .plans
+        .iter()
+        .filter(|p| p.reason == GrantReason::RetryInvalid)
+        .map(|p| p.tries)
+        .collect();
+    assert_eq!(&retries[..5], &[1, 2, 3, 4, 0]);
+    assert_eq!(out.records.len(), 1);
+    assert!(out.unaccepted_think > Nanos::ZERO);
+}
+
+#[test]
+fn server_errors_are_retried_then_end_the_episode() {
+    let ep = Episode::new("pace", 10);
+    let mut n = 0;
+    let core = ep.core(move |_| {
+        n += 1;
+        if n == 1 {
+            Answer::ServerError(ms(1))
+        } else if n == 2 {
+            Answer::Right(ms(1))
+        } else {
+            Answer::ServerError(ms(1))
+        }
+    });
+    let (out, io) = ep.run(core, 50_000, None);
+    assert_eq!(out.end.reason, EndReason::ServerErrors);
+    assert!(out.end.detail.as_deref().unwrap().contains("3 in a row"));
+    assert_eq!(out.server_errors, 4);
+    // The retry of a failed first thought is a first thought again.
+    assert_eq!(io.plans[1].reason, GrantReason::First);
+    assert_eq!(out.records.len(), 1);
+}
+
+#[test]
+fn a_stop_cancels_the_running_action_and_records_it() {
+    let ep = Episode::new("pace", 10);
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    // 10 ms after the start: the first action (dispatched at ~5 ms) is still running.
+    let stop_at = ep.handle.now() + ms(10);
+    let (out, io) = ep.run(core, 10_000, Some(stop_at));
+    assert_eq!(out.end.reason, EndReason::Interrupted);
+    assert_eq!(out.cancel_error, None);
+    assert_eq!(steps(&io), vec![(0, StepOutcome::Cancelled)]);
+    assert_eq!(out.records[0].event.outcome, StepOutcome::Cancelled);
+    assert!(!out.success);
+}
+
+#[test]
+fn serial_methods_think_only_while_the_actuator_idles() {
+    let ep = Episode::new("react-think", 3);
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    let (out, io) = ep.run(core, 10_000, None);
+    assert_eq!(out.records.len(), 3);
+    for p in io.plans.iter().filter(|p| p.reason != GrantReason::Stop) {
+        assert!(p.action_end.is_none() && p.cut_at.is_none(), "{p:?}");
+    }
+    assert!(
+        io.plans[1..3]
+            .iter()
+            .all(|p| p.reason == GrantReason::Serial)
+    );
+    // Each plan is issued only once the previous action ended.
+    for (p, prev) in io.plans[1..3].iter().zip(&out.records) {
+        assert!(p.issued >= prev.event.end.unwrap());
+    }
+}
+
+#[test]
+fn a_watchdog_gap_is_attached_to_its_step_even_when_it_arrives_first() {
+    let ep = Episode::new("pace", 3);
+    let mut core = ep.core(|_| Answer::Right(ms(5)));
+    // The watchdog reports step 1's gap before step 1 is dispatched.
+    core.io_mut().gaps.push_back(Gap {
+        job: pace_executive::events::JobId(2),
+        step: 1,
+        cause: GapCause::Overrun,
+        deadline: MonoTime(1),
+        ready: MonoTime(2),
+    });
+    let (out, _) = ep.run(core, 10_000, None);
+    assert_eq!(out.records[1].cause, Some(GapCause::Overrun));
+    assert_eq!(out.records[0].cause, None);
+}
+
+#[test]
+fn a_silent_reasoner_leaves_the_robot_idle_until_the_stop() {
+    let ep = Episode::new("pace", 3);
+    let core = ep.core(|_| Answer::Silent);
+    let (out, io) = ep.run(core, 200, None);
+    // 200 cycles later nothing was dispatched and only the first plan was issued.
+    assert_eq!(out.records.len(), 0);
+    assert_eq!(io.plans.len(), 2); // the first plan, then the stop plan of finish()
+    assert!(out.action_text_of(0).is_none());
+}
+
+trait OutcomeExt {
+    fn action_text_of(&self, step: usize) -> Option<String>;
+}
+
+impl OutcomeExt for ExecOutcome {
+    fn action_text_of(&self, step: usize) -> Option<String> {
+        self.records
+            .get(step)
+            .map(|r| r.event.action.as_str().to_string())
+    }
+}
