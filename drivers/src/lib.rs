@@ -14,7 +14,7 @@
 //!   transport, [`ipc::Iceoryx2Actuator`] (executive side) and [`ipc::ActuatorServer`]
 //!   (robot side); [`serve`]: `pace actuator`.
 //! - [`conformance`]: the suite every actuator implementation must pass;
-//!   [`alloc_count`]: the counting allocator of the no-allocation tests.
+//!   `alloc_count` (feature `testing`): the counting allocator of the no-allocation tests.
 //!
 //! ```
 //! use pace_drivers::api::{Actuator, ActuatorStatus};
@@ -36,6 +36,7 @@
 //! assert!(matches!(actuator.poll().unwrap(), ActuatorStatus::Done { .. }));
 //! ```
 
+#[cfg(feature = "testing")]
 pub mod alloc_count;
 pub mod api;
 pub mod conformance;

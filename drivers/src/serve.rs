@@ -13,46 +13,50 @@ use crate::timeline::{DurationNoise, FaultPlan, MAX_FAIL_STEPS, TimeModel, Timel
 use crate::world::SimWorld;
 
 /// Options of `pace actuator` (also the `pace-actuator` binary of this crate).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct ActuatorArgs {
     /// Per-run service prefix (services are `<prefix>/actuator/command` and `.../state`).
-    #[arg(long)]
+    #[cfg_attr(feature = "cli", arg(long))]
     pub prefix: String,
     /// Robotouille task of the simulated world.
-    #[arg(long, default_value = "synchronous/0_cheese_sandwich")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, default_value = "synchronous/0_cheese_sandwich")
+    )]
     pub task: String,
     /// Instance seed of the task.
-    #[arg(long, default_value_t = 42)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 42))]
     pub seed: u64,
     /// Factor on every action duration (0.01 = 100x faster).
-    #[arg(long, default_value_t = 1.0)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 1.0))]
     pub time_scale: f64,
     /// Duration of wait / no-op actions, nominal seconds.
-    #[arg(long, default_value_t = 1.0)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 1.0))]
     pub noop_secs: f64,
     /// Relative standard deviation of the duration noise (0 = none).
-    #[arg(long, default_value_t = 0.0)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 0.0))]
     pub noise_sigma: f64,
     /// Probability that an action fails.
-    #[arg(long, default_value_t = 0.0)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 0.0))]
     pub fail_probability: f64,
     /// Steps that always fail (repeatable).
-    #[arg(long = "fail-step")]
+    #[cfg_attr(feature = "cli", arg(long = "fail-step"))]
     pub fail_steps: Vec<u32>,
     /// Seed of the noise and fault generator.
-    #[arg(long, default_value_t = 42)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 42))]
     pub timeline_seed: u64,
     /// State heartbeat period, milliseconds.
-    #[arg(long, default_value_t = 10)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 10))]
     pub heartbeat_ms: u64,
     /// Core to pin the serving thread to.
-    #[arg(long, default_value_t = 1)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 1))]
     pub core: usize,
     /// Pinning / SCHED_FIFO / mlockall policy: off, warn, strict.
-    #[arg(long, default_value = "off")]
+    #[cfg_attr(feature = "cli", arg(long, default_value = "off"))]
     pub rt: RtPolicy,
     /// SCHED_FIFO priority.
-    #[arg(long, default_value_t = 80)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 80))]
     pub fifo_priority: i32,
 }
 

@@ -13,7 +13,7 @@
 //!
 //! ```
 //! use std::sync::Arc;
-//! use pace_executive::cli::run::synthetic_server;
+//! use pace_executive::episode::synthetic_server;
 //! use pace_executive::config::MethodConfig;
 //! use pace_executive::run::{RunSpec, run_episode};
 //!
@@ -33,6 +33,7 @@ pub mod wire;
 pub mod budget;
 pub mod cli;
 pub mod config;
+pub mod episode;
 pub mod events;
 pub mod gantt;
 pub mod oracle;

@@ -36,6 +36,7 @@
 pub mod dialect;
 pub mod error;
 pub mod oracle;
+#[cfg(feature = "testing")]
 pub mod real_server;
 pub mod session;
 pub mod speed;

@@ -4,7 +4,7 @@
 //! (mostly poor) answers fed back when invalid, and the episode ends by a rule of the
 //! loop, not by a crash. The tiny model is no planner: success is not asserted.
 
-use pace_executive::cli::run::{RunArgs, run_inner};
+use pace_executive::episode::{self, EpisodeOptions};
 use pace_llm_bridge::real_server::LlamaServer;
 
 #[test]
@@ -22,17 +22,16 @@ fn a_short_episode_runs_against_llama_server() {
     )
     .unwrap();
     let trace = std::env::temp_dir().join(format!("pace-llama-{}.jsonl", std::process::id()));
-    let a = RunArgs {
+    let a = EpisodeOptions {
         config: Some(method.clone()),
         // A 3 s move takes 0.75 s: short windows for a CPU model, so thoughts are cut.
         time_scale: 0.25,
         server: Some(server.url()),
         dialect: "llamacpp".into(),
-        json: true,
         trace: Some(trace.clone()),
-        ..RunArgs::default()
+        ..EpisodeOptions::default()
     };
-    let s = run_inner(&a).unwrap_or_else(|e| panic!("episode: {e}\n{}", server.log_tail(20)));
+    let s = episode::run(&a).unwrap_or_else(|e| panic!("episode: {e}\n{}", server.log_tail(20)));
     let text = std::fs::read_to_string(&trace).unwrap();
     let _ = std::fs::remove_file(&trace);
     let _ = std::fs::remove_file(&method);

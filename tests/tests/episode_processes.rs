@@ -7,7 +7,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use pace_executive::cli::run::{RunArgs, run_inner};
+use pace_executive::episode::{self, EpisodeOptions};
 
 /// Set in the child process: the arguments of `pace` (separated by `\x1f`).
 const CHILD_ENV: &str = "PACE_TESTS_EPISODE_CHILD";
@@ -52,12 +52,11 @@ fn spawn_pace(args: &[&str]) -> Proc {
     )
 }
 
-fn args(time_scale: f64) -> RunArgs {
-    RunArgs {
+fn args(time_scale: f64) -> EpisodeOptions {
+    EpisodeOptions {
         time_scale,
-        json: true,
         actuator_timeout: 10.0,
-        ..RunArgs::default()
+        ..EpisodeOptions::default()
     }
 }
 
@@ -92,7 +91,7 @@ fn an_episode_runs_on_the_external_actuator_process() {
     a.actuator = "iceoryx2".into();
     a.actuator_prefix = prefix.clone();
     a.prefix = Some(run_prefix.clone());
-    let s = run_inner(&a).expect("episode on the external actuator");
+    let s = episode::run(&a).expect("episode on the external actuator");
     assert!(
         ["goal", "step limit"].contains(&s.end.as_str()),
         "ended with {}: {s:?}",
@@ -140,8 +139,15 @@ fn an_unreachable_external_actuator_is_a_clear_error() {
     a.actuator = "iceoryx2".into();
     a.actuator_prefix = format!("pace-tests-nobody-{}", std::process::id());
     a.actuator_timeout = 0.3;
-    let e = run_inner(&a).unwrap_err();
-    assert!(e.contains("external actuator"), "{e}");
+    let e = episode::run(&a).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            episode::EpisodeError::Run(pace_executive::run::RunError::Actuator(_))
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("external actuator"), "{e}");
 }
 
 #[test]
@@ -215,7 +221,7 @@ fn rejected_answers_are_fed_back_to_the_model() {
         let mut a = args(0.01);
         a.seed = seed;
         a.trace = Some(t.clone());
-        let s = run_inner(&a).expect("run");
+        let s = episode::run(&a).expect("run");
         let text = std::fs::read_to_string(&t).unwrap();
         let _ = std::fs::remove_file(&t);
         if s.invalid == 0 {

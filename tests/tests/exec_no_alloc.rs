@@ -14,8 +14,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use pace_drivers::alloc_count::{self, CountingAllocator};
-use pace_executive::cli::run::synthetic_server;
 use pace_executive::config::MethodConfig;
+use pace_executive::episode::synthetic_server;
 use pace_executive::run::exec::ExecPhase;
 use pace_executive::run::{ActuatorChoice, RunSpec, run_episode};
 use pace_sim::Problem;

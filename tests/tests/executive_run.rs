@@ -1,21 +1,20 @@
 //! End-to-end: `pace run`'s loop against the in-process synthetic server and the
 //! simulated actuator. No test asserts an upper bound on time.
 
-use pace_executive::cli::run::{RunArgs, run_inner};
+use pace_executive::episode::{self, EpisodeOptions};
 use pace_executive::events::{GapCause, ThoughtEnd};
 
-fn args(method: &str, time_scale: f64) -> RunArgs {
-    RunArgs {
+fn args(method: &str, time_scale: f64) -> EpisodeOptions {
+    EpisodeOptions {
         method: method.into(),
         time_scale,
-        json: true,
-        ..RunArgs::default()
+        ..EpisodeOptions::default()
     }
 }
 
 #[test]
 fn pace_hides_thinking_behind_execution() {
-    let s = run_inner(&args("pace", 0.02)).expect("run");
+    let s = episode::run(&args("pace", 0.02)).expect("run");
     assert!(s.steps > 0, "{s:?}");
     assert!(s.hiding_rate > 0.0, "hiding {}", s.hiding_rate);
     assert!(
@@ -49,7 +48,7 @@ fn pace_hides_thinking_behind_execution() {
 
 #[test]
 fn serial_methods_hide_nothing() {
-    let s = run_inner(&args("react-think-hb512", 0.01)).expect("run");
+    let s = episode::run(&args("react-think-hb512", 0.01)).expect("run");
     assert!(s.steps > 0);
     assert_eq!(s.hiding_rate, 0.0);
 }
@@ -58,7 +57,7 @@ fn serial_methods_hide_nothing() {
 fn every_preset_runs() {
     for &m in pace_executive::config::PRESETS {
         let m = if m == "fixed-N" { "fixed-50" } else { m };
-        let s = run_inner(&args(m, 0.005)).unwrap_or_else(|e| panic!("{m}: {e}"));
+        let s = episode::run(&args(m, 0.005)).unwrap_or_else(|e| panic!("{m}: {e}"));
         assert!(s.steps > 0, "{m}: {s:?}");
         assert_eq!(s.method, m);
     }
@@ -68,7 +67,7 @@ fn every_preset_runs() {
 fn a_failed_action_is_a_misprediction_and_raises_alpha() {
     let mut a = args("pace", 0.02);
     a.fail_steps = vec![1, 2, 3, 4];
-    let s = run_inner(&a).expect("run");
+    let s = episode::run(&a).expect("run");
     assert!(s.mispredictions >= 1, "{s:?}");
     // The thought granted after the failure carries a higher alpha than the one before.
     let alphas: Vec<f64> = s.records.iter().map(|r| r.alpha).collect();
@@ -86,7 +85,7 @@ fn trace_and_gantt_are_written() {
     let mut a = args("pace", 0.01);
     a.trace = Some(t.clone());
     a.gantt = Some(g.clone());
-    let s = run_inner(&a).expect("run");
+    let s = episode::run(&a).expect("run");
     let text = std::fs::read_to_string(&t).unwrap();
     let recs: Vec<serde_json::Value> = text
         .lines()
@@ -103,11 +102,14 @@ fn trace_and_gantt_are_written() {
 
 #[test]
 fn a_slow_model_overruns_and_is_cut_at_the_deadline() {
-    // 5 tokens/s: the 30-token answer alone outlasts every action, and a fixed budget
-    // does not shrink with the speed, so thoughts run into the deadline.
+    // 10 tokens/s: the deadline cut comes after the minimum thought (b_min / v = 3 s)
+    // and the 30-token answer takes 3 s more, longer than any action, and a fixed budget
+    // does not shrink with the speed, so thoughts run into the deadline. (At 5 tokens/s
+    // a token took 0.2 nominal s, so close to the 0.25 s stall limit that a loaded
+    // machine turned the gaps into `server_stall`.)
     let mut a = args("fixed-600", 0.02);
-    a.synthetic_tokens_per_s = 5.0;
-    let s = run_inner(&a).expect("run");
+    a.synthetic_tokens_per_s = 10.0;
+    let s = episode::run(&a).expect("run");
     assert!(
         s.records
             .iter()
@@ -129,7 +131,7 @@ fn a_toml_method_file_is_used() {
     std::fs::write(&path, "base = \"fixed-100\"\nname = \"mine\"\n").unwrap();
     let mut a = args("pace", 0.005);
     a.config = Some(path.clone());
-    let s = run_inner(&a).expect("run");
+    let s = episode::run(&a).expect("run");
     assert_eq!(s.method, "mine");
     assert!(s.records.iter().all(|r| r.soft == 100), "{s:?}");
     let _ = std::fs::remove_file(path);

@@ -17,7 +17,7 @@
 //!    does not hold `/dev/cpu_dma_latency`); the ratio of the p99s.
 //!
 //! Every episode is exactly `pace run --json --trace FILE` (`pace_executive::cli::run::
-//! run_inner`: the in-process synthetic reasoning server and the simulated actuator), on
+//! episode::run`: the in-process synthetic reasoning server and the simulated actuator), on
 //! the instances of `--category` in rotation: task `i % tasks`, seed `i / tasks` of the
 //! task's testing seeds.
 //!
@@ -36,7 +36,8 @@ use clap::Parser;
 use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::rt::MachineFacts;
 use pace_drivers::time::Nanos;
-use pace_executive::cli::run::{RunArgs, run_inner};
+use pace_executive::cli::run::RunArgs;
+use pace_executive::episode;
 use pace_executive::run::Summary;
 use serde_json::{Value, json};
 
@@ -388,7 +389,7 @@ fn real_main() -> Result<(), String> {
             .run;
         let steal0 = steal_ms();
         let started = Instant::now();
-        let res = run_inner(&run);
+        let res = episode::run(&run.episode);
         let wall_s = started.elapsed().as_secs_f64();
         let steal = steal_ms().zip(steal0).map(|(b, a)| b - a);
         steal_total += steal.unwrap_or(0.0);
@@ -398,7 +399,9 @@ fn real_main() -> Result<(), String> {
             Err(e) => {
                 println!("{i:>3} {} seed {seed}: run failed: {e}", t.task);
                 failed_runs += 1;
-                rows.push(json!({"episode": i, "task": t.task, "seed": seed, "error": e}));
+                rows.push(
+                    json!({"episode": i, "task": t.task, "seed": seed, "error": e.to_string()}),
+                );
                 continue;
             }
         };
