@@ -488,3 +488,113 @@ fn a_tagged_cut_lands_only_on_the_thought_with_that_tag() {
     assert_eq!(out.stop_reason, StopReason::Cut, "{out:?}");
     assert!(out.thinking_tokens < 3000, "{out:?}");
 }
+
+/// The in-process virtual model gives what a session gets from the server for the same
+/// requests: thinking text, counts, answer and stop reason, over natural ends, hard
+/// budgets, budget texts and non-thinking requests, with the prefix cache in play.
+#[test]
+fn virtual_model_matches_the_server() {
+    use pace_llm_bridge::synthetic::VirtualModel;
+    let cfg = |c: &mut SyntheticConfig| {
+        c.tokens_per_s = 0.0;
+        c.think_median_tokens = 60.0;
+        c.think_sigma = 0.8;
+    };
+    let s = server(cfg);
+    let mut vcfg = SyntheticConfig::default();
+    cfg(&mut vcfg);
+    let mut model = VirtualModel::new(vcfg, Arc::new(TestOracle)).expect("virtual model");
+    let t = target(&s);
+    let mut session = t.session();
+    let mut compared = 0;
+    let (mut natural, mut budget) = (0, 0);
+    for step in 0..24u32 {
+        for hard in [8u32, 40, 200] {
+            let mut user = user_message(step);
+            if step % 3 == 0 {
+                user.push_str(&format!("\nThinking budget: about {hard} tokens."));
+            }
+            let thinking = step % 7 != 5;
+            let tpl = if thinking {
+                Template::ChatMl
+            } else {
+                Template::Plain
+            };
+            let mut req = ThinkRequest::new(tpl.apply(None, &user, &Delimiters::default()), hard);
+            req.thinking = thinking;
+            req.c_output = 12;
+            req.answer_prefix = "Action:".into();
+            req.sampling.seed = Some(u64::from(step));
+            let real = session.think(&req);
+            let virt = model.think(&req, None).map(|v| v.outcome);
+            match (real, virt) {
+                (Ok(r), Ok(v)) => {
+                    let key = |o: &pace_llm_bridge::ThinkOutcome| {
+                        (
+                            o.stop_reason,
+                            o.ended_by,
+                            o.thinking.clone(),
+                            o.thinking_tokens,
+                            o.thinking_chunks,
+                            o.answer.clone(),
+                            o.answer_tokens,
+                        )
+                    };
+                    assert_eq!(key(&v), key(&r), "step {step} hard {hard}");
+                    natural += usize::from(r.stop_reason == StopReason::Natural);
+                    budget += usize::from(r.stop_reason == StopReason::HardBudget);
+                    compared += 1;
+                }
+                (r, v) => panic!("step {step} hard {hard}: server {r:?}, virtual {v:?}"),
+            }
+        }
+    }
+    assert_eq!(compared, 72);
+    assert!(
+        natural > 5 && budget > 5,
+        "natural {natural}, budget {budget}"
+    );
+}
+
+/// A cut of a virtual thought keeps the tokens due before it and asks for the answer
+/// with the early-stopping sentence; its timeline follows the rate model.
+#[test]
+fn a_virtual_cut_keeps_the_tokens_before_it() {
+    use pace_llm_bridge::synthetic::VirtualModel;
+    let cfg = SyntheticConfig {
+        tokens_per_s: 100.0,
+        ttft_base: Duration::from_millis(50),
+        prefill_tokens_per_s: 0.0,
+        think_median_tokens: 1000.0,
+        think_sigma: 0.0,
+        ..SyntheticConfig::default()
+    };
+    let mut model = VirtualModel::new(cfg, Arc::new(TestOracle)).unwrap();
+    let req = {
+        let mut r = ThinkRequest::new(
+            Template::ChatMl.apply(None, &user_message(3), &Delimiters::default()),
+            500,
+        );
+        r.c_output = 12;
+        r.answer_prefix = "Action:".into();
+        r
+    };
+    // 50 ms to the first token, then one every 10 ms: by 145 ms ten tokens are due.
+    let v = model.think(&req, Some(Duration::from_millis(145))).unwrap();
+    assert_eq!(v.outcome.stop_reason, StopReason::Cut);
+    assert_eq!(v.outcome.thinking_tokens, 10);
+    assert_eq!(v.timeline.thinking.len(), 10);
+    assert_eq!(v.timeline.thinking[0], Duration::from_millis(50));
+    assert_eq!(v.timeline.thinking_done, Duration::from_millis(145));
+    assert_eq!(v.outcome.timings.thinking_ms, 145.0);
+    assert!(v.timeline.end > v.timeline.thinking_done);
+    assert!(v.outcome.answer.starts_with("Action:"));
+    // Uncut, the hard budget ends it after 500 tokens: 50 + 499 x 10 ms.
+    let full = model.think(&req, None).unwrap();
+    assert_eq!(full.outcome.stop_reason, StopReason::HardBudget);
+    assert_eq!(full.timeline.thinking_done, Duration::from_millis(5_040));
+    // A cut after the thought is over changes nothing.
+    let late = model.think(&req, Some(Duration::from_secs(60))).unwrap();
+    assert_eq!(late.outcome.stop_reason, StopReason::HardBudget);
+    assert_eq!(model.speed().snapshot().samples, 3);
+}

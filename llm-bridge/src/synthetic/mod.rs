@@ -14,6 +14,9 @@
 
 mod http;
 pub(crate) mod model;
+mod virtual_model;
+
+pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
 use crate::error::ServeError;
 use crate::oracle::{Oracle, OracleReply, valid_actions_block};
@@ -521,85 +524,13 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         .map(|b| b.min(u64::from(u32::MAX)) as u32);
     let req_seed = v["seed"].as_u64().unwrap_or(0);
 
-    // Read the prompt.
-    let d = &sh.cfg.delimiters;
-    let (user, after) = match prompt.rfind(&d.think_start) {
-        Some(i) => (&prompt[..i], Some(&prompt[i + d.think_start.len()..])),
-        None => (prompt.as_str(), None),
-    };
-    let base = fnv(user.as_bytes()) ^ sh.cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
-    let reply = match sh.oracle.consult(user) {
-        Ok(r) => r,
+    let g = match plan_request(&sh.cfg, &*sh.oracle, &prompt, thinking_budget, req_seed) {
+        Ok(g) => g,
         Err(e) => return error_json(w, 500, &e.to_string(), keep),
     };
-    let plan = plan_step(&sh.cfg, base, user);
-    let mut g = Gen {
-        mode: "plain",
-        base,
-        already: 0,
-        think_left: 0,
-        planned: plan.length,
-        tail: Vec::new(),
-        thinking_for_answer: 0,
-        right: false,
-    };
-    match after {
-        Some(thought) if thought.contains(&d.think_end) => {
-            g.mode = "answer";
-            let inside = &thought[..thought.find(&d.think_end).unwrap_or(thought.len())];
-            g.thinking_for_answer = count_think_tokens(inside);
-        }
-        Some(thought) => {
-            g.mode = "think";
-            g.already = count_think_tokens(thought);
-            let mut total = plan.length.max(g.already);
-            if let Some(b) = thinking_budget {
-                total = total.min(b.max(g.already));
-            }
-            g.think_left = total - g.already;
-            g.thinking_for_answer = total;
-            g.tail.push("\n".into());
-            g.tail.push(d.think_end.clone());
-            g.tail.push("\n\n".into());
-        }
-        None => {}
-    }
-    let choice = model::choose(
-        &sh.cfg,
-        base,
-        g.thinking_for_answer,
-        &reply.best_action,
-        &reply.valid_actions,
-    );
-    g.right = matches!(choice, Choice::Right(_));
-    let mut answer = answer_tokens(choice.action());
-    // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
-    // only the rest of it.
-    if g.mode == "answer" && prompt.trim_end().ends_with("Action:") {
-        answer.remove(0);
-    }
-    g.tail.extend(answer);
 
-    // Time to first token: fixed part + prefill of the uncached prompt suffix.
     let prompt_tokens = (prompt.len() / 4).max(1) as u32;
-    let cached_bytes = {
-        let mut c = sh.cache.lock();
-        let best = c
-            .iter()
-            .map(|p| common_prefix(p, &prompt))
-            .max()
-            .unwrap_or(0);
-        c.push_front(prompt.clone());
-        c.truncate(8);
-        best
-    };
-    let uncached = (prompt.len() - cached_bytes) as f64 / 4.0;
-    let mut ttft = sh.cfg.ttft_base
-        + if sh.cfg.prefill_tokens_per_s > 0.0 {
-            Duration::from_secs_f64(uncached / sh.cfg.prefill_tokens_per_s)
-        } else {
-            Duration::ZERO
-        };
+    let mut ttft = time_to_first_token(&sh.cfg, &mut sh.cache.lock(), &prompt);
     if let Some(extra) = faults.slow_first_token {
         ttft += extra;
     }
@@ -783,6 +714,95 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         );
         http::write_json(w, 200, &body, keep, "").is_ok() && keep
     }
+}
+
+/// Reads a completions prompt and draws everything the model will emit for it (the
+/// server's and the in-process [`VirtualModel`]'s shared logic).
+fn plan_request(
+    cfg: &SyntheticConfig,
+    oracle: &dyn Oracle,
+    prompt: &str,
+    thinking_budget: Option<u32>,
+    req_seed: u64,
+) -> Result<Gen, crate::OracleError> {
+    let d = &cfg.delimiters;
+    let (user, after) = match prompt.rfind(&d.think_start) {
+        Some(i) => (&prompt[..i], Some(&prompt[i + d.think_start.len()..])),
+        None => (prompt, None),
+    };
+    let base = fnv(user.as_bytes()) ^ cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
+    let reply = oracle.consult(user)?;
+    let plan = plan_step(cfg, base, user);
+    let mut g = Gen {
+        mode: "plain",
+        base,
+        already: 0,
+        think_left: 0,
+        planned: plan.length,
+        tail: Vec::new(),
+        thinking_for_answer: 0,
+        right: false,
+    };
+    match after {
+        Some(thought) if thought.contains(&d.think_end) => {
+            g.mode = "answer";
+            let inside = &thought[..thought.find(&d.think_end).unwrap_or(thought.len())];
+            g.thinking_for_answer = count_think_tokens(inside);
+        }
+        Some(thought) => {
+            g.mode = "think";
+            g.already = count_think_tokens(thought);
+            let mut total = plan.length.max(g.already);
+            if let Some(b) = thinking_budget {
+                total = total.min(b.max(g.already));
+            }
+            g.think_left = total - g.already;
+            g.thinking_for_answer = total;
+            g.tail.push("\n".into());
+            g.tail.push(d.think_end.clone());
+            g.tail.push("\n\n".into());
+        }
+        None => {}
+    }
+    let choice = model::choose(
+        cfg,
+        base,
+        g.thinking_for_answer,
+        &reply.best_action,
+        &reply.valid_actions,
+    );
+    g.right = matches!(choice, Choice::Right(_));
+    let mut answer = answer_tokens(choice.action());
+    // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
+    // only the rest of it.
+    if g.mode == "answer" && prompt.trim_end().ends_with("Action:") {
+        answer.remove(0);
+    }
+    g.tail.extend(answer);
+    Ok(g)
+}
+
+/// Time to first token: the fixed part plus the prefill of the prompt's suffix that is
+/// not in the prefix cache (the last 8 prompts), which then holds `prompt` too.
+fn time_to_first_token(
+    cfg: &SyntheticConfig,
+    cache: &mut VecDeque<String>,
+    prompt: &str,
+) -> Duration {
+    let cached_bytes = cache
+        .iter()
+        .map(|p| common_prefix(p, prompt))
+        .max()
+        .unwrap_or(0);
+    cache.push_front(prompt.to_owned());
+    cache.truncate(8);
+    let uncached = (prompt.len() - cached_bytes) as f64 / 4.0;
+    cfg.ttft_base
+        + if cfg.prefill_tokens_per_s > 0.0 {
+            Duration::from_secs_f64(uncached / cfg.prefill_tokens_per_s)
+        } else {
+            Duration::ZERO
+        }
 }
 
 fn common_prefix(a: &str, b: &str) -> usize {

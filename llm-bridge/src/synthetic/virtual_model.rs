@@ -1,0 +1,326 @@
+//! The synthetic reasoning model in process, on virtual time: what a [`Session`] on the
+//! portable path would get from a [`SyntheticServer`] for the same request, computed
+//! instead of streamed. No HTTP, no threads, no sleeping; the token arrival times come
+//! from the model's rate and prefill model.
+//!
+//! The content (thinking text, token counts, answer, stop reason) is drawn by the same
+//! code as the server's ([`plan_request`], [`time_to_first_token`]); the conformance test
+//! `virtual_model_matches_the_server` checks it against a real session on loopback. What
+//! it leaves out: the loopback round trip and the HTTP parsing (tens to hundreds of
+//! microseconds per request), and the server's per-connection scheduling.
+//!
+//! [`Session`]: crate::Session
+//! [`SyntheticServer`]: super::SyntheticServer
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::{Gen, SyntheticConfig, plan_request, time_to_first_token};
+use crate::dialect::ThinkEnd;
+use crate::error::{Phase, ServeError, ThinkError};
+use crate::oracle::Oracle;
+use crate::session::{EndedBy, StopReason, ThinkOutcome, ThinkRequest, ThinkTimings, TokenSource};
+use crate::speed::SpeedEstimator;
+use crate::template::Template;
+
+/// When the parts of a virtual thought arrived, as offsets from the request's start.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VirtualTimeline {
+    /// Every thinking chunk received.
+    pub thinking: Vec<Duration>,
+    /// The thinking phase was over (stream ended, budget reached, or cut).
+    pub thinking_done: Duration,
+    /// Every answer chunk received.
+    pub answer: Vec<Duration>,
+    /// The whole request was over (the session would return now).
+    pub end: Duration,
+}
+
+/// A virtual thought: the session's outcome and its timeline.
+#[derive(Debug, Clone)]
+pub struct VirtualThought {
+    /// What [`crate::Session::think`] would return.
+    pub outcome: ThinkOutcome,
+    /// When it happened.
+    pub timeline: VirtualTimeline,
+}
+
+/// The synthetic model as a function of virtual time (see the module docs).
+pub struct VirtualModel {
+    cfg: SyntheticConfig,
+    oracle: Arc<dyn Oracle>,
+    cache: VecDeque<String>,
+    speed: SpeedEstimator,
+}
+
+impl std::fmt::Debug for VirtualModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VirtualModel")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The chunks one request would stream: `(arrival, text, usage)` for every non-empty
+/// piece (usage: the tokens generated so far, as continuous usage stats report them),
+/// the tokens generated and how the request finished.
+struct Emitted {
+    pieces: Vec<(Duration, String, u32)>,
+    generated: u32,
+    length: bool,
+    /// When the server was done generating (the last token's due time).
+    done: Duration,
+}
+
+/// The server's generation loop without the sockets: the same stop-sequence handling,
+/// token by token.
+fn emit(g: &Gen, max_tokens: u32, stops: &[String], first_at: Duration, iv: Duration) -> Emitted {
+    let max_stop = stops.iter().map(String::len).max().unwrap_or(0);
+    let mut out_text = String::new();
+    let mut emitted = 0usize;
+    let mut pieces = Vec::new();
+    let mut n = 0u32;
+    let mut length = false;
+    let mut done = first_at;
+    loop {
+        if n >= max_tokens {
+            length = true;
+            break;
+        }
+        let Some(tok) = g.token(n) else { break };
+        let due = first_at + iv * n;
+        done = due;
+        n += 1;
+        out_text.push_str(&tok);
+        let mut stop_at = None;
+        if max_stop > 0 {
+            let from = out_text.len().saturating_sub(tok.len() + max_stop);
+            let from = (0..=from)
+                .rev()
+                .find(|&i| out_text.is_char_boundary(i))
+                .unwrap_or(0);
+            stop_at = stops
+                .iter()
+                .filter_map(|s| out_text[from..].find(s.as_str()).map(|p| from + p))
+                .min();
+        }
+        let piece_end = stop_at.unwrap_or(out_text.len());
+        if piece_end > emitted {
+            pieces.push((due, out_text[emitted..piece_end].to_string(), n));
+        }
+        emitted = piece_end;
+        if stop_at.is_some() {
+            break;
+        }
+    }
+    Emitted {
+        pieces,
+        generated: n,
+        length,
+        done,
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+impl VirtualModel {
+    /// A model with `cfg`'s draws and rates (its address and faults are not used).
+    pub fn new(cfg: SyntheticConfig, oracle: Arc<dyn Oracle>) -> Result<Self, ServeError> {
+        cfg.validate()?;
+        Ok(VirtualModel {
+            cfg,
+            oracle,
+            cache: VecDeque::new(),
+            speed: SpeedEstimator::default(),
+        })
+    }
+
+    /// The live speed estimate, fed as a session's would be.
+    pub fn speed(&self) -> SpeedEstimator {
+        self.speed.clone()
+    }
+
+    fn interval(&self) -> Duration {
+        let r = self.cfg.tokens_per_s;
+        if r > 0.0 && r.is_finite() {
+            Duration::from_secs_f64(1.0 / r)
+        } else {
+            Duration::ZERO
+        }
+    }
+
+    fn draw(&self, prompt: &str, req: &ThinkRequest) -> Result<Gen, ThinkError> {
+        plan_request(
+            &self.cfg,
+            &*self.oracle,
+            prompt,
+            None,
+            req.sampling.seed.unwrap_or(0),
+        )
+        .map_err(|e| ThinkError::Http {
+            status: 500,
+            phase: Phase::Thinking,
+            body: e.to_string(),
+        })
+    }
+
+    /// The thought `req` gets on the portable path, cut `cut_after` the request's start
+    /// if it is still thinking then (a cut in the answer phase is a no-op, as a
+    /// [`crate::Cutter`]'s is).
+    pub fn think(
+        &mut self,
+        req: &ThinkRequest,
+        cut_after: Option<Duration>,
+    ) -> Result<VirtualThought, ThinkError> {
+        if req.thinking && req.hard_budget == 0 {
+            return Err(ThinkError::InvalidRequest("hard budget must be > 0".into()));
+        }
+        if req.c_output == 0 {
+            return Err(ThinkError::InvalidRequest("c_output must be > 0".into()));
+        }
+        let iv = self.interval();
+        let mut out = ThinkOutcome {
+            stop_reason: StopReason::NoThinking,
+            ended_by: EndedBy::Model,
+            thinking: String::new(),
+            thinking_tokens: 0,
+            token_source: TokenSource::Usage,
+            thinking_chunks: 0,
+            answer: String::new(),
+            answer_tokens: 0,
+            soft_budget: req.soft_budget,
+            hard_budget: req.hard_budget,
+            timings: ThinkTimings::default(),
+            tokens_per_s: None,
+            server_timings: None,
+            think_end: ThinkEnd::Portable,
+        };
+        let mut tl = VirtualTimeline::default();
+        if !req.thinking {
+            let (first, end) = self.answer(req, &req.prompt, Duration::ZERO, &mut out, &mut tl)?;
+            out.token_source = TokenSource::Chunks;
+            if let Some(f) = first {
+                out.timings.ttft_ms = Some(ms(f));
+            }
+            out.timings.total_ms = ms(end);
+            tl.end = end;
+            return finish(out, tl);
+        }
+
+        let d = &req.delimiters;
+        let g = self.draw(&req.prompt, req)?;
+        let first_at = time_to_first_token(&self.cfg, &mut self.cache, &req.prompt);
+        let e = emit(
+            &g,
+            req.hard_budget,
+            std::slice::from_ref(&d.think_end),
+            first_at,
+            iv,
+        );
+        let cut = cut_after.filter(|c| *c < e.done);
+        let received: Vec<&(Duration, String, u32)> = match cut {
+            Some(c) => e.pieces.iter().filter(|(at, _, _)| *at <= c).collect(),
+            None => e.pieces.iter().collect(),
+        };
+        for (at, text, _) in &received {
+            out.thinking.push_str(text);
+            tl.thinking.push(*at);
+        }
+        out.thinking_chunks = received.len() as u32;
+        let first = received.first().map(|(at, _, _)| *at);
+        let last = received.last().map(|(at, _, _)| *at);
+        let (reason, cut_sentence, done, usage) = match cut {
+            // Each chunk carries the running usage: the last one received counts.
+            Some(c) => {
+                let usage = received.last().map_or(0, |(_, _, n)| *n);
+                out.timings.cut_latency_us = Some(0.0);
+                out.ended_by = EndedBy::Client;
+                (StopReason::Cut, true, c, usage)
+            }
+            None if e.length => (StopReason::HardBudget, true, e.done, e.generated),
+            None => (StopReason::Natural, false, e.done, e.generated),
+        };
+        if reason == StopReason::HardBudget {
+            out.ended_by = EndedBy::Client;
+        }
+        out.stop_reason = reason;
+        out.thinking_tokens = usage;
+        out.timings.ttft_ms = first.map(ms);
+        // A cut ends the thinking phase at the cut; otherwise at its last chunk.
+        out.timings.thinking_ms = ms(match cut {
+            Some(c) => c,
+            None => last.unwrap_or(done),
+        });
+        if let (Some(a), Some(b)) = (first, last)
+            && out.thinking_tokens >= 2
+            && b > a
+        {
+            out.tokens_per_s = Some(f64::from(out.thinking_tokens - 1) / (b - a).as_secs_f64());
+            self.speed.record(out.thinking_tokens, b - a, Some(a));
+        }
+        tl.thinking_done = done;
+        let mut prompt2 = String::with_capacity(req.prompt.len() + out.thinking.len() + 200);
+        prompt2.push_str(&req.prompt);
+        prompt2.push_str(&out.thinking);
+        prompt2.push_str(&Template::close_thought(d, cut_sentence));
+        let (first_answer, end) = self.answer(req, &prompt2, done, &mut out, &mut tl)?;
+        if let Some(f) = first_answer {
+            out.timings.cut_to_first_answer_token_ms = Some(ms(f.saturating_sub(done)));
+        }
+        out.timings.total_ms = ms(end);
+        tl.end = end;
+        finish(out, tl)
+    }
+
+    /// The portable answer request, started at `start`: returns its first chunk's and its
+    /// end's offsets.
+    fn answer(
+        &mut self,
+        req: &ThinkRequest,
+        prompt: &str,
+        start: Duration,
+        out: &mut ThinkOutcome,
+        tl: &mut VirtualTimeline,
+    ) -> Result<(Option<Duration>, Duration), ThinkError> {
+        let with_prefix = format!("{prompt}{}", req.answer_prefix);
+        out.answer.push_str(&req.answer_prefix);
+        let g = self.draw(&with_prefix, req).map_err(|e| match e {
+            ThinkError::Http { status, body, .. } => ThinkError::Http {
+                status,
+                phase: Phase::Answer,
+                body,
+            },
+            e => e,
+        })?;
+        let first_at = start + time_to_first_token(&self.cfg, &mut self.cache, &with_prefix);
+        let e = emit(
+            &g,
+            req.c_output,
+            &req.answer_stop,
+            first_at,
+            self.interval(),
+        );
+        for (at, text, _) in &e.pieces {
+            out.answer.push_str(text);
+            tl.answer.push(*at);
+        }
+        out.answer_tokens = e.generated;
+        let end = if e.generated > 0 { e.done } else { first_at };
+        let first = e.pieces.first().map(|(at, _, _)| *at);
+        out.timings.answer_ms = ms(e.pieces.last().map_or(start, |(at, _, _)| *at) - start);
+        Ok((first, end))
+    }
+}
+
+fn finish(out: ThinkOutcome, timeline: VirtualTimeline) -> Result<VirtualThought, ThinkError> {
+    if out.answer.trim().is_empty() {
+        return Err(ThinkError::EmptyAnswer);
+    }
+    Ok(VirtualThought {
+        outcome: out,
+        timeline,
+    })
+}
