@@ -104,6 +104,11 @@ pub struct EpisodeOptions {
     /// `pace/<pid>-<n>`); `pace monitor --prefix P` attaches to it.
     #[arg(long)]
     pub prefix: Option<String>,
+    /// The clock: `real` (threads on iceoryx2, the wall clock) or `virtual` (the same
+    /// cores in one thread on a virtual clock: deterministic, milliseconds per episode;
+    /// the in-process synthetic model and the simulated actuator only).
+    #[arg(long, default_value = "real")]
+    pub clock: String,
     /// Print a progress line per step to stderr (not an option of `pace run`: on unless
     /// `--json`).
     #[arg(skip)]
@@ -131,18 +136,24 @@ pub fn synthetic_server(
     tokens_per_s: f64,
     time_scale: f64,
 ) -> Result<(SyntheticServer, ServerConfig), String> {
-    let cfg = SyntheticConfig {
+    let cfg = synthetic_config(seed, tokens_per_s, time_scale);
+    let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
+    let server = SyntheticServer::start(cfg, oracle).map_err(|e| e.to_string())?;
+    let c = ServerConfig::new(server.url(), Dialect::Vllm);
+    Ok((server, c))
+}
+
+/// The synthetic model of `pace run`: seeded by the instance seed, decoding at
+/// `tokens_per_s` per nominal second, every duration scaled by `time_scale`.
+pub fn synthetic_config(seed: u64, tokens_per_s: f64, time_scale: f64) -> SyntheticConfig {
+    SyntheticConfig {
         seed,
         tokens_per_s: tokens_per_s / time_scale,
         ttft_base: Duration::from_secs_f64(0.06 * time_scale),
         // Prefill scales with time like decoding does.
         prefill_tokens_per_s: SyntheticConfig::default().prefill_tokens_per_s / time_scale,
         ..SyntheticConfig::default()
-    };
-    let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
-    let server = SyntheticServer::start(cfg, oracle).map_err(|e| e.to_string())?;
-    let c = ServerConfig::new(server.url(), Dialect::Vllm);
-    Ok((server, c))
+    }
 }
 
 /// Loads the instance and method, starts the synthetic server unless `server` is given,
@@ -174,6 +185,14 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
             )
         })?,
     };
+    let virtual_clock = match a.clock.as_str() {
+        "real" => false,
+        "virtual" => true,
+        other => return Err(format!("unknown --clock {other} (real or virtual)").into()),
+    };
+    if virtual_clock && (a.server.is_some() || a.actuator != "sim") {
+        return Err("--clock virtual runs the in-process synthetic model and the simulated actuator only (no --server, --actuator sim)".into());
+    }
     let (_server, server_cfg) = match &a.server {
         Some(url) => {
             let d = Dialect::parse(&a.dialect)
@@ -182,6 +201,11 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
             c.model = a.model.clone();
             (None, c)
         }
+        // Virtual time calls the model in process: no server to start.
+        None if virtual_clock => (
+            None,
+            ServerConfig::new("http://virtual.invalid", Dialect::Vllm),
+        ),
         None => {
             let (server, c) =
                 synthetic_server(&problem, a.seed, a.synthetic_tokens_per_s, a.time_scale)?;
@@ -222,7 +246,20 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         exec_hook: None,
         period: crate::run::PERIOD,
     };
-    let s = run_episode(&spec)?;
+    let s = if virtual_clock {
+        let faults = match &spec.actuator {
+            crate::run::ActuatorChoice::Simulated(f) => f.clone(),
+            crate::run::ActuatorChoice::External { .. } => unreachable!("checked above"),
+        };
+        let setup = crate::run::virtual_time::VirtualSetup {
+            model: synthetic_config(a.seed, a.synthetic_tokens_per_s, a.time_scale),
+            oracle: Arc::new(RobotouilleOracle::new((*spec.problem).clone())),
+            faults,
+        };
+        crate::run::virtual_time::run_virtual(&spec, setup)?
+    } else {
+        run_episode(&spec)?
+    };
     if let Some(p) = &a.gantt {
         std::fs::write(p, crate::gantt::svg(&s)).map_err(|source| EpisodeError::Gantt {
             path: p.clone(),

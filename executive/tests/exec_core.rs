@@ -167,7 +167,20 @@ impl Episode {
             }
             engine.end_cycle();
         }
-        core.finish(engine.stats())
+        let out = core.finish(engine.stats());
+        let io = std::mem::replace(
+            core.io_mut(),
+            TestIo {
+                clock: self.clock.clone(),
+                problem: self.cfg.problem.clone(),
+                script: Box::new(|_| Answer::Silent),
+                plans: Vec::new(),
+                events: Vec::new(),
+                due: VecDeque::new(),
+                gaps: VecDeque::new(),
+            },
+        );
+        (out, io)
     }
 }
 

@@ -275,6 +275,12 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
         &self.records
     }
 
+    /// Ends the episode with `reason` (the driver of the core saw something the core
+    /// cannot, e.g. a virtual-time run with nothing left to happen).
+    pub fn abort(&mut self, reason: EndReason, detail: String) {
+        self.fail(reason, detail);
+    }
+
     /// When the running action is expected to end, if one runs.
     pub fn running_until(&self) -> Option<MonoTime> {
         self.running.as_ref().map(|r| r.expected_end)
@@ -391,7 +397,8 @@ pub fn run<A: Actuator>(
             published: core.io.sent() - sent_at_start,
         });
     }
-    let (mut outcome, io) = core.finish(engine.stats());
+    let mut outcome = core.finish(engine.stats());
+    let io = &core.io;
     outcome.publish_failures = io.grant_pub.failed + io.step_pub.failed;
     outcome.decode_errors = io.proposal_sub.decode_errors + io.gap_sub.decode_errors;
     Ok(outcome)
@@ -798,8 +805,9 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
     }
 
     /// Ends the episode: cancels the running action (waiting for its confirmation),
-    /// reports the end, stops the reasoning side; returns the outcome and the io.
-    pub fn finish(mut self, cycle: CycleStats) -> (ExecOutcome, I) {
+    /// reports the end, stops the reasoning side; returns the outcome (the core keeps
+    /// its io, which has the last events and the stop plan).
+    pub fn finish(&mut self, cycle: CycleStats) -> ExecOutcome {
         let end = self
             .end
             .take()
@@ -819,14 +827,14 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
         // Stop the reasoning thread (and, through the watchdog, any thought in flight).
         let stop = ThinkPlan::stop(JobId(self.next_job), self.records.len() as u32, now);
         let _ = self.io.plan(&stop, &self.actual);
-        let outcome = ExecOutcome {
+        ExecOutcome {
             success: self.p.is_goal(&self.actual),
             last_end: self.last_end.unwrap_or(now),
-            records: self.records,
+            records: std::mem::take(&mut self.records),
             end,
             t0: self.t0,
             cycle,
-            handover: self.handover,
+            handover: std::mem::replace(&mut self.handover, Box::new(LatencyHistogram::new())),
             mispredictions: self.mispredictions,
             invalid: self.invalid,
             server_errors: self.server_errors,
@@ -834,7 +842,6 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             decode_errors: 0,
             cancel_error,
             unaccepted_think: self.step_think,
-        };
-        (outcome, self.io)
+        }
     }
 }

@@ -19,6 +19,7 @@ pub mod exec;
 pub mod reasoner;
 pub mod recorder;
 pub mod report;
+pub mod virtual_time;
 pub mod watchdog;
 
 use std::path::PathBuf;

@@ -13,7 +13,9 @@ use serde_json::{Value, json};
 
 use super::bus::{self, Bus, BusError, GrantMsg, ProgressMsg, ProposalMsg, StepMsg, WatchdogMsg};
 use super::report::{StepRecord, TimeBase};
-use crate::events::{ExecEvent, GapCause, GrantReason, JobId, WatchdogEvent};
+use crate::events::{
+    ExecEvent, GapCause, GrantReason, JobId, Progress, Proposal, ThinkPlan, WatchdogEvent,
+};
 
 /// Plans remembered for the budget fields of proposal records.
 const PLANS_KEPT: usize = 64;
@@ -26,6 +28,13 @@ pub struct Recorder {
     gaps: bus::Sub<WatchdogMsg>,
     steps: bus::Sub<StepMsg>,
     progress: Option<bus::Sub<ProgressMsg>>,
+    format: TraceFormat,
+}
+
+/// Turns typed events into trace records (the schema of `executive/TRACE.md`): the
+/// in-process recorder, `pace monitor` and the virtual-time mode all format through it.
+#[derive(Debug)]
+pub struct TraceFormat {
     tb: TimeBase,
     pipelined: bool,
     causes: HashMap<u32, GapCause>,
@@ -61,13 +70,7 @@ impl Recorder {
             } else {
                 None
             },
-            tb: TimeBase {
-                t0,
-                scale: time_scale,
-            },
-            pipelined: true,
-            causes: HashMap::new(),
-            budgets: HashMap::new(),
+            format: TraceFormat::new(t0, time_scale),
         })
     }
 
@@ -96,109 +99,141 @@ impl Recorder {
         // the grants of the same poll are timed.
         let mut exec_events = Vec::new();
         while let Some(e) = self.steps.take() {
-            if let ExecEvent::Start { at } = e {
-                if self.tb.t0 == MonoTime::ZERO {
-                    self.tb.t0 = at;
-                }
-                f(plain(
-                    json!({"kind": "episode_start", "t_s": self.tb.at(at)}),
-                ));
+            if let ExecEvent::Start { .. } = e {
+                f(self.format.exec(&e));
             } else {
                 exec_events.push(e);
             }
         }
         while let Some(g) = self.grants.take() {
-            if g.reason == GrantReason::Serial {
-                self.pipelined = false;
-            }
-            if self.budgets.len() >= PLANS_KEPT {
-                self.budgets.clear();
-            }
-            self.budgets.insert(g.job, (g.soft, g.hard_cap));
-            let v = json!({
-                "kind": "grant", "job": g.job.0, "step": g.step, "reason": g.reason,
-                "soft": g.soft, "hard": g.hard_cap, "tier": g.tier, "think": g.think,
-                "alpha": g.alpha, "v": g.v,
-                "answer_margin_s": g.answer_margin_s, "tries": g.tries,
-                "cut_at_s": g.cut_at.and_then(|t| self.tb.at(t)),
-                "action_end_s": g.action_end.and_then(|t| self.tb.at(t)),
-                "t_s": self.tb.at(g.issued),
-            });
-            f(plain(v));
+            f(self.format.plan(&g));
         }
         if let Some(mut ps) = self.progress.take() {
             while let Some(p) = ps.take() {
-                let v = json!({"kind": "progress", "job": p.job.0, "phase": p.phase,
-                    "tokens": p.tokens, "t_s": self.tb.at(p.at)});
-                f(plain(v));
+                f(self.format.progress(&p));
             }
             self.progress = Some(ps);
         }
         while let Some(p) = self.proposals.take() {
-            let (soft, hard) = self.budgets.remove(&p.job).unwrap_or_default();
-            let v = json!({
-                "kind": p.kind, "job": p.job.0, "step": p.step, "tokens": p.tokens,
-                "soft": soft, "hard": hard, "stop_reason": p.end,
-                "cut": p.end.is_cut(), "feedback_given": p.feedback,
-                "answer": p.answer.as_str(), "detail": p.detail.as_str(),
-                "think_s": self.tb.dur(p.think_time()),
-                "cut_latency_us": p.cut_latency.0 as f64 / 1e3,
-                "max_token_wait_s": self.tb.dur(p.max_token_wait),
-                "start_s": self.tb.at(p.started), "t_s": self.tb.at(p.ended),
-            });
-            f(plain(v));
+            f(self.format.proposal(&p));
         }
         while let Some(w) = self.gaps.take() {
-            let v = match w {
-                WatchdogEvent::Cut(c) => json!({"kind": "cut", "job": c.job.0, "step": c.step,
-                    "why": c.cause, "deadline_s": self.tb.at(c.deadline), "t_s": self.tb.at(c.at),
-                    "lateness_us": c.at.saturating_since(c.deadline).0 as f64 / 1e3}),
-                WatchdogEvent::Gap(g) => {
-                    self.causes.insert(g.step, g.cause);
-                    json!({"kind": "gap", "job": g.job.0, "step": g.step, "cause": g.cause,
-                        "deadline_s": self.tb.at(g.deadline), "ready_s": self.tb.at(g.ready),
-                        "gap_s": self.tb.dur(g.gap())})
-                }
-            };
-            f(plain(v));
+            f(self.format.watchdog(&w));
         }
         for e in exec_events {
-            match e {
-                ExecEvent::Start { .. } => {}
-                ExecEvent::Step(s) if s.end.is_none() => {
-                    let v = json!({"kind": "dispatch", "step": s.step, "job": s.job.0,
-                        "action": s.action.as_str(), "t_s": self.tb.at(s.start),
-                        "expected_end_s": self.tb.at(s.expected_end),
-                        "handover_us": s.handover.0 as f64 / 1e3});
-                    f(plain(v));
+            f(self.format.exec(&e));
+        }
+    }
+}
+
+impl TraceFormat {
+    /// Times in nominal seconds since `t0` (`MonoTime::ZERO`: the episode start, or the
+    /// first instant seen).
+    pub fn new(t0: MonoTime, time_scale: f64) -> Self {
+        TraceFormat {
+            tb: TimeBase {
+                t0,
+                scale: time_scale,
+            },
+            pipelined: true,
+            causes: HashMap::new(),
+            budgets: HashMap::new(),
+        }
+    }
+
+    /// A `grant` record.
+    pub fn plan(&mut self, g: &ThinkPlan) -> Record {
+        if g.reason == GrantReason::Serial {
+            self.pipelined = false;
+        }
+        if self.budgets.len() >= PLANS_KEPT {
+            self.budgets.clear();
+        }
+        self.budgets.insert(g.job, (g.soft, g.hard_cap));
+        plain(json!({
+            "kind": "grant", "job": g.job.0, "step": g.step, "reason": g.reason,
+            "soft": g.soft, "hard": g.hard_cap, "tier": g.tier, "think": g.think,
+            "alpha": g.alpha, "v": g.v,
+            "answer_margin_s": g.answer_margin_s, "tries": g.tries,
+            "cut_at_s": g.cut_at.and_then(|t| self.tb.at(t)),
+            "action_end_s": g.action_end.and_then(|t| self.tb.at(t)),
+            "t_s": self.tb.at(g.issued),
+        }))
+    }
+
+    /// A `progress` record.
+    pub fn progress(&mut self, p: &Progress) -> Record {
+        plain(json!({"kind": "progress", "job": p.job.0, "phase": p.phase,
+            "tokens": p.tokens, "t_s": self.tb.at(p.at)}))
+    }
+
+    /// A `proposal`, `rejected` or `server_error` record.
+    pub fn proposal(&mut self, p: &Proposal) -> Record {
+        let (soft, hard) = self.budgets.remove(&p.job).unwrap_or_default();
+        plain(json!({
+            "kind": p.kind, "job": p.job.0, "step": p.step, "tokens": p.tokens,
+            "soft": soft, "hard": hard, "stop_reason": p.end,
+            "cut": p.end.is_cut(), "feedback_given": p.feedback,
+            "answer": p.answer.as_str(), "detail": p.detail.as_str(),
+            "think_s": self.tb.dur(p.think_time()),
+            "cut_latency_us": p.cut_latency.0 as f64 / 1e3,
+            "max_token_wait_s": self.tb.dur(p.max_token_wait),
+            "start_s": self.tb.at(p.started), "t_s": self.tb.at(p.ended),
+        }))
+    }
+
+    /// A `cut` or `gap` record.
+    pub fn watchdog(&mut self, w: &WatchdogEvent) -> Record {
+        plain(match w {
+            WatchdogEvent::Cut(c) => json!({"kind": "cut", "job": c.job.0, "step": c.step,
+                "why": c.cause, "deadline_s": self.tb.at(c.deadline), "t_s": self.tb.at(c.at),
+                "lateness_us": c.at.saturating_since(c.deadline).0 as f64 / 1e3}),
+            WatchdogEvent::Gap(g) => {
+                self.causes.insert(g.step, g.cause);
+                json!({"kind": "gap", "job": g.job.0, "step": g.step, "cause": g.cause,
+                    "deadline_s": self.tb.at(g.deadline), "ready_s": self.tb.at(g.ready),
+                    "gap_s": self.tb.dur(g.gap())})
+            }
+        })
+    }
+
+    /// An `episode_start`, `dispatch`, `step` or `episode_end` record.
+    pub fn exec(&mut self, e: &ExecEvent) -> Record {
+        match e {
+            ExecEvent::Start { at } => {
+                if self.tb.t0 == MonoTime::ZERO {
+                    self.tb.t0 = *at;
                 }
-                ExecEvent::Step(s) => {
-                    let cause = self.causes.get(&s.step).copied();
-                    let r = StepRecord::new(&s, cause, self.pipelined, &mut self.tb);
-                    let line = progress_line(&r);
-                    let mut v = serde_json::to_value(&r).unwrap_or_default();
-                    if let Some(o) = v.as_object_mut() {
-                        o.insert("kind".into(), "step".into());
-                    }
-                    f(Record {
-                        value: v,
-                        flush: true,
-                        end: false,
-                        line: Some(line),
-                    });
+                plain(json!({"kind": "episode_start", "t_s": self.tb.at(*at)}))
+            }
+            ExecEvent::Step(s) if s.end.is_none() => plain(json!({"kind": "dispatch",
+                "step": s.step, "job": s.job.0,
+                "action": s.action.as_str(), "t_s": self.tb.at(s.start),
+                "expected_end_s": self.tb.at(s.expected_end),
+                "handover_us": s.handover.0 as f64 / 1e3})),
+            ExecEvent::Step(s) => {
+                let cause = self.causes.get(&s.step).copied();
+                let r = StepRecord::new(s, cause, self.pipelined, &mut self.tb);
+                let line = progress_line(&r);
+                let mut v = serde_json::to_value(&r).unwrap_or_default();
+                if let Some(o) = v.as_object_mut() {
+                    o.insert("kind".into(), "step".into());
                 }
-                ExecEvent::End(end) => {
-                    let v = json!({"kind": "episode_end", "end": end.reason, "steps": end.steps,
-                        "detail": end.detail.as_str(), "t_s": self.tb.at(end.at),
-                        "world": format!("{:016x}", end.world)});
-                    f(Record {
-                        value: v,
-                        flush: true,
-                        end: true,
-                        line: None,
-                    });
+                Record {
+                    value: v,
+                    flush: true,
+                    end: false,
+                    line: Some(line),
                 }
             }
+            ExecEvent::End(end) => Record {
+                value: json!({"kind": "episode_end", "end": end.reason, "steps": end.steps,
+                    "detail": end.detail.as_str(), "t_s": self.tb.at(end.at),
+                    "world": format!("{:016x}", end.world)}),
+                flush: true,
+                end: true,
+                line: None,
+            },
         }
     }
 }
@@ -220,6 +255,13 @@ pub fn progress_line(r: &StepRecord) -> String {
             String::new()
         }
     )
+}
+
+/// Writes `r` as one JSONL line, flushing after step and episode-end records.
+pub fn write_record(w: &mut impl Write, r: &Record) -> std::io::Result<()> {
+    serde_json::to_writer(&mut *w, &r.value).map_err(std::io::Error::other)?;
+    w.write_all(b"\n")?;
+    if r.flush { w.flush() } else { Ok(()) }
 }
 
 /// What the recorder could not record.
@@ -253,16 +295,11 @@ pub fn run(
     let mut err: Option<std::io::Error> = None;
     loop {
         rec.poll(&mut |r| {
-            if let Some(w) = trace.as_mut() {
-                let res = serde_json::to_writer(&mut *w, &r.value)
-                    .map_err(std::io::Error::other)
-                    .and_then(|()| w.write_all(b"\n"))
-                    .and_then(|()| if r.flush { w.flush() } else { Ok(()) });
-                if let Err(e) = res
-                    && err.is_none()
-                {
-                    err = Some(e);
-                }
+            if let Some(w) = trace.as_mut()
+                && let Err(e) = write_record(w, &r)
+                && err.is_none()
+            {
+                err = Some(e);
             }
             if progress && let Some(l) = &r.line {
                 eprintln!("{l}");

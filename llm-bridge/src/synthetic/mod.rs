@@ -794,8 +794,7 @@ fn time_to_first_token(
         .map(|p| common_prefix(p, prompt))
         .max()
         .unwrap_or(0);
-    cache.push_front(prompt.to_owned());
-    cache.truncate(8);
+    push_cache(cache, prompt);
     let uncached = (prompt.len() - cached_bytes) as f64 / 4.0;
     cfg.ttft_base
         + if cfg.prefill_tokens_per_s > 0.0 {
@@ -803,6 +802,12 @@ fn time_to_first_token(
         } else {
             Duration::ZERO
         }
+}
+
+/// Remembers `prompt` in the prefix cache (the last 8 prompts).
+fn push_cache(cache: &mut VecDeque<String>, prompt: &str) {
+    cache.push_front(prompt.to_owned());
+    cache.truncate(8);
 }
 
 fn common_prefix(a: &str, b: &str) -> usize {

@@ -16,7 +16,7 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::{Gen, SyntheticConfig, plan_request, time_to_first_token};
+use super::{Gen, SyntheticConfig, plan_request, push_cache, time_to_first_token};
 use crate::dialect::ThinkEnd;
 use crate::error::{Phase, ServeError, ThinkError};
 use crate::oracle::Oracle;
@@ -44,6 +44,10 @@ pub struct VirtualThought {
     pub outcome: ThinkOutcome,
     /// When it happened.
     pub timeline: VirtualTimeline,
+    /// The prompts sent (for the prefix cache, on commit).
+    prompts: Vec<String>,
+    /// The speed sample the session would record: tokens, decode time, first token.
+    speed_sample: Option<(u32, Duration, Duration)>,
 }
 
 /// The synthetic model as a function of virtual time (see the module docs).
@@ -169,12 +173,39 @@ impl VirtualModel {
 
     /// The thought `req` gets on the portable path, cut `cut_after` the request's start
     /// if it is still thinking then (a cut in the answer phase is a no-op, as a
-    /// [`crate::Cutter`]'s is).
+    /// [`crate::Cutter`]'s is); the model then remembers it ([`VirtualModel::commit`]).
     pub fn think(
         &mut self,
         req: &ThinkRequest,
         cut_after: Option<Duration>,
     ) -> Result<VirtualThought, ThinkError> {
+        let t = self.compute(req, cut_after)?;
+        self.commit(&t);
+        Ok(t)
+    }
+
+    /// Makes the model remember `t` as if it had happened: its prompts enter the prefix
+    /// cache, its speed sample the estimator. A thought computed again with a cut
+    /// ([`VirtualModel::compute`]) is committed once, in its final form.
+    pub fn commit(&mut self, t: &VirtualThought) {
+        for p in &t.prompts {
+            push_cache(&mut self.cache, p);
+        }
+        if let Some((tokens, decode, first)) = t.speed_sample {
+            self.speed.record(tokens, decode, Some(first));
+        }
+    }
+
+    /// The thought `req` would get (see [`VirtualModel::think`]), without remembering
+    /// it.
+    pub fn compute(
+        &self,
+        req: &ThinkRequest,
+        cut_after: Option<Duration>,
+    ) -> Result<VirtualThought, ThinkError> {
+        let mut cache = self.cache.clone();
+        let mut prompts = Vec::new();
+        let mut speed_sample = None;
         if req.thinking && req.hard_budget == 0 {
             return Err(ThinkError::InvalidRequest("hard budget must be > 0".into()));
         }
@@ -200,19 +231,28 @@ impl VirtualModel {
         };
         let mut tl = VirtualTimeline::default();
         if !req.thinking {
-            let (first, end) = self.answer(req, &req.prompt, Duration::ZERO, &mut out, &mut tl)?;
+            let (first, end) = self.answer(
+                req,
+                &req.prompt,
+                Duration::ZERO,
+                &mut out,
+                &mut tl,
+                &mut cache,
+                &mut prompts,
+            )?;
             out.token_source = TokenSource::Chunks;
             if let Some(f) = first {
                 out.timings.ttft_ms = Some(ms(f));
             }
             out.timings.total_ms = ms(end);
             tl.end = end;
-            return finish(out, tl);
+            return finish(out, tl, prompts, speed_sample);
         }
 
         let d = &req.delimiters;
         let g = self.draw(&req.prompt, req)?;
-        let first_at = time_to_first_token(&self.cfg, &mut self.cache, &req.prompt);
+        let first_at = time_to_first_token(&self.cfg, &mut cache, &req.prompt);
+        prompts.push(req.prompt.clone());
         let e = emit(
             &g,
             req.hard_budget,
@@ -259,31 +299,42 @@ impl VirtualModel {
             && b > a
         {
             out.tokens_per_s = Some(f64::from(out.thinking_tokens - 1) / (b - a).as_secs_f64());
-            self.speed.record(out.thinking_tokens, b - a, Some(a));
+            speed_sample = Some((out.thinking_tokens, b - a, a));
         }
         tl.thinking_done = done;
         let mut prompt2 = String::with_capacity(req.prompt.len() + out.thinking.len() + 200);
         prompt2.push_str(&req.prompt);
         prompt2.push_str(&out.thinking);
         prompt2.push_str(&Template::close_thought(d, cut_sentence));
-        let (first_answer, end) = self.answer(req, &prompt2, done, &mut out, &mut tl)?;
+        let (first_answer, end) = self.answer(
+            req,
+            &prompt2,
+            done,
+            &mut out,
+            &mut tl,
+            &mut cache,
+            &mut prompts,
+        )?;
         if let Some(f) = first_answer {
             out.timings.cut_to_first_answer_token_ms = Some(ms(f.saturating_sub(done)));
         }
         out.timings.total_ms = ms(end);
         tl.end = end;
-        finish(out, tl)
+        finish(out, tl, prompts, speed_sample)
     }
 
     /// The portable answer request, started at `start`: returns its first chunk's and its
     /// end's offsets.
+    #[allow(clippy::too_many_arguments)] // one request's inputs and the outputs it adds to
     fn answer(
-        &mut self,
+        &self,
         req: &ThinkRequest,
         prompt: &str,
         start: Duration,
         out: &mut ThinkOutcome,
         tl: &mut VirtualTimeline,
+        cache: &mut VecDeque<String>,
+        prompts: &mut Vec<String>,
     ) -> Result<(Option<Duration>, Duration), ThinkError> {
         let with_prefix = format!("{prompt}{}", req.answer_prefix);
         out.answer.push_str(&req.answer_prefix);
@@ -295,7 +346,8 @@ impl VirtualModel {
             },
             e => e,
         })?;
-        let first_at = start + time_to_first_token(&self.cfg, &mut self.cache, &with_prefix);
+        let first_at = start + time_to_first_token(&self.cfg, cache, &with_prefix);
+        prompts.push(with_prefix.clone());
         let e = emit(
             &g,
             req.c_output,
@@ -315,12 +367,19 @@ impl VirtualModel {
     }
 }
 
-fn finish(out: ThinkOutcome, timeline: VirtualTimeline) -> Result<VirtualThought, ThinkError> {
+fn finish(
+    out: ThinkOutcome,
+    timeline: VirtualTimeline,
+    prompts: Vec<String>,
+    speed_sample: Option<(u32, Duration, Duration)>,
+) -> Result<VirtualThought, ThinkError> {
     if out.answer.trim().is_empty() {
         return Err(ThinkError::EmptyAnswer);
     }
     Ok(VirtualThought {
         outcome: out,
         timeline,
+        prompts,
+        speed_sample,
     })
 }

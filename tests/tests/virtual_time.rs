@@ -1,0 +1,132 @@
+//! `pace run --clock virtual`: deterministic, and in step with real time wherever no
+//! decision hinges on sub-millisecond timing.
+
+use pace_executive::episode::{self, EpisodeOptions};
+use pace_executive::events::{EndReason, GrantReason, StepOutcome};
+use pace_executive::run::Summary;
+
+fn virtual_run(method: &str) -> EpisodeOptions {
+    EpisodeOptions {
+        method: method.into(),
+        clock: "virtual".into(),
+        ..EpisodeOptions::default()
+    }
+}
+
+fn actions(s: &Summary) -> Vec<&str> {
+    s.records.iter().map(|r| r.action.as_str()).collect()
+}
+
+#[test]
+fn two_virtual_runs_of_a_seed_are_identical_to_the_bit() {
+    let dir = std::env::temp_dir();
+    let mut jsons = Vec::new();
+    let mut traces = Vec::new();
+    for i in 0..2 {
+        let trace = dir.join(format!("pace-virtual-{}-{i}.jsonl", std::process::id()));
+        let mut a = virtual_run("pace");
+        a.fail_steps = vec![3];
+        a.trace = Some(trace.clone());
+        let s = episode::run(&a).expect("virtual run");
+        jsons.push(serde_json::to_string(&s).unwrap());
+        traces.push(std::fs::read_to_string(&trace).unwrap());
+        let _ = std::fs::remove_file(trace);
+    }
+    assert_eq!(jsons[0], jsons[1]);
+    assert_eq!(traces[0], traces[1]);
+    // And it is a real episode: steps, a failed action and its misprediction re-plan.
+    let s: serde_json::Value = serde_json::from_str(&jsons[0]).unwrap();
+    assert!(s["steps"].as_u64().unwrap() > 3, "{s}");
+    assert_eq!(s["records"][3]["outcome"], "failed");
+    assert!(traces[0].contains(r#""reason":"misprediction""#));
+    assert_eq!(s["prefix"], "virtual");
+}
+
+#[test]
+fn a_virtual_trace_has_the_summary_s_steps() {
+    let trace = std::env::temp_dir().join(format!("pace-virtual-t-{}.jsonl", std::process::id()));
+    let mut a = virtual_run("pace");
+    a.task = "synchronous/3_burger".into();
+    a.seed = 84;
+    a.trace = Some(trace.clone());
+    let s = episode::run(&a).expect("virtual run");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let _ = std::fs::remove_file(&trace);
+    let recs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let kind = |k: &str| recs.iter().filter(|r| r["kind"] == k).count();
+    assert_eq!(kind("episode_start"), 1);
+    assert_eq!(kind("step"), s.records.len());
+    assert_eq!(kind("dispatch"), s.records.len());
+    assert_eq!(kind("episode_end"), 1);
+    assert_eq!(recs.last().unwrap()["kind"], "summary");
+    // The trace's step records are the summary's.
+    let first = recs.iter().find(|r| r["kind"] == "step").unwrap();
+    assert_eq!(first["action"], s.records[0].action.as_str());
+    assert_eq!(first["end_s"], s.records[0].end_s);
+    assert_eq!(kind("cut") as u64, s.deadline_cuts + s.superseded_cuts);
+    assert!(
+        s.records
+            .iter()
+            .all(|r| r.outcome == StepOutcome::Succeeded)
+    );
+    assert!(matches!(
+        s.end,
+        EndReason::Goal | EndReason::StepLimit | EndReason::Exhausted
+    ));
+    assert!(
+        recs.iter()
+            .any(|r| r["kind"] == "grant" && r["reason"] == GrantReason::Pipelined.as_str())
+    );
+}
+
+/// Where every thought ends well inside its window (a fixed budget of 100 tokens on a
+/// model 4x the paper's speed) and for a serial baseline, the virtual run takes the
+/// real run's actions step for step and their pipeline times agree within 2%. Real
+/// time at time scale 0.2 (the per-request overheads the analytic model leaves out are
+/// a small share there).
+#[test]
+fn virtual_and_real_time_take_the_same_steps_where_timing_decides_nothing() {
+    for (method, tokens_per_s) in [("fixed-100", 600.0), ("react", 150.0)] {
+        let mut real = EpisodeOptions {
+            method: method.into(),
+            time_scale: 0.2,
+            synthetic_tokens_per_s: tokens_per_s,
+            ..EpisodeOptions::default()
+        };
+        let r = episode::run(&real).expect("real-time run");
+        real.clock = "virtual".into();
+        let v = episode::run(&real).expect("virtual run");
+        assert_eq!(
+            r.deadline_cuts, 0,
+            "{method}: a real thought ran into its deadline"
+        );
+        assert_eq!(actions(&r), actions(&v), "{method}");
+        assert_eq!((r.invalid, r.end), (v.invalid, v.end), "{method}");
+        let diff = (v.pipeline_measured_s - r.pipeline_measured_s).abs() / r.pipeline_measured_s;
+        assert!(
+            diff < 0.02,
+            "{method}: pipeline real {} s, virtual {} s",
+            r.pipeline_measured_s,
+            v.pipeline_measured_s
+        );
+    }
+}
+
+#[test]
+fn virtual_time_refuses_what_it_cannot_simulate() {
+    let mut a = virtual_run("pace");
+    a.server = Some("http://127.0.0.1:9".into());
+    let e = episode::run(&a).unwrap_err();
+    assert!(e.to_string().contains("--clock virtual"), "{e}");
+    let mut a = virtual_run("pace");
+    a.clock = "sundial".into();
+    assert!(
+        episode::run(&a)
+            .unwrap_err()
+            .to_string()
+            .contains("unknown --clock")
+    );
+}
