@@ -172,6 +172,27 @@ impl fmt::Debug for MonoTime {
     }
 }
 
+/// Wall seconds per nominal second: the one conversion between the nominal seconds of
+/// reports and budgets and the wall (or virtual) time of clocks. Every duration and
+/// token rate of a run scales by it, so a run at 0.01 has the shape of one at 1.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct TimeScale(pub f64);
+
+impl TimeScale {
+    /// The wall duration of `nominal_s` nominal seconds.
+    pub fn wall(self, nominal_s: f64) -> Nanos {
+        Nanos::from_secs_f64(nominal_s * self.0)
+    }
+    /// The nominal seconds of a wall duration.
+    pub fn nominal(self, wall: Nanos) -> f64 {
+        wall.as_secs_f64() / self.0
+    }
+    /// A rate per wall second as a rate per nominal second.
+    pub fn nominal_rate(self, per_wall_s: f64) -> f64 {
+        per_wall_s * self.0
+    }
+}
+
 /// A source of monotonic time that can also sleep until an absolute instant.
 pub trait Clock: Send + Sync {
     /// The current time.

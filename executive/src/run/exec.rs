@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use pace_drivers::api::{Actuator, ActuatorStatus, Outcome};
 use pace_drivers::cycle::{CycleEngine, CycleStats, Tick};
 use pace_drivers::histogram::LatencyHistogram;
-use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
+use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos, TimeScale};
 use pace_drivers::timeline::TimeModel;
 use pace_drivers::world::{STATE_RESERVE, action_id, command_for};
 use pace_sim::{Action, Problem, State};
@@ -166,6 +166,7 @@ pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     clock: C,
     io: I,
     model: TimeModel,
+    scale: TimeScale,
     alloc: BudgetAllocator,
 
     actual: State,
@@ -215,6 +216,7 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
             clock,
             io,
             model: TimeModel::scaled(cfg.time_scale),
+            scale: TimeScale(cfg.time_scale),
             alloc: BudgetAllocator::new(cfg.method.budget.clone()),
             actual: st(),
             predicted: st(),
@@ -542,7 +544,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             };
             self.step_think += p.think_time();
             if p.live_tokens_per_s > 0.0 {
-                self.live_v = Some(p.live_tokens_per_s * self.cfg.time_scale);
+                self.live_v = Some(self.scale.nominal_rate(p.live_tokens_per_s));
             }
             match p.kind {
                 ProposalKind::Valid => {
@@ -677,7 +679,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             watchdog_gap,
         });
         self.io.event(&ExecEvent::Step(event));
-        let nominal_s = cmd.nominal.as_secs_f64() / self.cfg.time_scale;
+        let nominal_s = self.scale.nominal(cmd.nominal);
         self.running = Some(Running {
             step,
             action,
@@ -724,19 +726,16 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             (_, None) => match self.records.last() {
                 Some(last) => {
                     let e = &last.event;
-                    let exec_s = e.expected_end.saturating_since(e.start).as_secs_f64()
-                        / self.cfg.time_scale;
+                    let exec_s = self.scale.nominal(e.expected_end.saturating_since(e.start));
                     self.alloc.next(exec_s, self.live_v)
                 }
                 None => self.alloc.first(self.live_v),
             },
         };
         let cut_at = (window.is_some() && m.control.hard() && m.thinking).then(|| {
-            let margin = Nanos::from_secs_f64(g.answer_margin_s * self.cfg.time_scale);
+            let margin = self.scale.wall(g.answer_margin_s);
             // At least b_min tokens of thought, even when the window is already short.
-            let min_think = Nanos::from_secs_f64(
-                f64::from(m.budget.b_min) / g.v.max(1e-9) * self.cfg.time_scale,
-            );
+            let min_think = self.scale.wall(f64::from(m.budget.b_min) / g.v.max(1e-9));
             let planned = MonoTime(action_end.0.saturating_sub(margin.0));
             planned.max(now + min_think)
         });

@@ -33,7 +33,7 @@ use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::ipc::{ClientConfig, Iceoryx2Actuator};
 use pace_drivers::rt::{RtConfig, RtPolicy};
 use pace_drivers::sim::SimActuator;
-use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos};
+use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos, TimeScale};
 use pace_drivers::timeline::{TimeModel, TimelineConfig};
 use pace_drivers::world::SimWorld;
 use pace_llm_bridge::{ServerConfig, Template};
@@ -528,7 +528,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
     let watchdog = {
         let (prefix, rt) = (prefix.clone(), spec.rt);
         let cfg = watchdog::WatchdogConfig {
-            stall_limit: Nanos::from_secs_f64(STALL_LIMIT_S * spec.time_scale),
+            stall_limit: TimeScale(spec.time_scale).wall(STALL_LIMIT_S),
             cut_latency_limit: CUT_LATENCY_LIMIT,
         };
         spawn_stage("watchdog", move |ready| {
@@ -579,7 +579,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         limit: spec.step_limit(),
         prefix: prefix.clone(),
         period: spec.period,
-        time_limit: Nanos::from_secs_f64(EPISODE_TIME_LIMIT_S * spec.time_scale)
+        time_limit: TimeScale(spec.time_scale).wall(EPISODE_TIME_LIMIT_S)
             + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
         max_server_errors: MAX_SERVER_ERRORS,
     };

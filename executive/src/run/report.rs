@@ -2,7 +2,7 @@
 //! [`StepEvent`] into a [`StepRecord`] here, with the same times and the same gap rule.
 
 use iceoryx2_bb_container::string::String as _;
-use pace_drivers::time::{MonoTime, Nanos};
+use pace_drivers::time::{MonoTime, Nanos, TimeScale};
 use serde::Serialize;
 
 use crate::events::{GapCause, JobId, StepEvent, StepOutcome, ThoughtEnd};
@@ -31,12 +31,17 @@ impl TimeBase {
         if self.t0 == MonoTime::ZERO {
             self.t0 = t;
         }
-        Some(round6((t.0 as f64 - self.t0.0 as f64) / 1e9 / self.scale))
+        let since = if t >= self.t0 {
+            TimeScale(self.scale).nominal(t.saturating_since(self.t0))
+        } else {
+            -TimeScale(self.scale).nominal(self.t0.saturating_since(t))
+        };
+        Some(round6(since))
     }
 
     /// A wall duration in nominal seconds, rounded to the microsecond.
     pub fn dur(&self, d: Nanos) -> f64 {
-        round6(d.0 as f64 / 1e9 / self.scale)
+        round6(TimeScale(self.scale).nominal(d))
     }
 
     /// Whether an idle time is a gap miss rather than hand-over latency.

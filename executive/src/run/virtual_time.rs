@@ -26,7 +26,7 @@ use std::time::Duration;
 use pace_drivers::cycle::{CycleStats, Tick};
 use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::sim::SimActuator;
-use pace_drivers::time::{Clock, MockClock, MockClockHandle, MonoTime, Nanos};
+use pace_drivers::time::{Clock, MockClock, MockClockHandle, MonoTime, Nanos, TimeScale};
 use pace_drivers::timeline::{FaultPlan, TimeModel, TimelineConfig};
 use pace_drivers::world::SimWorld;
 use pace_llm_bridge::synthetic::{SyntheticConfig, VirtualModel, VirtualThought};
@@ -388,7 +388,7 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
         limit: spec.step_limit(),
         prefix: "virtual".into(),
         period: spec.period,
-        time_limit: Nanos::from_secs_f64(super::EPISODE_TIME_LIMIT_S * spec.time_scale),
+        time_limit: TimeScale(spec.time_scale).wall(super::EPISODE_TIME_LIMIT_S),
         max_server_errors: super::MAX_SERVER_ERRORS,
     };
     let world = SimWorld::new(p.clone());
@@ -423,7 +423,7 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
         handle,
         core: ExecCore::new(&exec_cfg, act, clock, VirtualIo::default()),
         watchdog: WatchdogCore::new(WatchdogConfig {
-            stall_limit: Nanos::from_secs_f64(STALL_LIMIT_S * spec.time_scale),
+            stall_limit: TimeScale(spec.time_scale).wall(STALL_LIMIT_S),
             cut_latency_limit: CUT_LATENCY_LIMIT,
         }),
         watchdog_wake: None,
