@@ -130,6 +130,28 @@ impl ThinkRequest {
     }
 }
 
+impl ThinkOutcome {
+    /// The outcome of `req` before anything arrived (no thinking, no answer yet).
+    pub fn empty(req: &ThinkRequest, think_end: ThinkEnd) -> Self {
+        ThinkOutcome {
+            stop_reason: StopReason::NoThinking,
+            ended_by: EndedBy::Model,
+            thinking: String::new(),
+            thinking_tokens: 0,
+            token_source: TokenSource::Chunks,
+            thinking_chunks: 0,
+            answer: String::new(),
+            answer_tokens: 0,
+            soft_budget: req.soft_budget,
+            hard_budget: req.hard_budget,
+            timings: ThinkTimings::default(),
+            tokens_per_s: None,
+            server_timings: None,
+            think_end,
+        }
+    }
+}
+
 /// Why the thinking phase ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -519,22 +541,7 @@ impl Session {
         on_event: &mut dyn FnMut(&ThinkEvent<'_>),
     ) -> Result<ThinkOutcome, ThinkError> {
         let t0 = Instant::now();
-        let mut out = ThinkOutcome {
-            stop_reason: StopReason::NoThinking,
-            ended_by: EndedBy::Model,
-            thinking: String::new(),
-            thinking_tokens: 0,
-            token_source: TokenSource::Chunks,
-            thinking_chunks: 0,
-            answer: String::new(),
-            answer_tokens: 0,
-            soft_budget: req.soft_budget,
-            hard_budget: req.hard_budget,
-            timings: ThinkTimings::default(),
-            tokens_per_s: None,
-            server_timings: None,
-            think_end: self.cfg.think_end,
-        };
+        let mut out = ThinkOutcome::empty(req, self.cfg.think_end);
         if !req.thinking {
             // Non-thinking baseline: only the answer request.
             self.answer_request(req, &req.prompt, t0, &mut out, on_event)?;

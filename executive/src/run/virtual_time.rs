@@ -218,33 +218,37 @@ impl Scheduler<'_> {
         self.watchdog_time();
     }
 
-    fn watchdog_plan(&mut self, plan: &ThinkPlan) {
-        let now = self.now();
+    /// Runs `f` on the watchdog with a cutter on the thought in flight, then carries out
+    /// its cut and records its events; returns what `f` returned.
+    fn with_watchdog<R>(
+        &mut self,
+        f: impl FnOnce(
+            &mut WatchdogCore,
+            MonoTime,
+            &mut VirtualCutter<'_>,
+            &mut dyn FnMut(WatchdogEvent),
+        ) -> R,
+    ) -> R {
+        let now = self.clock.now();
         let mut cutter = VirtualCutter {
             in_flight: self.in_flight.as_ref(),
             now,
             requested: None,
         };
         let mut out = Vec::new();
-        self.watchdog
-            .on_plan(plan, now, &mut cutter, &mut |e| out.push(e));
+        let r = f(&mut self.watchdog, now, &mut cutter, &mut |e| out.push(e));
         let requested = cutter.requested;
         self.after_watchdog(requested, out);
+        r
+    }
+
+    fn watchdog_plan(&mut self, plan: &ThinkPlan) {
+        self.with_watchdog(|wd, now, cutter, out| wd.on_plan(plan, now, cutter, out));
     }
 
     fn watchdog_time(&mut self) {
-        let now = self.now();
-        let mut cutter = VirtualCutter {
-            in_flight: self.in_flight.as_ref(),
-            now,
-            requested: None,
-        };
-        let mut out = Vec::new();
-        self.watchdog_wake = self
-            .watchdog
-            .on_time(now, &mut cutter, &mut |e| out.push(e));
-        let requested = cutter.requested;
-        self.after_watchdog(requested, out);
+        self.watchdog_wake =
+            self.with_watchdog(|wd, now, cutter, out| wd.on_time(now, cutter, out));
     }
 
     fn after_watchdog(&mut self, cut: Option<JobId>, out: Vec<WatchdogEvent>) {

@@ -625,18 +625,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         n += 1;
         out_text.push_str(&tok);
         // Stop sequences (the stop text itself is not sent).
-        let mut stop_at = None;
-        if max_stop > 0 {
-            let from = out_text.len().saturating_sub(tok.len() + max_stop);
-            let from = (0..=from)
-                .rev()
-                .find(|&i| out_text.is_char_boundary(i))
-                .unwrap_or(0);
-            stop_at = stops
-                .iter()
-                .filter_map(|s| out_text[from..].find(s.as_str()).map(|p| from + p))
-                .min();
-        }
+        let stop_at = find_stop(&out_text, tok.len(), &stops, max_stop);
         let piece_end = stop_at.unwrap_or(out_text.len());
         let piece = if piece_end > emitted_bytes {
             &out_text[emitted_bytes..piece_end]
@@ -802,6 +791,23 @@ fn time_to_first_token(
         } else {
             Duration::ZERO
         }
+}
+
+/// Where the first stop sequence starts in `out_text`, looking only at what the last
+/// token (`tok_len` bytes) can have completed.
+fn find_stop(out_text: &str, tok_len: usize, stops: &[String], max_stop: usize) -> Option<usize> {
+    if max_stop == 0 {
+        return None;
+    }
+    let from = out_text.len().saturating_sub(tok_len + max_stop);
+    let from = (0..=from)
+        .rev()
+        .find(|&i| out_text.is_char_boundary(i))
+        .unwrap_or(0);
+    stops
+        .iter()
+        .filter_map(|s| out_text[from..].find(s.as_str()).map(|p| from + p))
+        .min()
 }
 
 /// Remembers `prompt` in the prefix cache (the last 8 prompts).

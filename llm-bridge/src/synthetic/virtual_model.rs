@@ -16,11 +16,11 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::{Gen, SyntheticConfig, plan_request, push_cache, time_to_first_token};
+use super::{Gen, SyntheticConfig, find_stop, plan_request, push_cache, time_to_first_token};
 use crate::dialect::ThinkEnd;
 use crate::error::{Phase, ServeError, ThinkError};
 use crate::oracle::Oracle;
-use crate::session::{EndedBy, StopReason, ThinkOutcome, ThinkRequest, ThinkTimings, TokenSource};
+use crate::session::{EndedBy, StopReason, ThinkOutcome, ThinkRequest, TokenSource};
 use crate::speed::SpeedEstimator;
 use crate::template::Template;
 
@@ -97,18 +97,7 @@ fn emit(g: &Gen, max_tokens: u32, stops: &[String], first_at: Duration, iv: Dura
         done = due;
         n += 1;
         out_text.push_str(&tok);
-        let mut stop_at = None;
-        if max_stop > 0 {
-            let from = out_text.len().saturating_sub(tok.len() + max_stop);
-            let from = (0..=from)
-                .rev()
-                .find(|&i| out_text.is_char_boundary(i))
-                .unwrap_or(0);
-            stop_at = stops
-                .iter()
-                .filter_map(|s| out_text[from..].find(s.as_str()).map(|p| from + p))
-                .min();
-        }
+        let stop_at = find_stop(&out_text, tok.len(), stops, max_stop);
         let piece_end = stop_at.unwrap_or(out_text.len());
         if piece_end > emitted {
             pieces.push((due, out_text[emitted..piece_end].to_string(), n));
@@ -213,22 +202,8 @@ impl VirtualModel {
             return Err(ThinkError::InvalidRequest("c_output must be > 0".into()));
         }
         let iv = self.interval();
-        let mut out = ThinkOutcome {
-            stop_reason: StopReason::NoThinking,
-            ended_by: EndedBy::Model,
-            thinking: String::new(),
-            thinking_tokens: 0,
-            token_source: TokenSource::Usage,
-            thinking_chunks: 0,
-            answer: String::new(),
-            answer_tokens: 0,
-            soft_budget: req.soft_budget,
-            hard_budget: req.hard_budget,
-            timings: ThinkTimings::default(),
-            tokens_per_s: None,
-            server_timings: None,
-            think_end: ThinkEnd::Portable,
-        };
+        let mut out = ThinkOutcome::empty(req, ThinkEnd::Portable);
+        out.token_source = TokenSource::Usage;
         let mut tl = VirtualTimeline::default();
         if !req.thinking {
             let (first, end) = self.answer(
