@@ -2,11 +2,14 @@
 //! Dynamic Budget Allocator, watchdog, speculation check, traces) and the `pace`
 //! command-line tool.
 //!
-//! Modules: [`oracle`] (the simulator as the synthetic server's oracle), [`budget`] (the
-//! Dynamic Budget Allocator), [`config`] (methods as configurations, see `METHODS.md`),
-//! [`prompt`] (prompt builder and answer parsing), [`run`] (the loop behind `pace run`:
-//! execution, reasoning, watchdog and recorder threads; trace schema in `TRACE.md`),
-//! [`gantt`] (SVG chart) and [`cli`] (the `pace` command line).
+//! Modules: [`events`] (the typed events the threads speak) and [`wire`] (their wire
+//! codes), [`budget`] (the Dynamic Budget Allocator), [`config`] (methods as
+//! configurations, see `METHODS.md`), [`prompt`] (prompt builder and answer parsing),
+//! [`oracle`] (the simulator as the synthetic server's oracle), [`episode`] (episodes as a
+//! library: the options of `pace run`), [`run`] (the execution, reasoning and watchdog
+//! cores, their real-time threads on iceoryx2 and the virtual-time scheduler; trace schema
+//! in `TRACE.md`), [`gantt`] (SVG chart) and [`cli`] (the `pace` command line). The map of
+//! how they fit is `DESIGN.md`.
 //!
 //! One episode against the in-process synthetic reasoning server, 200x faster than
 //! nominal time:
