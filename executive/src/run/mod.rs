@@ -431,8 +431,6 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
     spec.validate()?;
     pace_drivers::ipc::quiet_iceoryx2_logs();
     let prefix = spec.prefix.clone().unwrap_or_else(bus::fresh_prefix);
-    let p = spec.problem.clone();
-    let m = &spec.method;
     let stop = spec
         .stop
         .clone()
@@ -453,30 +451,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
 
     // The recorder first: it must be subscribed before anything is published.
     let recorder_stop = Arc::new(AtomicBool::new(false));
-    let (recorder, ()) = {
-        let (prefix, stop, scale, progress) = (
-            prefix.clone(),
-            recorder_stop.clone(),
-            spec.time_scale,
-            spec.progress,
-        );
-        spawn_stage("recorder", move |ready| {
-            let setup = bus::Bus::open(&prefix, "pace-recorder").and_then(|b| {
-                recorder::Recorder::new(&b, MonoTime::ZERO, scale, true).map(|r| (b, r))
-            });
-            let (_bus, rec) = match setup {
-                Ok(x) => x,
-                Err(e) => {
-                    ready.fail(e.into());
-                    return Ok(recorder::RecorderCounts::default());
-                }
-            };
-            ready.ok(());
-            drop(ready);
-            recorder::run(rec, trace_file, progress, &stop)
-        })?
-    };
-    let recorder = recorder;
+    let recorder = start_recorder(spec, &prefix, trace_file, recorder_stop.clone())?;
     let stop_others = |stop_pub: &mut bus::Pub<bus::GrantMsg>| {
         let mut msg = bus::GrantMsg::zeroed();
         msg.set_plan(&ThinkPlan::stop(JobId(u64::MAX), 0, MonotonicClock.now()));
@@ -485,37 +460,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         recorder_stop.store(true, Ordering::Relaxed);
     };
 
-    let reasoning = {
-        let cfg = reasoner::ReasonConfig {
-            problem: p.clone(),
-            method: m.clone(),
-            server: spec.server.clone(),
-            template: spec.template,
-        };
-        let (prefix, rt) = (prefix.clone(), spec.rt);
-        spawn_stage("reasoning", move |ready| {
-            let pin = RtConfig {
-                core: 1,
-                pin: if rt == RtPolicy::Off {
-                    RtPolicy::Off
-                } else {
-                    RtPolicy::Warn
-                },
-                ..RtConfig::default()
-            };
-            let _ = pace_drivers::rt::apply(&pin);
-            match bus::Bus::open(&prefix, "pace-reasoning") {
-                Ok(b) => reasoner::run(&cfg, &b, |r| match r {
-                    Ok(c) => ready.ok(c),
-                    Err(e) => ready.fail(e),
-                }),
-                Err(e) => {
-                    ready.fail(e.into());
-                    Ok(Default::default())
-                }
-            }
-        })
-    };
+    let reasoning = start_reasoning(spec, &prefix);
     let (reasoning, cutter) = match reasoning {
         Ok(x) => x,
         Err(e) => {
@@ -525,45 +470,9 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         }
     };
 
-    let watchdog = {
-        let (prefix, rt) = (prefix.clone(), spec.rt);
-        let cfg = watchdog::WatchdogConfig {
-            stall_limit: TimeScale(spec.time_scale).wall(STALL_LIMIT_S),
-            cut_latency_limit: CUT_LATENCY_LIMIT,
-        };
-        spawn_stage("watchdog", move |ready| {
-            // The watchdog shares the execution thread's core, one priority below it:
-            // a cut must not wait behind ordinary threads under load.
-            let rt_cfg = RtConfig {
-                core: 0,
-                pin: rt,
-                fifo: rt,
-                fifo_priority: WATCHDOG_FIFO_PRIORITY,
-                mlockall: RtPolicy::Off,
-            };
-            if let Err(e) = pace_drivers::rt::apply(&rt_cfg) {
-                ready.fail(RunError::RealTime {
-                    stage: "watchdog",
-                    reason: e.to_string(),
-                });
-                return None;
-            }
-            let b = match bus::Bus::open(&prefix, "pace-watchdog") {
-                Ok(b) => b,
-                Err(e) => {
-                    ready.fail(e.into());
-                    return None;
-                }
-            };
-            let r = watchdog::run(cfg, MonotonicClock, &b, cutter, |r| match r {
-                Ok(()) => ready.ok(()),
-                Err(e) => ready.fail(e.into()),
-            });
-            Some(r)
-        })
-    };
+    let watchdog = start_watchdog(spec, &prefix, cutter);
     let watchdog = match watchdog {
-        Ok((h, ())) => h,
+        Ok(h) => h,
         Err(e) => {
             stop_others(&mut stop_pub);
             let _ = join_within(reasoning, "reasoning");
@@ -572,39 +481,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         }
     };
 
-    let exec_cfg = ExecConfig {
-        problem: p.clone(),
-        method: m.clone(),
-        time_scale: spec.time_scale,
-        limit: spec.step_limit(),
-        prefix: prefix.clone(),
-        period: spec.period,
-        time_limit: TimeScale(spec.time_scale).wall(EPISODE_TIME_LIMIT_S)
-            + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
-        max_server_errors: MAX_SERVER_ERRORS,
-    };
-    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
-    let execution = {
-        let (stop, actuator, rt, scale, hook) = (
-            stop.clone(),
-            spec.actuator.clone(),
-            spec.rt,
-            spec.time_scale,
-            spec.exec_hook,
-        );
-        std::thread::Builder::new()
-            .name("pace-exec".into())
-            .spawn(move || {
-                let r = run_execution(&exec_cfg, actuator, rt, scale, &stop, hook);
-                let failed = r.is_err();
-                let _ = exec_tx.send(r);
-                failed
-            })
-            .map_err(|source| RunError::Spawn {
-                stage: "execution",
-                source,
-            })?
-    };
+    let (execution, exec_rx) = start_execution(spec, &prefix, stop.clone())?;
 
     // Supervise: Ctrl-C (iceoryx2 catches SIGINT/SIGTERM; the node reports it) stops the
     // episode; the execution thread cancels the running action.
@@ -657,24 +534,191 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         counts.decode_errors + reasoner_decode_errors,
     );
     if let Some(path) = &spec.trace {
-        let trace_err = |source| RunError::Trace {
+        append_summary(path, &s)?;
+        recorded.map_err(|source| RunError::Trace {
             path: path.clone(),
             source,
-        };
-        let mut v = serde_json::to_value(&s).map_err(|e| trace_err(e.into()))?;
-        if let Some(o) = v.as_object_mut() {
-            o.remove("records");
-            o.insert("kind".into(), "summary".into());
-        }
-        use std::io::Write as _;
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(path)
-            .and_then(|mut f| writeln!(f, "{v}"))
-            .map_err(trace_err)?;
-        recorded.map_err(trace_err)?;
+        })?;
     }
     Ok(s)
+}
+
+/// The recorder stage: subscribed before anything is published; writes the trace and
+/// the progress lines until the episode's end record (or `stop`).
+fn start_recorder(
+    spec: &RunSpec,
+    prefix: &str,
+    trace_file: Option<std::io::BufWriter<std::fs::File>>,
+    stop: Arc<AtomicBool>,
+) -> Result<JoinHandle<std::io::Result<recorder::RecorderCounts>>, RunError> {
+    let (prefix, scale, progress) = (prefix.to_owned(), spec.time_scale, spec.progress);
+    let (handle, ()) = spawn_stage("recorder", move |ready| {
+        let setup = bus::Bus::open(&prefix, "pace-recorder")
+            .and_then(|b| recorder::Recorder::new(&b, MonoTime::ZERO, scale, true).map(|r| (b, r)));
+        let (_bus, rec) = match setup {
+            Ok(x) => x,
+            Err(e) => {
+                ready.fail(e.into());
+                return Ok(recorder::RecorderCounts::default());
+            }
+        };
+        ready.ok(());
+        drop(ready);
+        recorder::run(rec, trace_file, progress, &stop)
+    })?;
+    Ok(handle)
+}
+
+/// The reasoning stage (pinned to core 1 unless the policy is off); ready with its
+/// session's cutter.
+fn start_reasoning(
+    spec: &RunSpec,
+    prefix: &str,
+) -> Result<
+    (
+        JoinHandle<Result<reasoner::ReasonStats, RunError>>,
+        pace_llm_bridge::Cutter,
+    ),
+    RunError,
+> {
+    let cfg = reasoner::ReasonConfig {
+        problem: spec.problem.clone(),
+        method: spec.method.clone(),
+        server: spec.server.clone(),
+        template: spec.template,
+    };
+    let (prefix, rt) = (prefix.to_owned(), spec.rt);
+    spawn_stage("reasoning", move |ready| {
+        let pin = RtConfig {
+            core: 1,
+            pin: if rt == RtPolicy::Off {
+                RtPolicy::Off
+            } else {
+                RtPolicy::Warn
+            },
+            ..RtConfig::default()
+        };
+        let _ = pace_drivers::rt::apply(&pin);
+        match bus::Bus::open(&prefix, "pace-reasoning") {
+            Ok(b) => reasoner::run(&cfg, &b, |r| match r {
+                Ok(c) => ready.ok(c),
+                Err(e) => ready.fail(e),
+            }),
+            Err(e) => {
+                ready.fail(e.into());
+                Ok(Default::default())
+            }
+        }
+    })
+}
+
+type WatchdogHandle = JoinHandle<Option<Result<watchdog::WatchdogStats, bus::BusError>>>;
+
+/// The watchdog stage: on the execution thread's core, one `SCHED_FIFO` priority below
+/// it (a cut must not wait behind ordinary threads under load).
+fn start_watchdog(
+    spec: &RunSpec,
+    prefix: &str,
+    cutter: pace_llm_bridge::Cutter,
+) -> Result<WatchdogHandle, RunError> {
+    let (prefix, rt) = (prefix.to_owned(), spec.rt);
+    let cfg = watchdog::WatchdogConfig {
+        stall_limit: TimeScale(spec.time_scale).wall(STALL_LIMIT_S),
+        cut_latency_limit: CUT_LATENCY_LIMIT,
+    };
+    let (handle, ()) = spawn_stage("watchdog", move |ready| {
+        let rt_cfg = RtConfig {
+            core: 0,
+            pin: rt,
+            fifo: rt,
+            fifo_priority: WATCHDOG_FIFO_PRIORITY,
+            mlockall: RtPolicy::Off,
+        };
+        if let Err(e) = pace_drivers::rt::apply(&rt_cfg) {
+            ready.fail(RunError::RealTime {
+                stage: "watchdog",
+                reason: e.to_string(),
+            });
+            return None;
+        }
+        let b = match bus::Bus::open(&prefix, "pace-watchdog") {
+            Ok(b) => b,
+            Err(e) => {
+                ready.fail(e.into());
+                return None;
+            }
+        };
+        let r = watchdog::run(cfg, MonotonicClock, &b, cutter, |r| match r {
+            Ok(()) => ready.ok(()),
+            Err(e) => ready.fail(e.into()),
+        });
+        Some(r)
+    })?;
+    Ok(handle)
+}
+
+type ExecStage = (
+    JoinHandle<bool>,
+    crossbeam_channel::Receiver<Result<ExecOutcome, RunError>>,
+);
+
+/// The execution stage: its outcome (or why it could not start) comes on the channel;
+/// the thread returns whether it failed before publishing a stop plan.
+fn start_execution(
+    spec: &RunSpec,
+    prefix: &str,
+    stop: Arc<AtomicBool>,
+) -> Result<ExecStage, RunError> {
+    let exec_cfg = ExecConfig {
+        problem: spec.problem.clone(),
+        method: spec.method.clone(),
+        time_scale: spec.time_scale,
+        limit: spec.step_limit(),
+        prefix: prefix.to_owned(),
+        period: spec.period,
+        time_limit: TimeScale(spec.time_scale).wall(EPISODE_TIME_LIMIT_S)
+            + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
+        max_server_errors: MAX_SERVER_ERRORS,
+    };
+    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
+    let (actuator, rt, scale, hook) = (
+        spec.actuator.clone(),
+        spec.rt,
+        spec.time_scale,
+        spec.exec_hook,
+    );
+    let handle = std::thread::Builder::new()
+        .name("pace-exec".into())
+        .spawn(move || {
+            let r = run_execution(&exec_cfg, actuator, rt, scale, &stop, hook);
+            let failed = r.is_err();
+            let _ = exec_tx.send(r);
+            failed
+        })
+        .map_err(|source| RunError::Spawn {
+            stage: "execution",
+            source,
+        })?;
+    Ok((handle, exec_rx))
+}
+
+/// Appends the summary (without its records) to the trace as its last line.
+fn append_summary(path: &std::path::Path, s: &Summary) -> Result<(), RunError> {
+    let trace_err = |source| RunError::Trace {
+        path: path.to_owned(),
+        source,
+    };
+    let mut v = serde_json::to_value(s).map_err(|e| trace_err(e.into()))?;
+    if let Some(o) = v.as_object_mut() {
+        o.remove("records");
+        o.insert("kind".into(), "summary".into());
+    }
+    use std::io::Write as _;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .and_then(|mut f| writeln!(f, "{v}"))
+        .map_err(trace_err)
 }
 
 /// The execution thread's body: real-time policy, bus, actuator, then the loop.
