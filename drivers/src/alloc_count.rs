@@ -1,7 +1,9 @@
-//! A counting global allocator for no-allocation tests: it counts the allocations made by
-//! threads that have [`arm`]ed it (and only those), and otherwise delegates to the system
-//! allocator unchanged. Install it in a test binary, arm it on the thread under test
-//! after its start-up, disarm it after the part that must not allocate, read [`count`]:
+//! A counting global allocator for no-allocation tests: it counts, per thread, the
+//! allocations a thread makes between [`arm`] and [`disarm`], and otherwise delegates to the
+//! system allocator unchanged. The count lives in the thread itself, so tests running in
+//! parallel (or other threads of the same test) can neither add to it nor reset it. Install
+//! it in a test binary, arm it on the thread under test after its start-up, and disarm it
+//! after the part that must not allocate; `disarm` returns the count:
 //!
 //! ```no_run
 //! use pace_drivers::alloc_count::{self, CountingAllocator};
@@ -9,52 +11,41 @@
 //! #[global_allocator]
 //! static ALLOCATOR: CountingAllocator = CountingAllocator;
 //!
-//! alloc_count::reset();
 //! alloc_count::arm();
 //! let v = [0u8; 16]; // no heap
-//! alloc_count::disarm();
-//! assert_eq!(alloc_count::count(), 0);
+//! assert_eq!(alloc_count::disarm(), 0);
 //! # let _ = v;
 //! ```
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The allocator (a unit struct; install with `#[global_allocator]`).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CountingAllocator;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
+    // Const-initialised cells: reading them never allocates, so the allocator may.
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
 }
 
-/// Counts this thread's allocations from now on.
+/// Counts this thread's allocations from zero, from now on.
 pub fn arm() {
+    COUNT.with(|c| c.set(0));
     ARMED.with(|a| a.set(true));
 }
 
-/// Stops counting this thread's allocations.
-pub fn disarm() {
+/// Stops counting and returns this thread's allocations since [`arm`].
+pub fn disarm() -> u64 {
     ARMED.with(|a| a.set(false));
-}
-
-/// Allocations counted (all armed threads) since the last [`reset`].
-pub fn count() -> u64 {
-    ALLOCS.load(Ordering::SeqCst)
-}
-
-/// Sets the count to zero.
-pub fn reset() {
-    ALLOCS.store(0, Ordering::SeqCst);
+    COUNT.with(Cell::get)
 }
 
 fn note() {
-    // `try_with`: the thread-local may already be gone during thread teardown.
-    if ARMED.try_with(|a| a.get()).unwrap_or(false) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    // `try_with`: the thread-locals may already be gone during thread teardown.
+    if ARMED.try_with(Cell::get).unwrap_or(false) {
+        let _ = COUNT.try_with(|c| c.set(c.get() + 1));
     }
 }
 

@@ -72,7 +72,6 @@ fn run_plan<C: Clock + Clone>(clock: C, time_scale: f64, max_cycles: u64) -> Run
     let mut failures = 0usize;
     let mut done = 0usize;
 
-    alloc_count::reset();
     alloc_count::arm();
     engine.run_for(max_cycles, |_tick| {
         let st = act.poll().unwrap();
@@ -93,8 +92,7 @@ fn run_plan<C: Clock + Clone>(clock: C, time_scale: f64, max_cycles: u64) -> Run
         }
         ControlFlow::Continue(())
     });
-    alloc_count::disarm();
-    let allocations = alloc_count::count();
+    let allocations = alloc_count::disarm();
     assert!(p.is_goal(act.world_state()), "the plan reached the goal");
     Run {
         cycles: engine.stats().cycles,
@@ -173,8 +171,7 @@ fn the_cycle_with_the_simulated_actuator_never_allocates() {
         },
     );
     let mut engine = CycleEngine::new(clock, Nanos::from_millis(1)).unwrap();
-    let (mut next, mut done, mut failures) = (0usize, 0usize, 0usize);
-    alloc_count::reset();
+    let (mut next, mut done, mut failures, mut busy) = (0usize, 0usize, 0usize, 0usize);
     alloc_count::arm();
     engine.run_for(10_000_000, |tick| {
         if tick.index % 997 == 0 {
@@ -194,23 +191,23 @@ fn the_cycle_with_the_simulated_actuator_never_allocates() {
             }
             // Each command is submitted twice: the second is rejected as busy.
             act.submit(&commands[next]).unwrap();
-            let _ = act.submit(&commands[next]);
+            busy += usize::from(matches!(
+                act.submit(&commands[next]),
+                Err(pace_drivers::api::SubmitError::Busy { .. })
+            ));
             next += 1;
         }
         ControlFlow::Continue(())
     });
-    alloc_count::disarm();
+    let allocations = alloc_count::disarm();
     let stats = engine.stats();
     assert!(stats.cycles > 10_000, "{} cycles", stats.cycles);
     assert!(stats.missed > 0);
     assert_eq!(done, 40);
     assert!(failures >= 1);
     assert_eq!(act.end_jitter().count() as usize, 40);
-    assert_eq!(
-        alloc_count::count(),
-        0,
-        "allocations on the cycle after start-up"
-    );
+    assert_eq!(busy, 40, "every second submit is rejected as busy");
+    assert_eq!(allocations, 0, "allocations on the cycle after start-up");
 }
 
 #[test]
@@ -236,13 +233,26 @@ fn the_real_clock_cycle_with_the_pace_sim_world_never_allocates() {
 #[test]
 fn the_counter_does_count() {
     // The instrument itself works: an allocation while armed is seen.
-    alloc_count::reset();
     alloc_count::arm();
     let v: Vec<u8> = Vec::with_capacity(16);
     std::hint::black_box(&v);
-    alloc_count::disarm();
+    let n = alloc_count::disarm();
     drop(v);
-    assert!(alloc_count::count() >= 1);
+    assert!(n >= 1);
+    // Another thread's allocations are not this thread's count.
+    alloc_count::arm();
+    std::thread::spawn(|| std::hint::black_box(vec![0u8; 64]))
+        .join()
+        .unwrap();
+    // Spawning allocates on this thread too; the child's 64-byte vector must not be
+    // among them: count the same spawn with a child that allocates nothing.
+    let with_child_alloc = alloc_count::disarm();
+    alloc_count::arm();
+    std::thread::spawn(|| std::hint::black_box(0u8))
+        .join()
+        .unwrap();
+    let without = alloc_count::disarm();
+    assert_eq!(with_child_alloc, without);
 }
 
 #[test]
@@ -286,15 +296,13 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         a.poll().unwrap();
         ControlFlow::Continue(())
     });
-    alloc_count::reset();
     alloc_count::arm();
     // 300 cycles: about 30 heartbeats received and drained.
     engine.run_for(300, |_| {
         a.poll().unwrap();
         ControlFlow::Continue(())
     });
-    alloc_count::disarm();
-    let n = alloc_count::count();
+    let n = alloc_count::disarm();
     if !with_commands {
         stop.store(true, Ordering::Relaxed);
         server.join().unwrap();
@@ -314,7 +322,6 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         .collect();
     a.submit(&cmds[0]).unwrap();
     a.cancel(0).unwrap();
-    alloc_count::reset();
     alloc_count::arm();
     let mut i = 1;
     engine.run_for(49, |_| {
@@ -323,8 +330,7 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
         i += 1;
         ControlFlow::Continue(())
     });
-    alloc_count::disarm();
-    let n_commands = alloc_count::count();
+    let n_commands = alloc_count::disarm();
     stop.store(true, Ordering::Relaxed);
     server.join().unwrap();
     assert_eq!(n, 0, "allocations while polling the iceoryx2 actuator");

@@ -24,12 +24,14 @@ use pace_sim::Problem;
 static GLOBAL: CountingAllocator = CountingAllocator;
 
 static PUBLISHED: AtomicU64 = AtomicU64::new(0);
+/// Allocations of the execution threads between their start-up and their last cycle.
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 
 fn hook(p: ExecPhase) {
     match p {
         ExecPhase::Started => alloc_count::arm(),
         ExecPhase::Ended { published } => {
-            alloc_count::disarm();
+            ALLOCATIONS.fetch_add(alloc_count::disarm(), Ordering::Relaxed);
             PUBLISHED.fetch_add(published, Ordering::Relaxed);
         }
     }
@@ -61,7 +63,7 @@ fn the_execution_thread_allocates_only_inside_iceoryx2_publication() {
     }
     assert!(steps >= 10, "too short to mean anything: {steps} steps");
     assert!(mispredictions >= 1, "the failed step should mispredict");
-    let allocs = alloc_count::count();
+    let allocs = ALLOCATIONS.load(Ordering::Relaxed);
     let published = PUBLISHED.load(Ordering::Relaxed);
     assert!(published > 0);
     assert_eq!(

@@ -778,6 +778,26 @@ fn run_execution(
     })
 }
 
+/// The paper's analytic episode time and hidden thinking from the step records:
+/// serial T = sum(think + exec); pipelined T = think_0 + sum_{i>=1} max(think_i,
+/// exec_{i-1}) + exec_N, hidden = sum_{i>=1} min(think_i, exec_{i-1}).
+pub fn analytic_time(records: &[StepRecord], pipelined: bool) -> (f64, f64) {
+    let (mut t, mut hidden) = (0.0, 0.0);
+    for (i, r) in records.iter().enumerate() {
+        if i == 0 || !pipelined {
+            t += r.think_s;
+        } else {
+            let prev = records[i - 1].exec_s;
+            t += r.think_s.max(prev);
+            hidden += r.think_s.min(prev);
+        }
+        if !pipelined || i + 1 == records.len() {
+            t += r.exec_s;
+        }
+    }
+    (t, hidden)
+}
+
 fn summarize(
     spec: &RunSpec,
     prefix: &str,
@@ -803,19 +823,7 @@ fn summarize(
     let think_s: f64 = records.iter().map(|r| r.think_s).sum::<f64>() + unaccepted_think_s;
     let exec_s: f64 = records.iter().map(|r| r.exec_s).sum();
     let gap_s: f64 = records.iter().skip(1).map(|r| r.gap_s).sum();
-    let (mut model_t, mut hidden) = (0.0, 0.0);
-    for (i, r) in records.iter().enumerate() {
-        if i == 0 || !m.pipelined() {
-            model_t += r.think_s;
-        } else {
-            let prev = records[i - 1].exec_s;
-            model_t += r.think_s.max(prev);
-            hidden += r.think_s.min(prev);
-        }
-        if !m.pipelined() || i + 1 == records.len() {
-            model_t += r.exec_s;
-        }
-    }
+    let (mut model_t, hidden) = analytic_time(&records, m.pipelined());
     // With no step, the episode was the thinking alone; a server that never answered
     // leaves nothing to measure.
     let pipeline_measured_s = if records.is_empty() {
@@ -879,5 +887,48 @@ fn summarize(
         end: o.end.reason,
         end_detail: o.end.detail,
         records,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::{GapCause, StepOutcome, ThoughtEnd};
+
+    fn rec(think_s: f64, exec_s: f64) -> StepRecord {
+        StepRecord {
+            step: 0,
+            job: 0,
+            action: String::new(),
+            outcome: StepOutcome::Succeeded,
+            think_s,
+            exec_s,
+            gap_s: 0.0,
+            gap_cause: None::<GapCause>,
+            tokens: 0,
+            soft: 0,
+            hard: 0,
+            alpha: 1.0,
+            cut: false,
+            stop_reason: ThoughtEnd::Natural,
+            rejected: 0,
+            think_start_s: 0.0,
+            think_end_s: 0.0,
+            start_s: 0.0,
+            end_s: 0.0,
+            handover_us: 0.0,
+            world: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_time_model_on_hand_computed_records() {
+        let r = [rec(1.0, 3.0), rec(2.0, 4.0), rec(5.0, 2.0)];
+        // 1 + max(2, 3) + max(5, 4) + 2 = 11; hidden min(2, 3) + min(5, 4) = 6 of 8.
+        assert_eq!(analytic_time(&r, true), (11.0, 6.0));
+        // Serial: every think and exec in turn.
+        assert_eq!(analytic_time(&r, false), (17.0, 0.0));
+        assert_eq!(analytic_time(&r[..1], true), (4.0, 0.0));
+        assert_eq!(analytic_time(&[], true), (0.0, 0.0));
     }
 }
