@@ -265,8 +265,11 @@ fn a_failed_action_is_a_misprediction_and_the_thought_restarts_from_the_real_sta
         .find(|p| p.step == 2 && p.reason == GrantReason::Pipelined)
         .unwrap();
     assert!(re.alpha > before.alpha, "{} > {}", re.alpha, before.alpha);
-    // The step after the failure starts after a gap.
+    // The step after the failure starts after a gap, with the re-planned job: the
+    // proposal thought about the predicted state was never dispatched.
     assert!(out.records[2].event.gap > PERIOD);
+    assert_eq!(out.records[2].event.job, re.job);
+    assert_ne!(out.records[2].event.job, before.job);
 }
 
 #[test]
