@@ -247,9 +247,8 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         period: crate::run::PERIOD,
     };
     let s = if virtual_clock {
-        let faults = match &spec.actuator {
-            crate::run::ActuatorChoice::Simulated(f) => f.clone(),
-            crate::run::ActuatorChoice::External { .. } => unreachable!("checked above"),
+        let crate::run::ActuatorChoice::Simulated(faults) = spec.actuator.clone() else {
+            return Err("--clock virtual drives the simulated actuator only".into());
         };
         let setup = crate::run::virtual_time::VirtualSetup {
             model: synthetic_config(a.seed, a.synthetic_tokens_per_s, a.time_scale),

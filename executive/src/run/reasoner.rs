@@ -259,7 +259,6 @@ pub fn run(
             at: clock.at(started),
         };
         progress.publish(&pm);
-        let mut thinking_end: Option<Instant> = None;
         let result = session.think_with(&req, &mut |ev| {
             let phase = match ev.kind {
                 EventKind::Thinking => Phase::Thinking,
@@ -271,8 +270,6 @@ pub fn run(
                     max_wait = max_wait.max(ev.at.saturating_duration_since(last_at));
                 }
                 last_at = ev.at;
-            } else if thinking_end.is_none() {
-                thinking_end = Some(ev.at);
             }
             if phase != pm.phase || ev.tokens % PROGRESS_EVERY == 0 {
                 pm.phase = phase;
