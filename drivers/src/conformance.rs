@@ -117,9 +117,11 @@ pub fn conformance<A: Actuator>(a: &mut A) {
 
     // Step 1: an action that is not valid any more is rejected; so is nonsense.
     let stale = command_for(&p, 1, &acts[0], &model);
-    if !p.is_valid(&expected, &acts[0]) {
-        assert_eq!(a.submit(&stale), Err(SubmitError::InvalidAction));
-    }
+    assert!(
+        !p.is_valid(&expected, &acts[0]),
+        "the suite's task must make its first action stale"
+    );
+    assert_eq!(a.submit(&stale), Err(SubmitError::InvalidAction));
     let nonsense = ActionCommand::new(
         1,
         ActionId(0),
@@ -188,10 +190,35 @@ pub fn conformance<A: Actuator>(a: &mut A) {
         other => panic!("step 4: {other:?}"),
     }
 
+    // The text travels intact: the actuator resolves a command by its text alone (id 0)
+    // to exactly the action the text names ...
+    let mut by_text = command_for(&p, 5, &acts[2], &model);
+    by_text.action = ActionId(0);
+    a.submit(&by_text).expect("a command by its text alone is accepted");
+    p.step(&mut expected, &acts[2]).unwrap();
+    match wait_done(a, 5) {
+        ActuatorStatus::Done { outcome, world, .. } => {
+            assert_eq!(outcome, Outcome::Succeeded);
+            assert_eq!(
+                world,
+                fp(&p, &expected),
+                "the actuator ran another action than the text names"
+            );
+        }
+        other => panic!("step 5: {other:?}"),
+    }
+    // ... and refuses an id that comes with another valid action's text.
+    let other = p
+        .valid_actions(&expected)
+        .into_iter()
+        .find(|x| *x != acts[3])
+        .expect("a second valid action");
+    let mut mismatched = command_for(&p, 6, &acts[3], &model);
+    mismatched.text = fixed_text(&p.action_text(&other));
+    assert_eq!(a.submit(&mismatched), Err(SubmitError::InvalidAction));
+
     // A command with a deadline in the past is refused.
-    let mut late = command_for(&p, 5, &acts[2], &model);
+    let mut late = command_for(&p, 6, &acts[3], &model);
     late = late.with_deadline(MonoTime(1));
     assert_eq!(a.submit(&late), Err(SubmitError::DeadlinePassed));
-    // The text travels intact.
-    assert_eq!(c4.text, fixed_text::<96>(&p.action_text(&acts[1])));
 }

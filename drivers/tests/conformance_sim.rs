@@ -27,5 +27,6 @@ fn simulated_actuator_conforms() {
             assert!(r.jitter_ns() >= 0, "{r:?}");
         }
     }
-    assert_eq!(a.records().count(), 4);
+    // Steps 0, 2 (failed), 3 (cancelled), 4 and 5.
+    assert_eq!(a.records().count(), 5);
 }

@@ -127,10 +127,12 @@ fn nowait_submission_is_acknowledged_in_a_later_poll() {
     let seq = a
         .submit_nowait(&command_for(&p, 1, &acts[0], &model))
         .unwrap();
+    let guard = std::time::Instant::now();
     let r = loop {
         if let Some(r) = a.submit_result(seq) {
             break r;
         }
+        assert!(guard.elapsed().as_secs() < 10, "never acknowledged");
         std::thread::sleep(std::time::Duration::from_micros(200));
     };
     assert_eq!(r, Err(SubmitError::InvalidAction));

@@ -262,11 +262,11 @@ fn polling_the_iceoryx2_actuator_never_allocates() {
 
 /// iceoryx2 0.10 allocates one small `Arc` (`Rc` for `ipc::Service`) per loaned sample
 /// (`Publisher::loan_uninit` -> `ChunkMutSharedState::new`), so every command sent costs one
-/// allocation: 98 for 98 round trips here. Upstream behaviour, not fixable in this crate
-/// short of bypassing the publisher's loan.
+/// allocation. Upstream behaviour, not fixable in this crate short of bypassing the
+/// publisher's loan; this test holds it to exactly that (one per command sent, nothing
+/// else), so any other allocation on the command path fails it.
 #[test]
-#[ignore = "iceoryx2 0.10 Publisher::loan_uninit allocates an Arc per sample"]
-fn iceoryx2_submit_and_cancel_never_allocate() {
+fn iceoryx2_submit_and_cancel_allocate_only_the_upstream_sample_arc() {
     iceoryx2_on_the_cycle(true);
 }
 
@@ -324,9 +324,11 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
     a.cancel(0).unwrap();
     alloc_count::arm();
     let mut i = 1;
+    let mut sent = 0u64;
     engine.run_for(49, |_| {
         a.submit(&cmds[i]).unwrap();
         a.cancel(i as u32).unwrap();
+        sent += 2;
         i += 1;
         ControlFlow::Continue(())
     });
@@ -334,8 +336,9 @@ fn iceoryx2_on_the_cycle(with_commands: bool) {
     stop.store(true, Ordering::Relaxed);
     server.join().unwrap();
     assert_eq!(n, 0, "allocations while polling the iceoryx2 actuator");
+    assert_eq!(sent, 98);
     assert_eq!(
-        n_commands, 0,
-        "allocations in iceoryx2 submit / cancel round trips"
+        n_commands, sent,
+        "allocations in iceoryx2 submit / cancel round trips: one upstream Arc per command sent"
     );
 }

@@ -1,9 +1,11 @@
 //! A real `llama-server` process for tests and benchmarks: finds the binary and the model
-//! that `llm-bridge/tests/real-server/provision.sh` cached, starts the server on a free
-//! loopback port, waits until the model is loaded, and kills it on drop.
+//! that `llm-bridge/tests/real-server/provision.sh` cached, starts the server on a loopback
+//! port it picks itself (`--port 0`: no race with other processes for a "free" port),
+//! waits until the model is loaded, and kills it on drop. [`ClosedPort`] is a loopback
+//! port on which nobody listens, for tests of a server that is down.
 
 use std::io::Read;
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -65,17 +67,18 @@ impl LlamaServer {
     /// CPU threads and a context of `ctx` tokens, plus `extra` arguments; waits up to
     /// 120 s for `/health` to answer 200.
     pub fn start(threads: u32, ctx: u32, extra: &[&str]) -> Result<Self, String> {
+        static STARTED: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let paths = LlamaPaths::find()?;
-        let port = free_port().map_err(|e| format!("no free port: {e}"))?;
-        let addr: SocketAddr = ([127, 0, 0, 1], port).into();
-        let log = std::env::temp_dir().join(format!("pace-llama-server-{port}.log"));
+        let n = STARTED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log =
+            std::env::temp_dir().join(format!("pace-llama-server-{}-{n}.log", std::process::id()));
         let logf = std::fs::File::create(&log)
             .map_err(|e| format!("cannot create {}: {e}", log.display()))?;
         let logf2 = logf.try_clone().map_err(|e| e.to_string())?;
         let child = Command::new(&paths.server)
             .arg("-m")
             .arg(&paths.model)
-            .args(["--host", "127.0.0.1", "--port", &port.to_string()])
+            .args(["--host", "127.0.0.1", "--port", "0"])
             .args(["-t", &threads.to_string(), "-c", &ctx.to_string()])
             .args(extra)
             .stdin(Stdio::null())
@@ -85,7 +88,7 @@ impl LlamaServer {
             .map_err(|e| format!("cannot start {}: {e}", paths.server.display()))?;
         let mut me = Self {
             child: Some(child),
-            addr,
+            addr: ([127, 0, 0, 1], 0).into(),
             log,
         };
         let t0 = Instant::now();
@@ -98,7 +101,15 @@ impl LlamaServer {
                     me.log_tail(2000)
                 ));
             }
-            if health_ok(addr) {
+            // The server logs the port it bound ("listening on http://127.0.0.1:PORT")
+            // before it loads the model; /health answers 200 once the model is loaded.
+            if me.addr.port() == 0
+                && let Some(port) =
+                    listening_port(&std::fs::read_to_string(&me.log).unwrap_or_default())
+            {
+                me.addr.set_port(port);
+            }
+            if me.addr.port() != 0 && health_ok(me.addr) {
                 return Ok(me);
             }
             if t0.elapsed() > Duration::from_secs(120) {
@@ -147,10 +158,52 @@ impl Drop for LlamaServer {
     }
 }
 
-/// A port that was free a moment ago on 127.0.0.1.
-pub fn free_port() -> std::io::Result<u16> {
-    let l = TcpListener::bind("127.0.0.1:0")?;
-    Ok(l.local_addr()?.port())
+/// The port in llama-server's "listening on http://HOST:PORT" log line.
+fn listening_port(log: &str) -> Option<u16> {
+    let rest = &log[log.find("listening on http://")? + "listening on http://".len()..];
+    let hostport = rest.split_whitespace().next()?;
+    hostport
+        .rsplit(':')
+        .next()?
+        .trim_end_matches('/')
+        .parse()
+        .ok()
+}
+
+/// A loopback TCP port that is bound but never listened on, for as long as this value
+/// lives: a connection to it is refused at once, and no other process can take the port
+/// meanwhile (unlike a port that was merely free a moment ago).
+#[derive(Debug)]
+pub struct ClosedPort {
+    _socket: socket2::Socket,
+    port: u16,
+}
+
+impl ClosedPort {
+    /// Binds a fresh port on 127.0.0.1 without listening.
+    pub fn bind() -> std::io::Result<Self> {
+        let socket = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)?;
+        socket.bind(&SocketAddr::from(([127, 0, 0, 1], 0)).into())?;
+        let port = socket
+            .local_addr()?
+            .as_socket()
+            .map(|a| a.port())
+            .ok_or_else(|| std::io::Error::other("not an IP socket"))?;
+        Ok(Self {
+            _socket: socket,
+            port,
+        })
+    }
+
+    /// The port.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// `http://127.0.0.1:PORT`.
+    pub fn url(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
 }
 
 fn health_ok(addr: SocketAddr) -> bool {
@@ -168,5 +221,24 @@ fn health_ok(addr: SocketAddr) -> bool {
     match s.read(&mut buf) {
         Ok(n) => buf[..n].starts_with(b"HTTP/1.1 200"),
         Err(_) => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_port_comes_from_the_log_line() {
+        let log = "main: loading model\n0.00.462.384 I srv  llama_server: listening on http://127.0.0.1:39251\n";
+        assert_eq!(listening_port(log), Some(39251));
+        assert_eq!(listening_port("main: loading model\n"), None);
+    }
+
+    #[test]
+    fn a_closed_port_refuses_connections() {
+        let p = ClosedPort::bind().unwrap();
+        let e = TcpStream::connect(("127.0.0.1", p.port())).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::ConnectionRefused);
     }
 }

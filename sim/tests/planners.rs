@@ -3,15 +3,13 @@
 //! golden traces), and the fast planner keeps its per-query work budget and reaches the
 //! goal within the step limit on every instance.
 
-use std::time::Duration;
-
 use pace_sim::recipe::{Recipe, Stop};
 use pace_sim::{PlanError, Problem, State, plan};
 
 fn bfs_limits() -> plan::Limits {
     plan::Limits {
         max_states: 300_000,
-        time: Some(Duration::from_secs(60)),
+        time: None,
         max_depth: 200,
     }
 }
@@ -77,7 +75,8 @@ fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
         let start = problem.initial_state();
         let bfs = match plan::bfs(&problem, &start, &bfs_limits()) {
             Ok(p) => p,
-            Err(pace_sim::PlanError::StateLimit { .. } | pace_sim::PlanError::TimeLimit { .. }) => {
+            // No time limit: which instances BFS finishes depends on states only.
+            Err(PlanError::StateLimit { .. }) => {
                 return None;
             }
             Err(e) => panic!("{task} {seed}: {e}"),
@@ -105,9 +104,11 @@ fn astar_matches_exhaustive_bfs_wherever_bfs_finishes() {
         "A* equals BFS on {} instances: {compared:?}",
         compared.len()
     );
-    assert!(
-        compared.len() >= 30,
-        "BFS finished on only {} instances",
+    // BFS has a state limit only, so where it finishes does not depend on the machine.
+    assert_eq!(
+        compared.len(),
+        47,
+        "BFS finished on {} instances",
         compared.len()
     );
 }
@@ -264,10 +265,12 @@ fn recipe_plans_are_valid_and_reach_the_goal() {
         .map(|(n, _)| n)
         .collect();
     eprintln!("recipe within the step limit on {within}/200; missed: {missed:?}");
-    // Measured: 192 (the rest are left to the fast planner's lookahead).
-    assert!(
-        within >= 192,
-        "recipe within the step limit on only {within}/200; missed: {missed:?}"
+    // The recipe is deterministic, so the count is exact: the one instance it misses is
+    // left to the fast planner's lookahead (bench/SIM.md).
+    assert_eq!(
+        missed,
+        ["asynchronous/2_lettuce_tomato_fried_chicken_sandwich_168"],
+        "recipe within the step limit on {within}/200"
     );
 }
 
@@ -296,8 +299,16 @@ fn recipe_and_fast_planner_answer_from_random_reachable_states() {
             match plan::FastPlanner::new(&problem).next_action(&state) {
                 Ok(Some(a)) => assert!(problem.is_valid(&state, &a), "{task} {seed}"),
                 Ok(None) => assert!(problem.is_goal(&state)),
-                // A random walk can make the goal unreachable (an ingredient poured away).
-                Err(e) => eprintln!("{task} {seed}: {e}"),
+                // A random walk can make the goal unreachable (an ingredient poured away):
+                // then the planner must say so by exhausting the reachable states, and the
+                // recipe must not have had a plan either.
+                Err(e) => {
+                    assert!(matches!(e, PlanError::NoPlan { .. }), "{task} {seed}: {e}");
+                    assert!(
+                        recipe.plan(&problem, &state, 3 * limit as u32).is_none(),
+                        "{task} {seed}: the recipe had a plan, the fast planner failed: {e}"
+                    );
+                }
             }
         }
     });
@@ -448,7 +459,7 @@ fn check_along_shortest_plan(
 fn heuristic_never_exceeds_the_true_distance() {
     let limits = plan::Limits {
         max_states: 60_000,
-        time: Some(Duration::from_secs(30)),
+        time: None,
         max_depth: 200,
     };
     let names = Problem::instance_names();
@@ -483,6 +494,7 @@ fn heuristic_never_exceeds_the_true_distance() {
     });
     let checked: u32 = counts.iter().sum();
     let instances = counts.iter().filter(|&&c| c > 0).count();
+    // 7,807 states when this was written; no time limit, so it does not vary by machine.
     eprintln!("heuristic checked on {checked} states of {instances} instances");
     assert!(
         checked >= 5_000 && instances == names.len(),
@@ -559,7 +571,7 @@ fn heuristic_stays_within_a_known_plan_past_a_fry_under_way() {
 fn heuristic_never_exceeds_the_true_distance_on_soups() {
     let limits = plan::Limits {
         max_states: 150_000,
-        time: Some(Duration::from_secs(30)),
+        time: None,
         max_depth: 200,
     };
     let names: Vec<_> = Problem::instance_names()

@@ -20,7 +20,7 @@ fn all_instances() -> Vec<(String, u64)> {
 /// checks the invariants at every state on the way.
 fn walk(problem: &Problem, choices: &[u16], invalid_probe: &[u16]) -> Result<(), TestCaseError> {
     let mut state = problem.initial_state();
-    for (i, &c) in choices.iter().enumerate() {
+    for &c in choices {
         // The observation text parses back to the same observable state.
         let text = problem.observation_text(&state);
         let parsed = problem
@@ -56,6 +56,16 @@ fn walk(problem: &Problem, choices: &[u16], invalid_probe: &[u16]) -> Result<(),
             }
         }
 
+        // Action strings round-trip through the parser: every valid action's text parses
+        // back to that action.
+        for a in &valid {
+            let text = problem.action_text(a);
+            let back = problem
+                .parse_action(&state, &text)
+                .map_err(|e| TestCaseError::fail(format!("{text:?}: {e}")))?;
+            prop_assert_eq!(&back, a, "{}", text);
+        }
+
         // predict equals step.
         let action = valid[c as usize % valid.len()];
         prop_assert!(problem.is_valid(&state, &action));
@@ -63,8 +73,6 @@ fn walk(problem: &Problem, choices: &[u16], invalid_probe: &[u16]) -> Result<(),
         let outcome = problem.step(&mut state, &action).unwrap();
         prop_assert_eq!(&predicted, &state);
         prop_assert_eq!(outcome.done, problem.is_goal(&state));
-        // Action strings round-trip through the parser.
-        let _ = i;
     }
     Ok(())
 }

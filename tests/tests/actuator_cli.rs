@@ -22,14 +22,7 @@ const CHILD_ENV: &str = "PACE_TESTS_RUN_PACE_CLI";
 #[test]
 #[ignore = "entry point of the child process, started by the test below"]
 fn child_pace_cli() {
-    let Ok(args) = std::env::var(CHILD_ENV) else {
-        return;
-    };
-    use clap::Parser as _;
-    let argv = std::iter::once("pace".to_owned()).chain(args.split('\x1f').map(str::to_owned));
-    let code = pace_executive::cli::run(pace_executive::cli::Cli::parse_from(argv));
-    let _ = code;
-    std::process::exit(0);
+    pace_tests::run_pace_child(CHILD_ENV);
 }
 
 fn spawn_pace(args: &[String]) -> Child {
@@ -101,4 +94,33 @@ fn pace_actuator_process_conforms_and_is_lost_when_killed() {
         assert!(t.elapsed() < Duration::from_secs(10), "never reported lost");
         std::thread::sleep(Duration::from_millis(1));
     }
+}
+
+#[test]
+fn pace_actuator_with_an_unknown_task_exits_non_zero_and_says_why() {
+    let args: Vec<String> = [
+        "actuator",
+        "--prefix",
+        &format!("pace-tests-cli-bad-{}", std::process::id()),
+        "--task",
+        "synchronous/no_such_task",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let child = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pace_cli", "--ignored", "--nocapture"])
+        .args(["--test-threads", "1"])
+        .env(CHILD_ENV, args.join("\x1f"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn the pace CLI child");
+    let out = child.wait_with_output().expect("child output");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("pace actuator:") && stderr.contains("no_such_task"),
+        "{stderr}"
+    );
 }

@@ -85,8 +85,8 @@ fn malformed_sse_is_reported_with_its_line() {
 #[test]
 fn a_server_that_is_down_is_a_clear_error() {
     let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
-    let port = pace_llm_bridge::real_server::free_port().unwrap();
-    let mut sc = ServerConfig::new(format!("http://127.0.0.1:{port}"), Dialect::OpenAi);
+    let closed = pace_llm_bridge::real_server::ClosedPort::bind().unwrap();
+    let mut sc = ServerConfig::new(closed.url(), Dialect::OpenAi);
     sc.connect_retries = 1;
     sc.retry_backoff = Duration::from_millis(10);
     let mut spec = RunSpec::new(Arc::new(problem), MethodConfig::preset("pace").unwrap(), sc);

@@ -17,17 +17,7 @@ const CHILD_ENV: &str = "PACE_TESTS_EPISODE_CHILD";
 #[test]
 #[ignore = "entry point of the child process, started by the tests below"]
 fn child_pace() {
-    let Ok(args) = std::env::var(CHILD_ENV) else {
-        return;
-    };
-    use clap::Parser as _;
-    let argv = std::iter::once("pace".to_owned()).chain(args.split('\x1f').map(str::to_owned));
-    let code = pace_executive::cli::run(pace_executive::cli::Cli::parse_from(argv));
-    // `ExitCode` has no stable accessor; it compares equal to the `u8` it was made from.
-    let n = (0..=255u8)
-        .find(|n| std::process::ExitCode::from(*n) == code)
-        .unwrap_or(1);
-    std::process::exit(i32::from(n));
+    pace_tests::run_pace_child(CHILD_ENV);
 }
 
 struct Proc(Child);
@@ -50,6 +40,24 @@ fn spawn_pace(args: &[&str]) -> Proc {
             .spawn()
             .expect("spawn the pace child"),
     )
+}
+
+/// Reads `from` until a line contains `what` (panics if the stream ends first), then keeps
+/// draining it in the background so the child never blocks on a full pipe.
+fn wait_for_line(from: impl std::io::Read + Send + 'static, what: &'static str) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut seen = false;
+        for line in BufReader::new(from).lines() {
+            let Ok(line) = line else { break };
+            if !seen && line.contains(what) {
+                seen = true;
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|_| panic!("the child never printed {what:?}"));
 }
 
 fn args(time_scale: f64) -> EpisodeOptions {
@@ -85,8 +93,11 @@ fn an_episode_runs_on_the_external_actuator_process() {
         "--timeout",
         "120",
     ]);
-    // Give the monitor a moment to subscribe (it only sees what is published later).
-    std::thread::sleep(Duration::from_millis(500));
+    // The monitor only sees what is published after it subscribed: wait for it to say so.
+    wait_for_line(
+        monitor.0.stderr.take().unwrap(),
+        "pace monitor: subscribed to",
+    );
     let mut a = args(0.02);
     a.actuator = "iceoryx2".into();
     a.actuator_prefix = prefix.clone();
@@ -161,27 +172,34 @@ fn ctrl_c_stops_the_episode_with_exit_code_130_and_a_complete_trace() {
         "--task",
         "synchronous/9_onion_cheese_burger_and_lettuce_tomato_chicken_sandwich",
         "--time-scale",
-        "0.05",
+        "0.25",
         "--trace",
         &trace_s,
         "--json",
     ]);
-    // Wait for two executed steps in the trace, then interrupt.
+    // Wait for two executed steps in the trace and then for an action that has at least
+    // 2 nominal seconds (0.5 s wall) left to run, and interrupt it.
     let until = Instant::now() + Duration::from_secs(120);
-    loop {
-        let steps = std::fs::read_to_string(&trace)
-            .map(|t| {
-                t.lines()
-                    .filter(|l| l.contains("\"kind\":\"step\""))
-                    .count()
-            })
-            .unwrap_or(0);
-        if steps >= 2 {
-            break;
+    let running = loop {
+        let recs: Vec<serde_json::Value> = std::fs::read_to_string(&trace)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        let steps = recs.iter().filter(|r| r["kind"] == "step").count();
+        let last_dispatch = recs.iter().rfind(|r| r["kind"] == "dispatch");
+        if steps >= 2
+            && let Some(d) = last_dispatch
+            && !recs
+                .iter()
+                .any(|r| r["kind"] == "step" && r["step"] == d["step"])
+            && d["expected_end_s"].as_f64().unwrap() - d["t_s"].as_f64().unwrap() >= 2.0
+        {
+            break d["step"].as_u64().unwrap();
         }
-        assert!(Instant::now() < until, "no steps in the trace");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+        assert!(Instant::now() < until, "no long action in the trace");
+        std::thread::sleep(Duration::from_millis(5));
+    };
     // SAFETY: kill(2) on our own child's pid; no memory is involved.
     let rc = unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
     assert_eq!(rc, 0);
@@ -200,11 +218,25 @@ fn ctrl_c_stops_the_episode_with_exit_code_130_and_a_complete_trace() {
     let summary = recs.last().unwrap();
     assert_eq!(summary["kind"], "summary");
     assert_eq!(summary["end"], "interrupted");
-    let steps = recs.iter().filter(|r| r["kind"] == "step").count();
-    assert!(steps >= 2);
-    // The action running at the interruption was cancelled, not left running.
+    let steps: Vec<&serde_json::Value> = recs.iter().filter(|r| r["kind"] == "step").collect();
+    // The action running at the interruption was cancelled (not left running) and recorded.
+    let last = steps.last().expect("step records");
+    assert_eq!(last["step"].as_u64(), Some(running), "{last}");
+    assert_eq!(last["outcome"], "cancelled", "{last}");
     assert!(
-        summary["steps"].as_u64().unwrap() >= steps as u64,
+        steps[..steps.len() - 1]
+            .iter()
+            .all(|r| r["outcome"] != "cancelled"),
+        "only the running action is cancelled"
+    );
+    assert_eq!(
+        summary["cancel_error"],
+        serde_json::Value::Null,
+        "{summary}"
+    );
+    assert_eq!(
+        summary["steps"].as_u64(),
+        Some(steps.len() as u64),
         "{summary}"
     );
     let _ = std::fs::remove_file(&trace);

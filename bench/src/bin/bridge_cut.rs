@@ -1,6 +1,9 @@
 //! Cut latency over many cuts: a thread calls `Cutter::cut()` at a random moment while the
 //! synthetic server streams at 150 tokens/s; the bridge reports the time from `cut()` to
-//! the stream being abandoned (`cut_latency_us`) and to the first answer token.
+//! the stream being abandoned (`cut_latency_us`) and to the first answer token. Then as
+//! many deadline cuts (the session's own `deadline`, 10-30 ms into the thought): how late
+//! the thought ended after its deadline. (The bridge tests check that these cuts happen;
+//! how soon is measured here.)
 //!
 //! `cargo run --release -p pace-bench --bin bridge_cut [-- CUTS]`
 
@@ -65,6 +68,23 @@ fn main() {
     }
     drop(tx);
     let _ = cutter_thread.join();
+    let mut late = Vec::with_capacity(cuts);
+    let mut deadline_lat = Vec::with_capacity(cuts);
+    for _ in 0..cuts {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let delay = Duration::from_micros(10_000 + (seed >> 33) % 20_000);
+        let mut req = ThinkRequest::new(prompt.clone(), 100_000);
+        req.c_output = 4;
+        req.deadline = Some(Instant::now() + delay);
+        let out = session.think(&req).expect("think");
+        assert_eq!(out.stop_reason, StopReason::DeadlineCut);
+        late.push(out.timings.thinking_ms * 1e3 - delay.as_secs_f64() * 1e6);
+        deadline_lat.push(out.timings.cut_latency_us.expect("latency"));
+    }
+    late.sort_by(f64::total_cmp);
+    deadline_lat.sort_by(f64::total_cmp);
     lat.sort_by(f64::total_cmp);
     to_answer.sort_by(f64::total_cmp);
     let out = serde_json::json!({
@@ -73,6 +93,9 @@ fn main() {
         "server": "synthetic, 150 tok/s, loopback",
         "cut_latency_us": {"p50": pct(&lat, 0.5), "p90": pct(&lat, 0.9), "p99": pct(&lat, 0.99), "max": lat[lat.len() - 1]},
         "cut_to_first_answer_token_ms": {"p50": pct(&to_answer, 0.5), "p99": pct(&to_answer, 0.99)},
+        "deadline_cuts": cuts,
+        "deadline_to_thought_end_us": {"p50": pct(&late, 0.5), "p90": pct(&late, 0.9), "p99": pct(&late, 0.99), "max": late[late.len() - 1]},
+        "deadline_cut_latency_us": {"p50": pct(&deadline_lat, 0.5), "p99": pct(&deadline_lat, 0.99), "max": deadline_lat[deadline_lat.len() - 1]},
         "wall_s": t0.elapsed().as_secs_f64(),
         "server_streams_aborted_on_disconnect": server.stats().aborted,
     });

@@ -54,6 +54,8 @@ pub fn run(a: MonitorArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    // The readiness signal: from here on every message published under the prefix is seen.
+    eprintln!("pace monitor: subscribed to {}", a.prefix);
     let started = Instant::now();
     let mut ended = false;
     loop {

@@ -1,6 +1,6 @@
 //! The recorder: a non-real-time reader of the run's services that turns every message
-//! into a JSONL trace record (schema in `executive/TRACE.md`), flushed after every step
-//! record, and prints the per-step progress line. `pace monitor` is the same reader in
+//! into a JSONL trace record (schema in `executive/TRACE.md`), flushed after every dispatch
+//! and step record, and prints the per-step progress line. `pace monitor` is the same reader in
 //! another process. Reporting lives here, deciding in the execution thread and watchdog.
 
 use iceoryx2_bb_container::string::String as _;
@@ -206,11 +206,15 @@ impl TraceFormat {
                 }
                 plain(json!({"kind": "episode_start", "t_s": self.tb.at(*at)}))
             }
-            ExecEvent::Step(s) if s.end.is_none() => plain(json!({"kind": "dispatch",
-                "step": s.step, "job": s.job.0,
-                "action": s.action.as_str(), "t_s": self.tb.at(s.start),
-                "expected_end_s": self.tb.at(s.expected_end),
-                "handover_us": s.handover.0 as f64 / 1e3})),
+            // Flushed too: a reader of the file sees which action the robot is running.
+            ExecEvent::Step(s) if s.end.is_none() => Record {
+                flush: true,
+                ..plain(json!({"kind": "dispatch",
+                    "step": s.step, "job": s.job.0,
+                    "action": s.action.as_str(), "t_s": self.tb.at(s.start),
+                    "expected_end_s": self.tb.at(s.expected_end),
+                    "handover_us": s.handover.0 as f64 / 1e3}))
+            },
             ExecEvent::Step(s) => {
                 let cause = self.causes.get(&s.step).copied();
                 let r = StepRecord::new(s, cause, self.pipelined, &mut self.tb);
@@ -257,7 +261,7 @@ pub fn progress_line(r: &StepRecord) -> String {
     )
 }
 
-/// Writes `r` as one JSONL line, flushing after step and episode-end records.
+/// Writes `r` as one JSONL line, flushing after dispatch, step and episode-end records.
 pub fn write_record(w: &mut impl Write, r: &Record) -> std::io::Result<()> {
     serde_json::to_writer(&mut *w, &r.value).map_err(std::io::Error::other)?;
     w.write_all(b"\n")?;
