@@ -1,6 +1,7 @@
 //! Server dialects: how a request body is built and a stream chunk is read for each kind
 //! of OpenAI-compatible server.
 
+use crate::error::ApiError;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 use std::borrow::Cow;
@@ -86,13 +87,14 @@ pub enum ThinkEnd {
     LiveControl,
 }
 
-/// Sampling parameters.
+/// Sampling parameters. The values go into the request body as the decimals given
+/// (`0.6` is sent as `0.6`: they are `f64`, which JSON numbers print exactly).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sampling {
     /// Temperature.
-    pub temperature: f32,
+    pub temperature: f64,
     /// Nucleus sampling.
-    pub top_p: f32,
+    pub top_p: f64,
     /// Sampling seed, where the server supports it.
     pub seed: Option<u64>,
     /// Extra top-level fields merged into every request body (e.g. `top_k`, `ignore_eos`).
@@ -254,7 +256,8 @@ struct RawChunk<'a> {
     tokens_predicted: Option<u32>,
     #[serde(borrow, default)]
     stop_type: Option<Cow<'a, str>>,
-    // an error object inside the stream (vLLM/llama.cpp send these)
+    // an error object inside the stream (vLLM, SGLang, llama.cpp send these); `null`
+    // reads as `None`
     #[serde(default)]
     error: Option<Value>,
 }
@@ -273,13 +276,27 @@ struct RawUsage {
     completion_tokens: Option<u32>,
 }
 
-/// Decodes one event's data. `Err` carries the reason for a malformed-SSE error.
-pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, String> {
-    let raw: RawChunk<'_> = serde_json::from_str(data).map_err(|e| format!("bad JSON: {e}"))?;
+/// Why an event's data is not a chunk.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ChunkError {
+    /// Not the JSON a chunk is (the reason, for a malformed-stream error).
+    Malformed(String),
+    /// The event is an error object (`{"error": ...}`): the server's code, type and
+    /// message.
+    Server(ApiError),
+}
+
+/// Decodes one event's data.
+pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, ChunkError> {
+    let raw: RawChunk<'_> =
+        serde_json::from_str(data).map_err(|e| ChunkError::Malformed(format!("bad JSON: {e}")))?;
     if let Some(err) = raw.error {
-        return Err(format!(
-            "error event from server: {}",
-            crate::error::excerpt(&err.to_string(), 200)
+        return Err(ChunkError::Server(
+            ApiError::from_value(&err).unwrap_or_else(|| ApiError {
+                code: None,
+                kind: None,
+                message: crate::error::excerpt(&err.to_string(), 500),
+            }),
         ));
     }
     let mut d = Delta {
@@ -321,6 +338,14 @@ pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::ErrorCode;
+
+    /// The JSON text of `key`'s number in `body`.
+    fn number_text<'a>(body: &'a str, key: &str) -> &'a str {
+        let at = body.find(&format!("\"{key}\":")).expect("key") + key.len() + 3;
+        let rest = &body[at..];
+        &rest[..rest.find([',', '}']).expect("end")]
+    }
 
     #[test]
     fn vllm_body_always_has_max_tokens_and_usage_stats() {
@@ -408,7 +433,86 @@ mod tests {
         assert!(d.native_final);
         assert_eq!(d.finish, Some(Finish::Length));
         assert_eq!(d.completion_tokens, Some(9));
-        assert!(decode_chunk(Dialect::OpenAi, "{nope").is_err());
-        assert!(decode_chunk(Dialect::OpenAi, r#"{"error":{"message":"x"}}"#).is_err());
+        assert!(matches!(
+            decode_chunk(Dialect::OpenAi, "{nope"),
+            Err(ChunkError::Malformed(r)) if r.starts_with("bad JSON")
+        ));
+    }
+
+    #[test]
+    fn an_error_event_is_the_servers_code_type_and_message() {
+        // vLLM / SGLang / newer llama.cpp: a numeric code.
+        let e = decode_chunk(
+            Dialect::Vllm,
+            r#"{"error":{"object":"error","message":"out of KV cache","type":"InternalServerError","param":null,"code":500}}"#,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e,
+            ChunkError::Server(ApiError {
+                code: Some(ErrorCode::Number(500)),
+                kind: Some("InternalServerError".into()),
+                message: "out of KV cache".into(),
+            })
+        );
+        // OpenAI: a string code, kept as given.
+        let e = decode_chunk(
+            Dialect::OpenAi,
+            r#"{"error":{"message":"too long","type":"invalid_request_error","code":"context_length_exceeded"}}"#,
+        )
+        .unwrap_err();
+        assert!(matches!(
+            e,
+            ChunkError::Server(ApiError { code: Some(ErrorCode::Text(ref c)), .. }) if c == "context_length_exceeded"
+        ));
+        // A bare string, and an object without the usual members.
+        assert_eq!(
+            decode_chunk(Dialect::LlamaCpp, r#"{"error":"slot unavailable"}"#).unwrap_err(),
+            ChunkError::Server(ApiError {
+                code: None,
+                kind: None,
+                message: "slot unavailable".into(),
+            })
+        );
+        assert!(matches!(
+            decode_chunk(Dialect::LlamaCpp, r#"{"error":{"detail":"x"}}"#).unwrap_err(),
+            ChunkError::Server(ApiError { ref message, .. }) if message.contains("detail")
+        ));
+        // `"error": null` is no error.
+        assert!(
+            decode_chunk(
+                Dialect::OpenAi,
+                r#"{"choices":[{"text":"a"}],"error":null}"#
+            )
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn sampling_goes_out_as_the_decimals_given() {
+        let mut s = Sampling::default();
+        let body = |s: &Sampling| {
+            serde_json::to_string(&build_body(
+                Dialect::Vllm,
+                &BodySpec {
+                    prompt: "p",
+                    max_tokens: 1,
+                    stop: &[],
+                    model: None,
+                    sampling: s,
+                    server_budget: None,
+                    live_control: false,
+                },
+            ))
+            .unwrap()
+        };
+        let b = body(&s);
+        assert_eq!(number_text(&b, "temperature"), "0.6", "{b}");
+        assert_eq!(number_text(&b, "top_p"), "0.95", "{b}");
+        s.temperature = 0.7;
+        s.top_p = 0.8;
+        let b = body(&s);
+        assert_eq!(number_text(&b, "temperature"), "0.7", "{b}");
+        assert_eq!(number_text(&b, "top_p"), "0.8", "{b}");
     }
 }

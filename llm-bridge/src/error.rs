@@ -2,6 +2,7 @@
 //! wrong; nothing in the bridge panics on server behaviour.
 
 use serde::Serialize;
+use serde_json::Value;
 use std::fmt;
 
 /// Which part of a reasoning session an error or timeout happened in.
@@ -72,8 +73,31 @@ pub enum ThinkError {
         /// The start of the response body (at most 300 bytes).
         body: String,
     },
-    /// A line of the event stream was not valid SSE, or an event's data was not the JSON
-    /// the dialect expects.
+    /// The server refused the request as invalid (HTTP 400), e.g. a prompt longer than the
+    /// context, or one the synthetic server's oracle cannot read. `error` is the reason
+    /// from the response body (its `message` is the body excerpt if the body was not an
+    /// error object). Retrying the same request does not help.
+    #[error("HTTP 400 in the {phase} phase, request refused: {error}")]
+    BadRequest {
+        /// Request phase.
+        phase: Phase,
+        /// The server's error object.
+        error: ApiError,
+    },
+    /// The server reported an error inside the event stream after it had started: a
+    /// `data: {"error": {...}}` event (vLLM, SGLang, newer llama.cpp, followed by
+    /// `data: [DONE]`) or an older llama.cpp `error: {...}` line.
+    #[error("server error in the {phase} phase ({form}): {error}")]
+    ServerError {
+        /// Request phase.
+        phase: Phase,
+        /// How the server sent it.
+        form: StreamErrorForm,
+        /// The server's code, type and message.
+        error: ApiError,
+    },
+    /// A line of the event stream was not valid SSE, an event's data was not the JSON the
+    /// dialect expects, or the response had no event at all (e.g. an HTML page).
     #[error("malformed stream line {line} in the {phase} phase ({reason}): {excerpt}")]
     MalformedSse {
         /// Request phase.
@@ -114,8 +138,143 @@ impl ThinkError {
         match self {
             Self::Connect { .. } | Self::Timeout { .. } | Self::ServerClosed { .. } => true,
             Self::Http { status, .. } => *status == 429 || *status == 503,
+            Self::ServerError { error, .. } => {
+                matches!(error.code, Some(ErrorCode::Number(429 | 503)))
+            }
             _ => false,
         }
+    }
+}
+
+/// How a server put an error into its event stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StreamErrorForm {
+    /// An event whose data is a JSON object with an `error` member:
+    /// `data: {"error": {"message": ..., "type": ..., "code": ...}}`.
+    DataEvent,
+    /// The non-standard `error: {...}` line older llama.cpp servers sent.
+    LegacyErrorLine,
+}
+
+impl fmt::Display for StreamErrorForm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::DataEvent => "error event",
+            Self::LegacyErrorLine => "legacy error: line",
+        })
+    }
+}
+
+/// The `code` of a server's error object, as the server gave it: a number (vLLM and
+/// llama.cpp send the HTTP status) or a string (OpenAI, e.g. `"context_length_exceeded"`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(untagged)]
+pub enum ErrorCode {
+    /// A numeric code.
+    Number(i64),
+    /// A string code (a non-integer number is kept here as its JSON text).
+    Text(String),
+}
+
+impl fmt::Display for ErrorCode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Number(n) => write!(f, "{n}"),
+            Self::Text(s) => f.write_str(s),
+        }
+    }
+}
+
+/// An error object a server sent, OpenAI style: `{"error": {"message", "type", "code"}}`,
+/// or the same members at the top level (vLLM's `{"object": "error", ...}`, llama.cpp's
+/// legacy `error:` line).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ApiError {
+    /// `code`, if the server sent one.
+    pub code: Option<ErrorCode>,
+    /// `type` (e.g. `invalid_request_error`, `server_error`), if the server sent one.
+    #[serde(rename = "type")]
+    pub kind: Option<String>,
+    /// `message` (at most 500 bytes; empty if the server sent none).
+    pub message: String,
+}
+
+impl fmt::Display for ApiError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(if self.message.is_empty() {
+            "(no message)"
+        } else {
+            &self.message
+        })?;
+        match (&self.kind, &self.code) {
+            (Some(k), Some(c)) => write!(f, " (type {k}, code {c})"),
+            (Some(k), None) => write!(f, " (type {k})"),
+            (None, Some(c)) => write!(f, " (code {c})"),
+            (None, None) => Ok(()),
+        }
+    }
+}
+
+impl ApiError {
+    /// Reads an error value: an object with `message` / `type` / `code` members, wrapped
+    /// in an `error` member or not; a bare string is the message. `None` for anything
+    /// else (an object with none of those members, a number, ...).
+    pub fn from_value(v: &Value) -> Option<Self> {
+        match v {
+            Value::String(s) => Some(Self {
+                code: None,
+                kind: None,
+                message: excerpt(s, 500),
+            }),
+            Value::Object(m) => {
+                if let Some(inner) = m.get("error").filter(|e| !e.is_null()) {
+                    return Self::from_value(inner).or_else(|| {
+                        Some(Self {
+                            code: None,
+                            kind: None,
+                            message: excerpt(&inner.to_string(), 500),
+                        })
+                    });
+                }
+                let message = m.get("message").or_else(|| m.get("content"));
+                let kind = m.get("type").and_then(Value::as_str);
+                let code = m.get("code").and_then(|c| match c {
+                    Value::Number(n) => Some(match n.as_i64() {
+                        Some(i) => ErrorCode::Number(i),
+                        None => ErrorCode::Text(n.to_string()),
+                    }),
+                    Value::String(s) => Some(ErrorCode::Text(s.clone())),
+                    _ => None,
+                });
+                if message.is_none() && kind.is_none() && code.is_none() {
+                    return None;
+                }
+                Some(Self {
+                    code,
+                    kind: kind.map(str::to_string),
+                    message: match message {
+                        Some(Value::String(s)) => excerpt(s, 500),
+                        Some(Value::Null) | None => String::new(),
+                        Some(other) => excerpt(&other.to_string(), 500),
+                    },
+                })
+            }
+            _ => None,
+        }
+    }
+
+    /// Reads an error response body or the value of an `error:` line: JSON as in
+    /// [`ApiError::from_value`]; anything else becomes the message (at most 500 bytes).
+    pub fn from_text(text: &str) -> Self {
+        serde_json::from_str::<Value>(text)
+            .ok()
+            .and_then(|v| Self::from_value(&v))
+            .unwrap_or_else(|| Self {
+                code: None,
+                kind: None,
+                message: excerpt(text.trim(), 500),
+            })
     }
 }
 

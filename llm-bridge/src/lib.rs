@@ -45,7 +45,9 @@ pub mod synthetic;
 pub mod template;
 
 pub use dialect::{Dialect, Sampling, ThinkEnd};
-pub use error::{OracleError, Phase, ProbeError, ServeError, ThinkError};
+pub use error::{
+    ApiError, ErrorCode, OracleError, Phase, ProbeError, ServeError, StreamErrorForm, ThinkError,
+};
 pub use oracle::{Oracle, OracleReply};
 pub use session::{
     Cutter, EndedBy, EventKind, ServerConfig, Session, StopReason, ThinkEvent, ThinkOutcome,

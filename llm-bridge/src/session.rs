@@ -13,10 +13,10 @@
 //! server sees the disconnect then.
 
 use crate::dialect::{
-    BodySpec, Delta, Dialect, Finish, Sampling, ServerBudgetSpec, ThinkEnd, build_body,
+    BodySpec, ChunkError, Delta, Dialect, Finish, Sampling, ServerBudgetSpec, ThinkEnd, build_body,
     decode_chunk,
 };
-use crate::error::{Phase, ProbeError, ThinkError, excerpt};
+use crate::error::{ApiError, Phase, ProbeError, StreamErrorForm, ThinkError, excerpt};
 use crate::speed::SpeedEstimator;
 use crate::sse::{SseItem, SseParser};
 use crate::template::{Delimiters, Template};
@@ -1202,11 +1202,19 @@ impl ReaderJob {
                 .limit(4096)
                 .read_to_string()
                 .unwrap_or_default();
-            let _ = self.tx.send(ReaderMsg::Err(ThinkError::Http {
-                status,
-                phase: self.phase,
-                body: excerpt(&text, 300),
-            }));
+            let err = if status == 400 {
+                ThinkError::BadRequest {
+                    phase: self.phase,
+                    error: ApiError::from_text(&text),
+                }
+            } else {
+                ThinkError::Http {
+                    status,
+                    phase: self.phase,
+                    body: excerpt(&text, 300),
+                }
+            };
+            let _ = self.tx.send(ReaderMsg::Err(err));
             return;
         }
         if self.tx.send(ReaderMsg::Opened).is_err() {
@@ -1249,9 +1257,10 @@ impl ReaderJob {
                 }
             };
             let mut batch = Vec::new();
-            let mut bad: Option<(u64, String, String)> = None;
+            let mut bad: Option<ThinkError> = None;
             let mut final_native = false;
             let dialect = self.dialect;
+            let phase = self.phase;
             let mut sink = |item: SseItem<'_>| {
                 if bad.is_some() || done {
                     return;
@@ -1263,8 +1272,29 @@ impl ReaderJob {
                             final_native |= d.native_final;
                             batch.push(d);
                         }
-                        Err(reason) => bad = Some((0, excerpt(data, 120), reason)),
+                        Err(ChunkError::Server(error)) => {
+                            bad = Some(ThinkError::ServerError {
+                                phase,
+                                form: StreamErrorForm::DataEvent,
+                                error,
+                            });
+                        }
+                        Err(ChunkError::Malformed(reason)) => {
+                            bad = Some(ThinkError::MalformedSse {
+                                phase,
+                                line: 0, // the parser's line count, below
+                                excerpt: excerpt(data, 120),
+                                reason,
+                            });
+                        }
                     },
+                    SseItem::Error(value) => {
+                        bad = Some(ThinkError::ServerError {
+                            phase,
+                            form: StreamErrorForm::LegacyErrorLine,
+                            error: ApiError::from_text(value),
+                        });
+                    }
                 }
             };
             let r = if n == 0 {
@@ -1284,13 +1314,11 @@ impl ReaderJob {
             if !batch.is_empty() && self.tx.send(ReaderMsg::Deltas(batch)).is_err() {
                 return;
             }
-            if let Some((_, excerpt, reason)) = bad {
-                let _ = self.tx.send(ReaderMsg::Err(ThinkError::MalformedSse {
-                    phase: self.phase,
-                    line: parser.lines(),
-                    excerpt,
-                    reason,
-                }));
+            if let Some(mut err) = bad {
+                if let ThinkError::MalformedSse { line, .. } = &mut err {
+                    *line = parser.lines();
+                }
+                let _ = self.tx.send(ReaderMsg::Err(err));
                 return;
             }
             if done || final_native {
@@ -1301,7 +1329,23 @@ impl ReaderJob {
                 continue;
             }
             if n == 0 {
-                let _ = self.tx.send(ReaderMsg::Eof);
+                // A response without a single event whose lines were all ignored is not
+                // an event stream at all (an HTML error page, a JSON body).
+                let msg = match parser.first_ignored() {
+                    Some(first) if parser.items() == 0 => {
+                        ReaderMsg::Err(ThinkError::MalformedSse {
+                            phase: self.phase,
+                            line: first.line,
+                            excerpt: first.excerpt.clone(),
+                            reason: format!(
+                                "no SSE event in the response ({} line(s) with no SSE field)",
+                                parser.ignored_lines()
+                            ),
+                        })
+                    }
+                    _ => ReaderMsg::Eof,
+                };
+                let _ = self.tx.send(msg);
                 return;
             }
         }

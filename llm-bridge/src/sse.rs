@@ -2,6 +2,14 @@
 //! send it: `data: {json}` lines, events separated by blank lines, `: comment` lines
 //! (keep-alive pings), the end marker `data: [DONE]`.
 //!
+//! The rules, after the SSE specification: a line is `field: value` (one space after the
+//! colon is dropped; a line without a colon is a field name with an empty value); `data`
+//! lines are joined with `\n` into one event, dispatched at the blank line; `event`, `id`,
+//! `retry` and every unknown field are ignored, as are comment lines (starting with `:`).
+//! Two departures, for inference servers: the non-standard `error: {...}` line older
+//! llama.cpp servers sent is handed out as [`SseItem::Error`] at once, and a `data: [DONE]`
+//! line is the end of the stream at once, blank line or not (some servers omit it).
+//!
 //! The parser is fed arbitrary byte slices (whatever one `read` returned) and hands out
 //! complete events. It never allocates per event beyond the event's own data when an
 //! event's data spans reads or several `data:` lines; the common case (one `data:` line,
@@ -14,6 +22,9 @@ pub enum SseItem<'a> {
     Data(&'a str),
     /// `data: [DONE]`: the server's end-of-stream marker.
     Done,
+    /// The value of a legacy llama.cpp `error:` line (a server error, usually a JSON
+    /// object with `code`, `message` and `type`).
+    Error(&'a str),
 }
 
 /// A line that is not valid SSE for an inference stream.
@@ -38,6 +49,12 @@ pub struct SseParser {
     has_pending: bool,
     line_no: u64,
     bytes: u64,
+    /// Items handed out so far.
+    items: u64,
+    /// Lines ignored so far (unknown fields).
+    ignored: u64,
+    /// The first ignored line.
+    first_ignored: Option<SseLineError>,
 }
 
 impl SseParser {
@@ -54,6 +71,22 @@ impl SseParser {
     /// Bytes fed so far.
     pub fn bytes(&self) -> u64 {
         self.bytes
+    }
+
+    /// Items (events, `[DONE]`, error lines) handed out so far.
+    pub fn items(&self) -> u64 {
+        self.items
+    }
+
+    /// Lines with an unknown field ignored so far.
+    pub fn ignored_lines(&self) -> u64 {
+        self.ignored
+    }
+
+    /// The first line with an unknown field (ignored): when a response never had an
+    /// event, this tells what it was instead (an HTML page, a JSON body).
+    pub fn first_ignored(&self) -> Option<&SseLineError> {
+        self.first_ignored.as_ref()
     }
 
     /// Whether a line or event is incomplete (bytes fed that did not yet form an event).
@@ -98,12 +131,15 @@ impl SseParser {
 
     fn line(&mut self, line: &[u8], sink: &mut dyn FnMut(SseItem<'_>)) -> Result<(), SseLineError> {
         self.line_no += 1;
-        let line = line.strip_suffix(b"\r").unwrap_or(line);
+        let mut line = line.strip_suffix(b"\r").unwrap_or(line);
+        if self.line_no == 1 {
+            line = line.strip_prefix("\u{feff}".as_bytes()).unwrap_or(line); // BOM
+        }
         if line.is_empty() {
             if self.has_pending {
                 self.has_pending = false;
                 let data = std::mem::take(&mut self.pending);
-                emit(&data, sink);
+                self.emit(&data, sink);
                 self.pending = data;
                 self.pending.clear();
             }
@@ -126,6 +162,11 @@ impl SseParser {
                 if self.has_pending {
                     self.pending.push('\n');
                     self.pending.push_str(value);
+                } else if value == "[DONE]" {
+                    // The end marker ends the stream now: a final blank line may never
+                    // come (some servers omit it and keep the connection open).
+                    self.items += 1;
+                    sink(SseItem::Done);
                 } else {
                     // Fast path: a single data line followed by the blank line is the
                     // norm; we still have to wait for the blank line, so keep it.
@@ -134,11 +175,23 @@ impl SseParser {
                 }
                 Ok(())
             }
-            b"event" | b"id" | b"retry" => Ok(()),
-            _ => Err(self.err(
-                line,
-                "unknown SSE field (expected data:, event:, id:, retry: or :comment)",
-            )),
+            b"error" => {
+                let value = String::from_utf8_lossy(value);
+                self.items += 1;
+                sink(SseItem::Error(&value));
+                Ok(())
+            }
+            _ => {
+                // `event`, `id`, `retry`: nothing an inference stream needs; anything
+                // else: ignored, as the SSE specification says.
+                if !matches!(field, b"event" | b"id" | b"retry") {
+                    self.ignored += 1;
+                    if self.first_ignored.is_none() {
+                        self.first_ignored = Some(self.err(line, "not an SSE field line"));
+                    }
+                }
+                Ok(())
+            }
         }
     }
 
@@ -151,9 +204,11 @@ impl SseParser {
         }
     }
 
-    /// Flushes an event that was not terminated by a blank line at end of stream (some
-    /// servers omit the final blank line). Returns whether an event was emitted.
+    /// At end of stream: reads a last line without its newline and flushes an event that
+    /// was not terminated by a blank line (some servers omit the final blank line).
+    /// Returns whether an item was handed out.
     pub fn finish(&mut self, sink: &mut dyn FnMut(SseItem<'_>)) -> Result<bool, SseLineError> {
+        let before = self.items;
         if !self.partial.is_empty() {
             let line = std::mem::take(&mut self.partial);
             self.line(&line, sink)?;
@@ -161,18 +216,18 @@ impl SseParser {
         if self.has_pending {
             self.has_pending = false;
             let data = std::mem::take(&mut self.pending);
-            emit(&data, sink);
-            return Ok(true);
+            self.emit(&data, sink);
         }
-        Ok(false)
+        Ok(self.items > before)
     }
-}
 
-fn emit(data: &str, sink: &mut dyn FnMut(SseItem<'_>)) {
-    if data == "[DONE]" {
-        sink(SseItem::Done);
-    } else {
-        sink(SseItem::Data(data));
+    fn emit(&mut self, data: &str, sink: &mut dyn FnMut(SseItem<'_>)) {
+        self.items += 1;
+        if data == "[DONE]" {
+            sink(SseItem::Done);
+        } else {
+            sink(SseItem::Data(data));
+        }
     }
 }
 
@@ -188,14 +243,17 @@ mod tests {
     fn collect(parser: &mut SseParser, chunks: &[&[u8]]) -> Result<Vec<String>, SseLineError> {
         let mut out = Vec::new();
         for c in chunks {
-            parser.feed(c, &mut |item| {
-                out.push(match item {
-                    SseItem::Data(d) => d.to_string(),
-                    SseItem::Done => "<DONE>".to_string(),
-                })
-            })?;
+            parser.feed(c, &mut |item| out.push(show(&item)))?;
         }
         Ok(out)
+    }
+
+    fn show(item: &SseItem<'_>) -> String {
+        match item {
+            SseItem::Data(d) => d.to_string(),
+            SseItem::Done => "<DONE>".to_string(),
+            SseItem::Error(e) => format!("<ERROR {e}>"),
+        }
     }
 
     #[test]
@@ -205,31 +263,113 @@ mod tests {
         let got = collect(&mut p, &[s]).unwrap();
         assert_eq!(got, vec!["{\"a\":1}", "{\"b\":2}", "<DONE>"]);
         assert!(!p.has_partial());
+        assert_eq!(p.items(), 3);
+        assert_eq!(p.ignored_lines(), 0);
     }
 
     #[test]
     fn any_split_point_gives_the_same_events() {
-        let s = b"data: {\"text\":\"h\xc3\xa9llo\"}\n\ndata: line1\ndata: line2\n\ndata:nospace\n\ndata: [DONE]\n\n";
+        let s = b"\xef\xbb\xbfdata: {\"text\":\"h\xc3\xa9llo\"}\n\ndata: line1\n: ping\ndata: line2\n\nfoo: bar\ndata:nospace\n\nerror: {\"code\":500}\n\ndata: [DONE]";
         let mut whole = SseParser::new();
-        let expect = collect(&mut whole, &[s]).unwrap();
-        assert_eq!(expect.len(), 4);
-        assert_eq!(expect[1], "line1\nline2");
-        assert_eq!(expect[2], "nospace");
+        let mut expect = collect(&mut whole, &[s]).unwrap();
+        whole.finish(&mut |i| expect.push(show(&i))).unwrap();
+        assert_eq!(
+            expect,
+            vec![
+                "{\"text\":\"h\u{e9}llo\"}",
+                "line1\nline2",
+                "nospace",
+                "<ERROR {\"code\":500}>",
+                "<DONE>"
+            ]
+        );
         for split in 0..s.len() {
             for split2 in split..s.len() {
                 let mut p = SseParser::new();
-                let got = collect(&mut p, &[&s[..split], &s[split..split2], &s[split2..]]).unwrap();
+                let mut got =
+                    collect(&mut p, &[&s[..split], &s[split..split2], &s[split2..]]).unwrap();
+                p.finish(&mut |i| got.push(show(&i))).unwrap();
                 assert_eq!(got, expect, "split at {split},{split2}");
             }
         }
     }
 
     #[test]
-    fn malformed_line_is_reported_with_its_number() {
+    fn unknown_fields_are_ignored_and_the_first_is_remembered() {
         let mut p = SseParser::new();
-        let err = collect(&mut p, &[b"data: {}\n\n<html>oops</html>\n"]).unwrap_err();
+        let got = collect(
+            &mut p,
+            &[b"data: {}\n\n<html>oops</html>\nfoo: bar\nid: 7\nretry: 10\nevent: ping\nnocolon\ndata: {\"x\":1}\n\n"],
+        )
+        .unwrap();
+        assert_eq!(got, vec!["{}", "{\"x\":1}"]);
+        assert_eq!(p.ignored_lines(), 3, "<html>, foo and nocolon");
+        let first = p.first_ignored().expect("remembered");
+        assert_eq!(first.line, 3);
+        assert!(first.excerpt.starts_with("<html>"), "{first:?}");
+    }
+
+    #[test]
+    fn a_line_without_colon_is_a_field_with_an_empty_value() {
+        let mut p = SseParser::new();
+        let got = collect(&mut p, &[b"data\n\ndata\ndata: x\n\n"]).unwrap();
+        assert_eq!(got, vec!["", "\nx"]);
+        let mut p = SseParser::new();
+        let got = collect(&mut p, &[b"error\n\n"]).unwrap();
+        assert_eq!(got, vec!["<ERROR >"]);
+    }
+
+    #[test]
+    fn legacy_error_line_is_an_error_item_at_once() {
+        let mut p = SseParser::new();
+        let got = collect(
+            &mut p,
+            &[b"data: {\"a\":1}\n\nerror: {\"code\":500,\"message\":\"boom\",\"type\":\"server_error\"}\n"],
+        )
+        .unwrap();
+        assert_eq!(
+            got,
+            vec![
+                "{\"a\":1}",
+                "<ERROR {\"code\":500,\"message\":\"boom\",\"type\":\"server_error\"}>"
+            ]
+        );
+        assert_eq!(p.ignored_lines(), 0);
+    }
+
+    #[test]
+    fn comment_lines_are_ignored_between_and_inside_events() {
+        let mut p = SseParser::new();
+        let got = collect(
+            &mut p,
+            &[b": keep-alive\n\n:\ndata: a\n: ping\ndata: b\n\n: x\n"],
+        )
+        .unwrap();
+        assert_eq!(got, vec!["a\nb"]);
+        assert_eq!(p.ignored_lines(), 0);
+        assert!(p.first_ignored().is_none());
+    }
+
+    #[test]
+    fn done_needs_no_blank_line() {
+        // A `data: [DONE]` line ends the stream at once...
+        let mut p = SseParser::new();
+        let got = collect(&mut p, &[b"data: {\"a\":1}\n\ndata: [DONE]\n"]).unwrap();
+        assert_eq!(got, vec!["{\"a\":1}", "<DONE>"]);
+        // ...and at end of stream even without its newline.
+        let mut p = SseParser::new();
+        let mut got = collect(&mut p, &[b"data: {\"a\":1}\n\ndata: [DONE]"]).unwrap();
+        assert_eq!(got, vec!["{\"a\":1}"]);
+        assert!(p.finish(&mut |i| got.push(show(&i))).unwrap());
+        assert_eq!(got, vec!["{\"a\":1}", "<DONE>"]);
+    }
+
+    #[test]
+    fn data_that_is_not_utf8_is_reported_with_its_line() {
+        let mut p = SseParser::new();
+        let err = collect(&mut p, &[b"data: {}\n\ndata: \xff\xfe\n\n"]).unwrap_err();
         assert_eq!(err.line, 3);
-        assert!(err.excerpt.starts_with("<html>"));
+        assert_eq!(err.reason, "data is not UTF-8");
     }
 
     #[test]
@@ -241,5 +381,6 @@ mod tests {
         assert!(got.is_empty());
         assert!(p.finish(&mut |i| got.push(format!("{i:?}"))).unwrap());
         assert_eq!(got, vec!["Data(\"{\\\"x\\\":1}\")"]);
+        assert!(!p.finish(&mut |i| got.push(format!("{i:?}"))).unwrap());
     }
 }

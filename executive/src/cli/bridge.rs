@@ -55,7 +55,7 @@ pub struct ThinkArgs {
     pub api_key_env: Option<String>,
     /// Sampling temperature.
     #[arg(long, default_value_t = 0.6)]
-    pub temperature: f32,
+    pub temperature: f64,
     /// Sampling seed.
     #[arg(long)]
     pub seed: Option<u64>,

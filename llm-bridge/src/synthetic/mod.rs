@@ -18,7 +18,7 @@ mod virtual_model;
 
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
-use crate::error::ServeError;
+use crate::error::{ApiError, ErrorCode, ServeError};
 use crate::oracle::{Oracle, OracleReply, valid_actions_block};
 use crate::template::Delimiters;
 use model::{Choice, count_think_tokens, fnv, plan_step, think_token};
@@ -421,6 +421,16 @@ fn error_json(w: &mut TcpStream, status: u16, msg: &str, keep: bool) -> bool {
     http::write_json(w, status, &body, keep, "").is_ok()
 }
 
+/// The error a prompt the oracle cannot read gets (HTTP 400, `invalid_request_error`),
+/// from the server and from the [`VirtualModel`] alike.
+pub(crate) fn unreadable_prompt(e: &crate::OracleError) -> ApiError {
+    ApiError {
+        code: Some(ErrorCode::Number(400)),
+        kind: Some("invalid_request_error".into()),
+        message: crate::error::excerpt(&format!("the oracle cannot read the prompt: {}", e.0), 500),
+    }
+}
+
 /// The token plan of one request.
 struct Gen {
     mode: &'static str,
@@ -526,7 +536,8 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
 
     let g = match plan_request(&sh.cfg, &*sh.oracle, &prompt, thinking_budget, req_seed) {
         Ok(g) => g,
-        Err(e) => return error_json(w, 500, &e.to_string(), keep),
+        // The oracle reads the prompt: what it cannot read is the request's fault.
+        Err(e) => return error_json(w, 400, &unreadable_prompt(&e).message, keep),
     };
 
     let prompt_tokens = (prompt.len() / 4).max(1) as u32;

@@ -153,10 +153,9 @@ impl VirtualModel {
             None,
             req.sampling.seed.unwrap_or(0),
         )
-        .map_err(|e| ThinkError::Http {
-            status: 500,
+        .map_err(|e| ThinkError::BadRequest {
             phase: Phase::Thinking,
-            body: e.to_string(),
+            error: super::unreadable_prompt(&e),
         })
     }
 
@@ -314,10 +313,9 @@ impl VirtualModel {
         let with_prefix = format!("{prompt}{}", req.answer_prefix);
         out.answer.push_str(&req.answer_prefix);
         let g = self.draw(&with_prefix, req).map_err(|e| match e {
-            ThinkError::Http { status, body, .. } => ThinkError::Http {
-                status,
+            ThinkError::BadRequest { error, .. } => ThinkError::BadRequest {
                 phase: Phase::Answer,
-                body,
+                error,
             },
             e => e,
         })?;
