@@ -194,7 +194,8 @@ pub fn conformance<A: Actuator>(a: &mut A) {
     // to exactly the action the text names ...
     let mut by_text = command_for(&p, 5, &acts[2], &model);
     by_text.action = ActionId(0);
-    a.submit(&by_text).expect("a command by its text alone is accepted");
+    a.submit(&by_text)
+        .expect("a command by its text alone is accepted");
     p.step(&mut expected, &acts[2]).unwrap();
     match wait_done(a, 5) {
         ActuatorStatus::Done { outcome, world, .. } => {

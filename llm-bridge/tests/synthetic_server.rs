@@ -437,7 +437,7 @@ fn probes_health_and_models() {
 }
 
 #[test]
-fn oracle_error_is_an_http_error() {
+fn a_prompt_the_oracle_cannot_read_is_a_400_with_the_reason() {
     let s = server(|_| {});
     let mut sess = target(&s).session();
     let req = ThinkRequest::new(
@@ -445,10 +445,11 @@ fn oracle_error_is_an_http_error() {
         5,
     );
     match sess.think(&req) {
-        Err(ThinkError::Http {
-            status: 500, body, ..
-        }) => assert!(body.contains("Planner"), "{body}"),
-        other => panic!("expected 500, got {other:?}"),
+        Err(ThinkError::BadRequest {
+            phase: Phase::Thinking,
+            error,
+        }) => assert!(error.message.contains("Planner"), "{error}"),
+        other => panic!("expected 400, got {other:?}"),
     }
 }
 
