@@ -34,9 +34,12 @@ use crate::time::{Clock, MonoTime, MonotonicClock, Nanos};
 /// built on one thread and moved to the execution thread).
 pub type Svc = ipc_threadsafe::Service;
 
-type CommandService = ps_factory::PortFactory<Svc, CommandMsg, ()>;
-type StateService = ps_factory::PortFactory<Svc, StateMsg, ()>;
-type EventService = event_factory::PortFactory<Svc>;
+/// The command publish-subscribe service.
+pub type CommandService = ps_factory::PortFactory<Svc, CommandMsg, ()>;
+/// The state publish-subscribe service.
+pub type StateService = ps_factory::PortFactory<Svc, StateMsg, ()>;
+/// An event service (the wake-up of a command or a state).
+pub type EventService = event_factory::PortFactory<Svc>;
 
 /// Why a node, a service or a port could not be set up.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -103,12 +106,21 @@ pub enum ServeError {
     Poll(PollError),
 }
 
-struct Endpoints {
-    node: Node<Svc>,
-    command: CommandService,
-    command_event: EventService,
-    state: StateService,
-    state_event: EventService,
+/// The four services of `drivers/PROTOCOL.md` under one prefix, opened with its settings:
+/// what [`Iceoryx2Actuator`] and [`ActuatorServer`] build their ports on, and what a driver
+/// or a test that speaks the protocol message by message can use.
+#[allow(missing_debug_implementations)] // iceoryx2's port factories are not Debug
+pub struct Endpoints {
+    /// The node the services were opened on.
+    pub node: Node<Svc>,
+    /// `P/actuator/command`, publish-subscribe.
+    pub command: CommandService,
+    /// `P/actuator/command`, event.
+    pub command_event: EventService,
+    /// `P/actuator/state`, publish-subscribe.
+    pub state: StateService,
+    /// `P/actuator/state`, event.
+    pub state_event: EventService,
 }
 
 fn sname(prefix: &str, suffix: &str) -> Result<(String, ServiceName), SetupError> {
@@ -117,7 +129,9 @@ fn sname(prefix: &str, suffix: &str) -> Result<(String, ServiceName), SetupError
     Ok((full, name))
 }
 
-fn open_endpoints(prefix: &str, node_name: &str) -> Result<Endpoints, SetupError> {
+/// Creates a node named `node_name`, removes the resources of dead nodes and opens (or
+/// creates) the four services under `prefix`.
+pub fn open_endpoints(prefix: &str, node_name: &str) -> Result<Endpoints, SetupError> {
     let name =
         NodeName::new(node_name).map_err(|_| SetupError::InvalidName(node_name.to_owned()))?;
     let node = NodeBuilder::new()

@@ -393,3 +393,39 @@ impl OutcomeExt for ExecOutcome {
             .map(|r| r.event.action.as_str().to_string())
     }
 }
+
+#[test]
+fn a_right_answer_every_time_reaches_the_goal_and_ends_there() {
+    let ep = Episode::new("pace", 100);
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::Goal, "{:?}", out.end);
+    assert!(out.success);
+    // The planner's plan is followed to its end: as many steps as it has actions, and no
+    // further plan after the goal but the stop plan.
+    let p = &ep.cfg.problem;
+    let plan_len = pace_sim::plan::fast_plan(p, &p.initial_state(), &Default::default())
+        .unwrap()
+        .actions
+        .len();
+    assert_eq!(out.records.len(), plan_len);
+    assert!(steps(&io).iter().all(|(_, o)| *o == StepOutcome::Succeeded));
+    assert!(matches!(io.events.last(), Some(ExecEvent::End(e)) if e.reason == EndReason::Goal));
+}
+
+#[test]
+fn the_time_limit_ends_the_episode_at_the_limit() {
+    let mut ep = Episode::new("pace", 100);
+    // 100 ms of wall time: the first action (a 30 ms move at this scale) and a few more.
+    ep.cfg.time_limit = ms(100);
+    let core = ep.core(|_| Answer::Right(ms(5)));
+    let t0 = ep.handle.now();
+    let (out, _) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::TimeLimit, "{:?}", out.end);
+    assert!(!out.success);
+    assert!(!out.records.is_empty());
+    // Ended within the cycle after the limit passed, not before.
+    let ended = out.records.last().unwrap().event.end.unwrap();
+    assert!(ended >= t0 + ms(100), "{ended:?}");
+    assert!(ended <= t0 + ms(100) + PERIOD + PERIOD, "{ended:?}");
+}

@@ -130,3 +130,58 @@ fn virtual_time_refuses_what_it_cannot_simulate() {
             .contains("unknown --clock")
     );
 }
+
+/// DESIGN section 5, read from the trace: a failed action makes the thought about its
+/// predicted outcome a misprediction; that proposal is dropped and never dispatched, the
+/// step is re-thought (`misprediction` grant) and its gap carries the `misprediction` cause.
+#[test]
+fn a_misprediction_is_dropped_re_planned_and_attributed_in_the_trace() {
+    let trace = std::env::temp_dir().join(format!("pace-virtual-mp-{}.jsonl", std::process::id()));
+    let mut a = virtual_run("pace");
+    a.fail_steps = vec![3];
+    a.trace = Some(trace.clone());
+    let s = episode::run(&a).expect("virtual run");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let _ = std::fs::remove_file(&trace);
+    let recs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let of = |kind: &str, step: u64| -> Vec<&serde_json::Value> {
+        recs.iter()
+            .filter(|r| r["kind"] == kind && r["step"] == step)
+            .collect()
+    };
+    assert_eq!(of("step", 3)[0]["outcome"], "failed");
+    assert_eq!(s.mispredictions, 1);
+    // Step 4 was first thought about while step 3 ran (pipelined, on the predicted state)...
+    let grants = of("grant", 4);
+    let speculated = grants
+        .iter()
+        .find(|g| g["reason"] == "pipelined")
+        .expect("a pipelined grant for step 4");
+    let replanned = grants
+        .iter()
+        .find(|g| g["reason"] == "misprediction")
+        .expect("a misprediction grant for step 4");
+    assert!(replanned["job"].as_u64() > speculated["job"].as_u64());
+    // ... and the one dispatch of step 4 runs the re-planned job, never the speculated one.
+    let dispatches = of("dispatch", 4);
+    assert_eq!(dispatches.len(), 1, "{dispatches:?}");
+    assert_eq!(dispatches[0]["job"], replanned["job"]);
+    assert!(
+        !recs
+            .iter()
+            .any(|r| r["kind"] == "dispatch" && r["job"] == speculated["job"]),
+        "the mispredicted proposal was dispatched"
+    );
+    // The idle time before step 4 is attributed to the misprediction.
+    let gaps = of("gap", 4);
+    assert_eq!(gaps.len(), 1, "{gaps:?}");
+    assert_eq!(gaps[0]["cause"], "misprediction");
+    assert_eq!(of("step", 4)[0]["gap_cause"], "misprediction");
+    assert_eq!(
+        s.records[4].gap_cause.map(|c| c.as_str()),
+        Some("misprediction")
+    );
+}
