@@ -244,6 +244,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         prefix: a.prefix.clone(),
         stop: None,
         exec_hook: None,
+        recorder_hook: None,
         period: crate::run::PERIOD,
     };
     let s = if virtual_clock {

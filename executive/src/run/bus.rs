@@ -718,6 +718,9 @@ impl<T: Wire> Pub<T> {
 pub struct Sub<T: Wire> {
     port: Subscriber<Svc, T, ()>,
     last_seq: u64,
+    /// Subscribed before the publisher's first sample: a first sample numbered above 1
+    /// means the ones before it were lost (a reader that attaches late did not lose them).
+    from_start: bool,
     /// Samples lost (overflowed before this reader took them).
     pub lost: u64,
     /// Samples dropped because they did not decode (another version, unknown code).
@@ -725,6 +728,13 @@ pub struct Sub<T: Wire> {
 }
 
 impl<T: Wire> Sub<T> {
+    /// For a reader subscribed before anything was published (the in-process recorder):
+    /// samples missing before the first one it takes count as lost too.
+    pub fn counting_from_start(mut self) -> Self {
+        self.from_start = true;
+        self
+    }
+
     /// The next event, if any. A sample that does not decode is counted in
     /// [`Sub::decode_errors`], logged and skipped. Never blocks, never allocates.
     pub fn take(&mut self) -> Option<T::Event> {
@@ -752,7 +762,7 @@ impl<T: Wire> Sub<T> {
                 let v = *s.payload();
                 let seq = v.seq();
                 // A new publisher (or a restarted one) starts again at 1.
-                if seq > self.last_seq + 1 && self.last_seq != 0 {
+                if seq > self.last_seq + 1 && (self.last_seq != 0 || self.from_start) {
                     self.lost += seq - self.last_seq - 1;
                 }
                 self.last_seq = seq;
@@ -879,6 +889,7 @@ macro_rules! ports {
                 Ok(Sub {
                     port,
                     last_seq: 0,
+                    from_start: false,
                     lost: 0,
                     decode_errors: 0,
                 })
@@ -1045,5 +1056,40 @@ mod tests {
         assert_eq!(sub.take(), Some(good));
         assert_eq!(sub.decode_errors, 1);
         assert_eq!((sub.take(), sub.lost), (None, 0));
+    }
+
+    #[test]
+    fn a_stalled_reader_loses_the_oldest_samples_and_counts_them() {
+        pace_drivers::ipc::quiet_iceoryx2_logs();
+        let prefix = fresh_prefix();
+        let bus = Bus::open(&prefix, "pace-bus-test").unwrap();
+        let mut publisher = bus.progress_pub().unwrap();
+        let mut sub = bus.progress_sub().unwrap().counting_from_start();
+        let mut late = bus.progress_sub().unwrap();
+        // The progress buffer holds 64 samples; 100 are published before the readers look.
+        for tokens in 1..=100 {
+            let p = Progress {
+                job: JobId(1),
+                phase: Phase::Thinking,
+                tokens,
+                at: MonoTime(u64::from(tokens)),
+            };
+            assert!(publisher.publish(&p), "a publisher never blocks or fails");
+        }
+        let mut seen = Vec::new();
+        while let Some(p) = sub.take() {
+            seen.push(p.tokens);
+        }
+        // Safe overflow keeps the newest 64; the 36 oldest are counted as lost.
+        assert_eq!(seen, (37..=100).collect::<Vec<u32>>());
+        assert_eq!(sub.lost, 36);
+        assert_eq!(sub.decode_errors, 0);
+        // A reader that counts from its first sample (a monitor attached mid-run) sees the
+        // same samples and calls none of them lost.
+        let mut n = 0;
+        while late.take().is_some() {
+            n += 1;
+        }
+        assert_eq!((n, late.lost), (64, 0));
     }
 }

@@ -88,6 +88,9 @@ pub struct RunSpec {
     pub stop: Option<Arc<AtomicBool>>,
     /// Called on the execution thread around its cycles (instrumentation).
     pub exec_hook: Option<exec::ExecHook>,
+    /// Called by the recorder before it writes each record (instrumentation, e.g. a test
+    /// that stalls the reader to check that overflow is counted).
+    pub recorder_hook: Option<fn(&recorder::Record)>,
     /// The execution thread's cycle period (default [`PERIOD`], at least [`MIN_PERIOD`]).
     pub period: Nanos,
 }
@@ -108,6 +111,7 @@ impl RunSpec {
             prefix: None,
             stop: None,
             exec_hook: None,
+            recorder_hook: None,
             period: PERIOD,
         }
     }
@@ -552,9 +556,12 @@ fn start_recorder(
     stop: Arc<AtomicBool>,
 ) -> Result<JoinHandle<std::io::Result<recorder::RecorderCounts>>, RunError> {
     let (prefix, scale, progress) = (prefix.to_owned(), spec.time_scale, spec.progress);
+    let hook = spec.recorder_hook;
     let (handle, ()) = spawn_stage("recorder", move |ready| {
-        let setup = bus::Bus::open(&prefix, "pace-recorder")
-            .and_then(|b| recorder::Recorder::new(&b, MonoTime::ZERO, scale, true).map(|r| (b, r)));
+        let setup = bus::Bus::open(&prefix, "pace-recorder").and_then(|b| {
+            recorder::Recorder::new(&b, MonoTime::ZERO, scale, true)
+                .map(|r| (b, r.counting_from_start()))
+        });
         let (_bus, rec) = match setup {
             Ok(x) => x,
             Err(e) => {
@@ -564,7 +571,7 @@ fn start_recorder(
         };
         ready.ok(());
         drop(ready);
-        recorder::run(rec, trace_file, progress, &stop)
+        recorder::run(rec, trace_file, progress, hook, &stop)
     })?;
     Ok(handle)
 }

@@ -74,6 +74,18 @@ impl Recorder {
         })
     }
 
+    /// For the in-process recorder, subscribed before the run publishes anything: samples
+    /// missing before the first one of a service count as lost too (`pace monitor`, which
+    /// may attach mid-run, does not count those).
+    pub fn counting_from_start(mut self) -> Self {
+        self.grants = self.grants.counting_from_start();
+        self.proposals = self.proposals.counting_from_start();
+        self.gaps = self.gaps.counting_from_start();
+        self.steps = self.steps.counting_from_start();
+        self.progress = self.progress.map(bus::Sub::counting_from_start);
+        self
+    }
+
     /// Samples lost to overflow so far, over all services.
     pub fn lost(&self) -> u64 {
         self.grants.lost
@@ -288,17 +300,21 @@ fn plain(value: Value) -> Record {
 
 /// Runs the in-process recorder until the episode-end record (plus a short drain for
 /// late records) or `stop`: writes the trace (if any) and prints progress lines (if
-/// `progress`). Returns the samples lost and undecodable.
+/// `progress`); `hook` sees each record first. Returns the samples lost and undecodable.
 pub fn run(
     mut rec: Recorder,
     mut trace: Option<std::io::BufWriter<std::fs::File>>,
     progress: bool,
+    hook: Option<fn(&Record)>,
     stop: &std::sync::atomic::AtomicBool,
 ) -> std::io::Result<RecorderCounts> {
     let mut ended_at: Option<std::time::Instant> = None;
     let mut err: Option<std::io::Error> = None;
     loop {
         rec.poll(&mut |r| {
+            if let Some(h) = hook {
+                h(&r);
+            }
             if let Some(w) = trace.as_mut()
                 && let Err(e) = write_record(w, &r)
                 && err.is_none()
