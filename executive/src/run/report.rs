@@ -173,4 +173,71 @@ mod tests {
         assert!(!fast.is_gap(Nanos::from_millis(1)));
         assert!(round6(-1e-9).is_sign_positive());
     }
+
+    fn step_after_idle(step: u32, gap: Nanos) -> StepEvent {
+        StepEvent {
+            step,
+            job: JobId(7),
+            action: pace_drivers::api::fixed_text("Move robot1 from table1 to board1"),
+            outcome: StepOutcome::Succeeded,
+            start: MonoTime(2_000_000_000),
+            expected_end: MonoTime(2_030_000_000),
+            end: Some(MonoTime(2_030_000_000)),
+            gap,
+            handover: Nanos::ZERO,
+            tokens: 10,
+            soft: 50,
+            hard: 60,
+            alpha: 1.0,
+            thought_end: ThoughtEnd::Natural,
+            think_start: MonoTime(1_000_000_000),
+            think_end: MonoTime(1_990_000_000),
+            think: Nanos::from_millis(990),
+            rejected: 0,
+            world: 1,
+        }
+    }
+
+    /// Every gap cause (all codes of the wire enum) is attributed as the watchdog or the
+    /// method says, and every one is documented in TRACE.md.
+    #[test]
+    fn every_gap_cause_is_attributed_and_documented() {
+        let trace_md = include_str!("../../TRACE.md");
+        let causes: Vec<GapCause> = (0..64).filter_map(|c| GapCause::try_from(c).ok()).collect();
+        assert_eq!(causes.len(), 8, "{causes:?}");
+        let mut tb = TimeBase {
+            t0: MonoTime(1),
+            scale: 0.01,
+        };
+        let idle = step_after_idle(3, Nanos::from_millis(50)); // 5 nominal s
+        for &c in &causes {
+            assert!(
+                trace_md.contains(&format!("`{}`", c.as_str())),
+                "TRACE.md does not document gap cause {}",
+                c.as_str()
+            );
+            // The watchdog's cause wins, for pipelined and serial methods alike.
+            for pipelined in [true, false] {
+                let r = StepRecord::new(&idle, Some(c), pipelined, &mut tb);
+                assert_eq!(r.gap_cause, Some(c));
+            }
+        }
+        // Idle time the watchdog did not attribute: `serial` for serial methods,
+        // `unattributed` for pipelined ones.
+        assert_eq!(
+            StepRecord::new(&idle, None, true, &mut tb).gap_cause,
+            Some(GapCause::Unattributed)
+        );
+        assert_eq!(
+            StepRecord::new(&idle, None, false, &mut tb).gap_cause,
+            Some(GapCause::Serial)
+        );
+        // Hand-over latency (under the thresholds) and the first step carry no cause.
+        let handover = step_after_idle(3, Nanos::from_micros(500));
+        let first = step_after_idle(0, Nanos::from_millis(50));
+        for c in [None, Some(GapCause::Overrun)] {
+            assert_eq!(StepRecord::new(&handover, c, true, &mut tb).gap_cause, None);
+            assert_eq!(StepRecord::new(&first, c, true, &mut tb).gap_cause, None);
+        }
+    }
 }
