@@ -7,7 +7,9 @@
 //! * `v`: inference speed in tokens/s, fixed (paper: 150) or the bridge's live estimate
 //!   once it has samples (the fixed value is the cold-start prior);
 //! * `t_overhead` 0.2 s, `c_output` 30 tokens, `b_min` 30, `b_first` 50 (the first step
-//!   has no execution window);
+//!   has no execution window); with a live speed source, `t_overhead` is the bridge's
+//!   live per-request overhead (a high percentile of recent waits for a first token,
+//!   prefill included) whenever that is longer than the configured value, the floor;
 //! * `alpha` in [0.5, 2.0], x1.5 after a failed action, x0.8 after a success;
 //! * soft budget = the allocation; hard budget = 1.2 x soft;
 //! * deadline cut at the running action's end minus `c_output / v + t_overhead`.
@@ -47,8 +49,11 @@ pub struct BudgetParams {
     pub v_tokens_per_s: f64,
     /// Fixed or live `v`.
     pub speed: SpeedSource,
-    /// Per-step overhead in nominal seconds.
+    /// Per-step overhead in nominal seconds (with `live_overhead`, the floor).
     pub t_overhead_s: f64,
+    /// With a live speed source, use the bridge's measured per-request overhead when it
+    /// is longer than `t_overhead_s` (false: the paper's fixed overhead).
+    pub live_overhead: bool,
     /// Tokens reserved for the answer.
     pub c_output: u32,
     /// Smallest window budget.
@@ -76,6 +81,7 @@ impl Default for BudgetParams {
             v_tokens_per_s: 150.0,
             speed: SpeedSource::Live,
             t_overhead_s: 0.2,
+            live_overhead: true,
             c_output: 30,
             b_min: 30,
             b_first: 50,
@@ -127,6 +133,24 @@ impl Tier {
     }
 }
 
+/// What the bridge has measured of the server so far, in nominal units (`None`: nothing
+/// yet, the configured priors apply).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LiveSpeed {
+    /// Decode rate, tokens per nominal second.
+    pub v: Option<f64>,
+    /// Per-request overhead, nominal seconds.
+    pub overhead_s: Option<f64>,
+}
+
+impl LiveSpeed {
+    /// Nothing measured yet.
+    pub const NONE: LiveSpeed = LiveSpeed {
+        v: None,
+        overhead_s: None,
+    };
+}
+
 /// One step's budget.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Grant {
@@ -142,6 +166,8 @@ pub struct Grant {
     pub tier: Tier,
     /// Answer margin in nominal seconds: the watchdog cuts this long before the deadline.
     pub answer_margin_s: f64,
+    /// `t_overhead` used for this grant, nominal seconds.
+    pub overhead_s: f64,
 }
 
 /// The allocator: parameters plus the running alpha.
@@ -176,21 +202,32 @@ impl BudgetAllocator {
         }
     }
 
+    /// The `t_overhead` to use: with a live speed source, the live overhead when it is
+    /// longer than the configured value (the floor); the configured value otherwise.
+    pub fn overhead(&self, live: Option<f64>) -> f64 {
+        match (self.params.speed, live) {
+            (SpeedSource::Live, Some(o)) if o.is_finite() && self.params.live_overhead => {
+                o.max(self.params.t_overhead_s)
+            }
+            _ => self.params.t_overhead_s,
+        }
+    }
+
     /// The window budget before alpha:
     /// `max(floor((t_exec - t_overhead) * v) - c_output, b_min)`.
-    pub fn window_tokens(&self, t_exec_s: f64, v: f64) -> u32 {
+    pub fn window_tokens(&self, t_exec_s: f64, v: f64, overhead_s: f64) -> u32 {
         let p = &self.params;
-        let raw = ((t_exec_s - p.t_overhead_s) * v).floor() - f64::from(p.c_output);
+        let raw = ((t_exec_s - overhead_s) * v).floor() - f64::from(p.c_output);
         let raw = if raw.is_finite() { raw } else { 0.0 };
         (raw.max(0.0) as u32).max(p.b_min)
     }
 
     /// The answer margin `c_output / v + t_overhead` in nominal seconds.
-    pub fn answer_margin_s(&self, v: f64) -> f64 {
-        f64::from(self.params.c_output) / v.max(1e-9) + self.params.t_overhead_s
+    pub fn answer_margin_s(&self, v: f64, overhead_s: f64) -> f64 {
+        f64::from(self.params.c_output) / v.max(1e-9) + overhead_s
     }
 
-    fn grant_from_soft(&self, soft: u32, alpha: f64, v: f64) -> Grant {
+    fn grant_from_soft(&self, soft: u32, alpha: f64, v: f64, overhead_s: f64) -> Grant {
         let soft = soft.max(1);
         let hard = ((f64::from(soft) * self.params.hard_ratio).round() as u32).max(soft);
         Grant {
@@ -199,31 +236,32 @@ impl BudgetAllocator {
             alpha,
             v,
             tier: Tier::of(soft),
-            answer_margin_s: self.answer_margin_s(v),
+            answer_margin_s: self.answer_margin_s(v, overhead_s),
+            overhead_s,
         }
     }
 
     /// The grant for the first step (no window): `b_first` (a fixed allocation keeps
     /// its fixed budget).
-    pub fn first(&self, live_v: Option<f64>) -> Grant {
-        let v = self.speed(live_v);
+    pub fn first(&self, live: LiveSpeed) -> Grant {
+        let (v, o) = (self.speed(live.v), self.overhead(live.overhead_s));
         match self.params.allocation {
-            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v),
-            _ => self.grant_from_soft(self.params.b_first, self.alpha, v),
+            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v, o),
+            _ => self.grant_from_soft(self.params.b_first, self.alpha, v, o),
         }
     }
 
     /// The grant for the thought that overlaps an action lasting `t_exec_s` nominal s.
-    pub fn next(&self, t_exec_s: f64, live_v: Option<f64>) -> Grant {
-        let v = self.speed(live_v);
+    pub fn next(&self, t_exec_s: f64, live: LiveSpeed) -> Grant {
+        let (v, o) = (self.speed(live.v), self.overhead(live.overhead_s));
         match self.params.allocation {
-            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v),
+            Allocation::Fixed(n) => self.grant_from_soft(n, 1.0, v, o),
             Allocation::Proportional => {
-                self.grant_from_soft(self.window_tokens(t_exec_s, v), 1.0, v)
+                self.grant_from_soft(self.window_tokens(t_exec_s, v, o), 1.0, v, o)
             }
             Allocation::Dynamic => {
-                let b = (self.alpha * f64::from(self.window_tokens(t_exec_s, v))).floor() as u32;
-                self.grant_from_soft(b, self.alpha, v)
+                let b = (self.alpha * f64::from(self.window_tokens(t_exec_s, v, o))).floor() as u32;
+                self.grant_from_soft(b, self.alpha, v, o)
             }
         }
     }
@@ -253,19 +291,19 @@ mod tests {
     fn paper_worked_example() {
         // A 4.0 s manipulation at 150 tok/s: floor(3.8 * 150) - 30 = 540 before alpha.
         let a = BudgetAllocator::new(BudgetParams::default());
-        assert_eq!(a.window_tokens(4.0, 150.0), 540);
-        let g = a.next(4.0, None);
+        assert_eq!(a.window_tokens(4.0, 150.0, 0.2), 540);
+        let g = a.next(4.0, LiveSpeed::NONE);
         assert_eq!((g.soft, g.hard, g.tier), (540, 648, Tier::Plan));
         assert_eq!(g.v, 150.0);
         assert!((g.answer_margin_s - 0.4).abs() < 1e-12);
         // The other categories.
-        assert_eq!(a.window_tokens(3.0, 150.0), 390);
-        assert_eq!(a.window_tokens(5.0, 150.0), 690);
-        assert_eq!(a.window_tokens(6.0, 150.0), 840);
+        assert_eq!(a.window_tokens(3.0, 150.0, 0.2), 390);
+        assert_eq!(a.window_tokens(5.0, 150.0, 0.2), 690);
+        assert_eq!(a.window_tokens(6.0, 150.0, 0.2), 840);
         // b_min floor and the first step.
-        assert_eq!(a.window_tokens(0.1, 150.0), 30);
-        assert_eq!(a.first(None).soft, 50);
-        assert_eq!(a.first(None).hard, 60);
+        assert_eq!(a.window_tokens(0.1, 150.0, 0.2), 30);
+        assert_eq!(a.first(LiveSpeed::NONE).soft, 50);
+        assert_eq!(a.first(LiveSpeed::NONE).hard, 60);
     }
 
     #[test]
@@ -273,39 +311,104 @@ mod tests {
         let mut a = BudgetAllocator::new(BudgetParams::default());
         a.record(false);
         assert!((a.alpha() - 1.5).abs() < 1e-12);
-        assert_eq!(a.next(4.0, None).soft, 810);
+        assert_eq!(a.next(4.0, LiveSpeed::NONE).soft, 810);
         a.record(false);
         assert_eq!(a.alpha(), 2.0);
         for _ in 0..10 {
             a.record(true);
         }
         assert_eq!(a.alpha(), 0.5);
-        assert_eq!(a.next(4.0, None).soft, 270);
+        assert_eq!(a.next(4.0, LiveSpeed::NONE).soft, 270);
     }
 
     #[test]
     fn live_or_fixed_speed_and_ablations() {
         let a = BudgetAllocator::new(BudgetParams::default());
-        assert_eq!(a.next(4.0, Some(100.0)).soft, 350);
-        assert_eq!(a.next(4.0, Some(0.0)).soft, 540);
+        assert_eq!(
+            a.next(
+                4.0,
+                LiveSpeed {
+                    v: Some(100.0),
+                    overhead_s: None
+                }
+            )
+            .soft,
+            350
+        );
+        assert_eq!(
+            a.next(
+                4.0,
+                LiveSpeed {
+                    v: Some(0.0),
+                    overhead_s: None
+                }
+            )
+            .soft,
+            540
+        );
         let f = BudgetAllocator::new(BudgetParams {
             speed: SpeedSource::Fixed,
             ..BudgetParams::default()
         });
-        assert_eq!(f.next(4.0, Some(100.0)).soft, 540);
+        assert_eq!(
+            f.next(
+                4.0,
+                LiveSpeed {
+                    v: Some(100.0),
+                    overhead_s: None
+                }
+            )
+            .soft,
+            540
+        );
         let mut p = BudgetAllocator::new(BudgetParams {
             allocation: Allocation::Proportional,
             ..BudgetParams::default()
         });
         p.record(false);
-        assert_eq!(p.next(4.0, None).soft, 540);
+        assert_eq!(p.next(4.0, LiveSpeed::NONE).soft, 540);
         let x = BudgetAllocator::new(BudgetParams {
             allocation: Allocation::Fixed(300),
             ..BudgetParams::default()
         });
-        assert_eq!((x.first(None).soft, x.next(6.0, None).hard), (300, 360));
+        assert_eq!(
+            (
+                x.first(LiveSpeed::NONE).soft,
+                x.next(6.0, LiveSpeed::NONE).hard
+            ),
+            (300, 360)
+        );
         assert_eq!(Tier::of(99), Tier::Immediate);
         assert_eq!(Tier::of(601), Tier::Analyse);
         assert!(Tier::of(540).instruction(540).contains("540"));
+    }
+
+    #[test]
+    fn a_live_overhead_over_the_floor_shrinks_the_window_and_widens_the_margin() {
+        let a = BudgetAllocator::new(BudgetParams::default());
+        let live = |o: f64| LiveSpeed {
+            v: None,
+            overhead_s: Some(o),
+        };
+        // Below the paper's 0.2 s the floor applies: the worked example is unchanged.
+        let g = a.next(4.0, live(0.05));
+        assert_eq!((g.soft, g.overhead_s), (540, 0.2));
+        // A 1.2 s prefill: floor((4.0 - 1.2) * 150) - 30 = 390; margin 30/150 + 1.2.
+        let g = a.next(4.0, live(1.2));
+        assert_eq!((g.soft, g.overhead_s), (390, 1.2));
+        assert!((g.answer_margin_s - 1.4).abs() < 1e-12);
+        // Longer than the window: the floor b_min.
+        assert_eq!(a.next(4.0, live(11.0)).soft, 30);
+        // A fixed speed source ignores what is measured.
+        let f = BudgetAllocator::new(BudgetParams {
+            speed: SpeedSource::Fixed,
+            ..BudgetParams::default()
+        });
+        assert_eq!(f.next(4.0, live(1.2)).overhead_s, 0.2);
+        let paper = BudgetAllocator::new(BudgetParams {
+            live_overhead: false,
+            ..BudgetParams::default()
+        });
+        assert_eq!(paper.next(4.0, live(1.2)).soft, 540);
     }
 }

@@ -137,8 +137,8 @@ wire_enum! {
 }
 
 wire_enum! {
-    /// Why the actuator idled before a step (a gap miss). The watchdog decides the first
-    /// six; the summary marks idle time of serial methods `serial` and idle time the
+    /// Why the actuator idled before a step (a gap miss). The watchdog decides all but
+    /// `serial` and `unattributed`; the summary marks idle time of serial methods `serial` and idle time the
     /// watchdog did not report `unattributed`.
     pub enum GapCause {
         /// The thought and its answer took longer than the action's window.
@@ -157,6 +157,9 @@ wire_enum! {
         Serial = 7 => "serial",
         /// Idle time no watchdog record explains.
         Unattributed = 8 => "unattributed",
+        /// The wait for the first token (the server's prefill of the prompt) was over the
+        /// stall limit: not a stall between tokens.
+        Prefill = 9 => "prefill",
     }
 }
 
@@ -238,6 +241,8 @@ pub struct ThinkPlan {
     pub v: f64,
     /// Answer margin, nominal s.
     pub answer_margin_s: f64,
+    /// Per-request overhead the grant assumed, nominal s.
+    pub overhead_s: f64,
     /// Rejected proposals of this step so far.
     pub tries: u32,
     /// The job whose reasoning and action are the prompt's history.
@@ -263,6 +268,7 @@ impl ThinkPlan {
             alpha: 0.0,
             v: 0.0,
             answer_margin_s: 0.0,
+            overhead_s: 0.0,
             tries: 0,
             history_job: None,
             issued,
@@ -305,6 +311,12 @@ pub struct Proposal {
     pub max_token_wait: Nanos,
     /// Live decode rate of the server, tokens per wall second (0 = unknown).
     pub live_tokens_per_s: f64,
+    /// Request sent to the first thinking token, or to the cut when none came (zero for
+    /// a thought without thinking).
+    pub first_token_wait: Nanos,
+    /// The bridge's per-request overhead estimate, wall seconds (0 = unknown): see
+    /// `pace_llm_bridge::SpeedSnapshot::overhead_s`.
+    pub live_overhead_s: f64,
     /// The answer text (truncated).
     pub answer: Text,
     /// Feedback (invalid) or error text (truncated).
@@ -328,6 +340,8 @@ impl Proposal {
             cut_latency: Nanos::ZERO,
             max_token_wait: Nanos::ZERO,
             live_tokens_per_s: 0.0,
+            first_token_wait: Nanos::ZERO,
+            live_overhead_s: 0.0,
             answer: Text::new(),
             detail: Text::new(),
         }

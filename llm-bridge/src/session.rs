@@ -672,6 +672,24 @@ impl Session {
             TokenSource::Chunks
         };
         out.server_timings = st.timings.take();
+        // The per-request overhead: the wait for the first token, or all of the wait when
+        // the thought was cut before one came (prefill that outlasted the window).
+        match st.first_token {
+            Some(f) => self.speed.record_first_token_wait(f - t0),
+            None => self
+                .speed
+                .record_first_token_wait(st.think_end_at.unwrap_or(think_done) - t0),
+        }
+        if let Some(p) = out
+            .server_timings
+            .as_ref()
+            .and_then(|t| t.get("prompt_ms"))
+            .and_then(Value::as_f64)
+            .filter(|p| p.is_finite() && *p >= 0.0)
+        {
+            self.speed
+                .record_server_prefill(Duration::from_secs_f64(p / 1e3));
+        }
         if let (Some(a), Some(b)) = (st.first_token, st.last_token)
             && out.thinking_tokens >= 2
             && b > a
@@ -826,6 +844,8 @@ impl Session {
         out.answer_tokens = usage.unwrap_or(chunks);
         out.timings.answer_ms = ms(last - start);
         if let Some(f) = first {
+            // The answer request's own wait for its first token is per-request overhead too.
+            self.speed.record_first_token_wait(f - start);
             if out.stop_reason != StopReason::NoThinking {
                 out.timings.cut_to_first_answer_token_ms =
                     Some(ms(f.saturating_duration_since(mark)));

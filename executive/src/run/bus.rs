@@ -43,7 +43,7 @@ pub use crate::events::{ACTION_BYTES, TEXT_BYTES};
 /// Version of these messages; readers count other versions as decode errors. 2: typed
 /// plans (effective hard cap, tier, think flag), cuts that name their job, proposals
 /// without the budget echo.
-pub const BUS_VERSION: u32 = 2;
+pub const BUS_VERSION: u32 = 3;
 /// Bytes reserved for an encoded `pace-sim` state in a grant.
 pub const STATE_BYTES: usize = 8192;
 
@@ -135,6 +135,8 @@ pub struct GrantMsg {
     pub v: f64,
     /// Answer margin, nominal s.
     pub answer_margin_s: f64,
+    /// Per-request overhead the grant assumed, nominal s.
+    pub overhead_s: f64,
     /// When the watchdog cuts the thought (`CLOCK_MONOTONIC` ns; 0 = never).
     pub cut_at_ns: u64,
     /// When the running action is expected to end (ns; 0 = no window).
@@ -168,6 +170,7 @@ impl GrantMsg {
             alpha: 0.0,
             v: 0.0,
             answer_margin_s: 0.0,
+            overhead_s: 0.0,
             cut_at_ns: 0,
             action_end_ns: 0,
             issued_ns: 0,
@@ -193,6 +196,7 @@ impl GrantMsg {
         self.alpha = plan.alpha;
         self.v = plan.v;
         self.answer_margin_s = plan.answer_margin_s;
+        self.overhead_s = plan.overhead_s;
         self.cut_at_ns = opt_ns(plan.cut_at);
         self.action_end_ns = opt_ns(plan.action_end);
         self.issued_ns = plan.issued.0;
@@ -230,6 +234,7 @@ impl Wire for GrantMsg {
             alpha: self.alpha,
             v: self.v,
             answer_margin_s: self.answer_margin_s,
+            overhead_s: self.overhead_s,
             tries: self.tries,
             history_job: (self.history_job != 0).then_some(JobId(self.history_job)),
             issued: MonoTime(self.issued_ns),
@@ -329,6 +334,10 @@ pub struct ProposalMsg {
     pub max_token_wait_ns: u64,
     /// Live decode rate of the server, tokens per wall second (0 = unknown).
     pub live_tokens_per_s: f64,
+    /// [`Proposal::first_token_wait`], ns.
+    pub first_token_wait_ns: u64,
+    /// [`Proposal::live_overhead_s`].
+    pub live_overhead_s: f64,
     /// The answer text (truncated).
     pub answer: Text,
     /// Feedback (invalid) or error text (truncated).
@@ -354,6 +363,8 @@ impl Wire for ProposalMsg {
             cut_latency_ns: p.cut_latency.0,
             max_token_wait_ns: p.max_token_wait.0,
             live_tokens_per_s: p.live_tokens_per_s,
+            first_token_wait_ns: p.first_token_wait.0,
+            live_overhead_s: p.live_overhead_s,
             answer: p.answer,
             detail: p.detail,
         }
@@ -374,6 +385,8 @@ impl Wire for ProposalMsg {
             cut_latency: Nanos(self.cut_latency_ns),
             max_token_wait: Nanos(self.max_token_wait_ns),
             live_tokens_per_s: self.live_tokens_per_s,
+            first_token_wait: Nanos(self.first_token_wait_ns),
+            live_overhead_s: self.live_overhead_s,
             answer: self.answer,
             detail: self.detail,
         })
@@ -964,6 +977,7 @@ mod tests {
             alpha: 1.5,
             v: 150.0,
             answer_margin_s: 0.4,
+            overhead_s: 0.2,
             tries: 1,
             history_job: Some(JobId(6)),
             issued: MonoTime(4_000),

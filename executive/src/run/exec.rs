@@ -22,7 +22,7 @@ use pace_drivers::world::{STATE_RESERVE, action_id, command_for};
 use pace_sim::{Action, Problem, State};
 
 use super::bus::{self, Bus, BusError, GrantMsg, ProposalMsg, StepMsg, WatchdogMsg};
-use crate::budget::BudgetAllocator;
+use crate::budget::{BudgetAllocator, LiveSpeed};
 use crate::config::MethodConfig;
 use crate::events::{
     EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId, Proposal, ProposalKind,
@@ -191,7 +191,7 @@ pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     step_think: Nanos,
     step_rejected: u32,
     last_end: Option<MonoTime>,
-    live_v: Option<f64>,
+    live: LiveSpeed,
     t0: MonoTime,
     mispredictions: u32,
     invalid: u32,
@@ -237,7 +237,7 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
             step_think: Nanos::ZERO,
             step_rejected: 0,
             last_end: None,
-            live_v: None,
+            live: LiveSpeed::NONE,
             t0: MonoTime::ZERO,
             mispredictions: 0,
             invalid: 0,
@@ -544,7 +544,11 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             };
             self.step_think += p.think_time();
             if p.live_tokens_per_s > 0.0 {
-                self.live_v = Some(self.scale.nominal_rate(p.live_tokens_per_s));
+                self.live.v = Some(self.scale.nominal_rate(p.live_tokens_per_s));
+            }
+            if p.live_overhead_s > 0.0 {
+                self.live.overhead_s =
+                    Some(self.scale.nominal(Nanos::from_secs_f64(p.live_overhead_s)));
             }
             match p.kind {
                 ProposalKind::Valid => {
@@ -721,15 +725,15 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             GrantReason::Serial
         });
         let g = match (reason, window) {
-            (GrantReason::First, _) => self.alloc.first(self.live_v),
-            (_, Some(w)) => self.alloc.next(w, self.live_v),
+            (GrantReason::First, _) => self.alloc.first(self.live),
+            (_, Some(w)) => self.alloc.next(w, self.live),
             (_, None) => match self.records.last() {
                 Some(last) => {
                     let e = &last.event;
                     let exec_s = self.scale.nominal(e.expected_end.saturating_since(e.start));
-                    self.alloc.next(exec_s, self.live_v)
+                    self.alloc.next(exec_s, self.live)
                 }
-                None => self.alloc.first(self.live_v),
+                None => self.alloc.first(self.live),
             },
         };
         let cut_at = (window.is_some() && m.control.hard() && m.thinking).then(|| {
@@ -752,6 +756,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             alpha: g.alpha,
             v: g.v,
             answer_margin_s: g.answer_margin_s,
+            overhead_s: g.overhead_s,
             tries: self.tries,
             history_job: self.history_job,
             issued: now,

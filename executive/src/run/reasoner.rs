@@ -251,6 +251,7 @@ pub fn run(
 
         // Progress, and the longest wait for a token (time to first token included).
         let mut last_at = started;
+        let mut first_at: Option<Instant> = None;
         let mut max_wait = Duration::ZERO;
         let mut pm = Progress {
             job: plan.job,
@@ -269,6 +270,7 @@ pub fn run(
                 if ev.tokens > 1 {
                     max_wait = max_wait.max(ev.at.saturating_duration_since(last_at));
                 }
+                first_at.get_or_insert(ev.at);
                 last_at = ev.at;
             }
             if phase != pm.phase || ev.tokens % PROGRESS_EVERY == 0 {
@@ -286,15 +288,31 @@ pub fn run(
         if snap.samples > 0 {
             out.live_tokens_per_s = snap.tokens_per_s;
         }
+        if snap.waits > 0 {
+            out.live_overhead_s = snap.overhead_s;
+        }
         let think_end = result
             .as_ref()
             .ok()
+            .filter(|o| o.stop_reason != pace_llm_bridge::StopReason::NoThinking)
             .map(|o| started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0));
         core.conclude(&plan, &state, result, &mut out);
         if let Some(think_end) = think_end {
-            // A thought cut while the server was silent: that silence counts too.
-            let tail = Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
-            out.max_token_wait = out.max_token_wait.max(tail);
+            match first_at {
+                // A thought cut while the server was silent after a token: a stall.
+                Some(first) => {
+                    let tail =
+                        Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
+                    out.max_token_wait = out.max_token_wait.max(tail);
+                    out.first_token_wait =
+                        Nanos(first.saturating_duration_since(started).as_nanos() as u64);
+                }
+                // No token at all before the thought ended: the wait was the prefill.
+                None => {
+                    out.first_token_wait =
+                        Nanos(think_end.saturating_duration_since(started).as_nanos() as u64);
+                }
+            }
         }
         if !proposals.publish(&out) {
             stats.publish_failures += 1;
@@ -381,6 +399,7 @@ mod tests {
             alpha: 1.0,
             v: 150.0,
             answer_margin_s: 0.4,
+            overhead_s: 0.2,
             tries: 0,
             history_job: None,
             issued: MonoTime(1),

@@ -166,7 +166,7 @@ impl TraceFormat {
             "kind": "grant", "job": g.job.0, "step": g.step, "reason": g.reason,
             "soft": g.soft, "hard": g.hard_cap, "tier": g.tier, "think": g.think,
             "alpha": g.alpha, "v": g.v,
-            "answer_margin_s": g.answer_margin_s, "tries": g.tries,
+            "answer_margin_s": g.answer_margin_s, "overhead_s": g.overhead_s, "tries": g.tries,
             "cut_at_s": g.cut_at.and_then(|t| self.tb.at(t)),
             "action_end_s": g.action_end.and_then(|t| self.tb.at(t)),
             "t_s": self.tb.at(g.issued),
@@ -190,6 +190,7 @@ impl TraceFormat {
             "think_s": self.tb.dur(p.think_time()),
             "cut_latency_us": p.cut_latency.0 as f64 / 1e3,
             "max_token_wait_s": self.tb.dur(p.max_token_wait),
+            "first_token_wait_s": self.tb.dur(p.first_token_wait),
             "start_s": self.tb.at(p.started), "t_s": self.tb.at(p.ended),
         }))
     }

@@ -204,7 +204,7 @@ mod tests {
     fn every_gap_cause_is_attributed_and_documented() {
         let trace_md = include_str!("../../TRACE.md");
         let causes: Vec<GapCause> = (0..64).filter_map(|c| GapCause::try_from(c).ok()).collect();
-        assert_eq!(causes.len(), 8, "{causes:?}");
+        assert_eq!(causes.len(), 9, "{causes:?}");
         let mut tb = TimeBase {
             t0: MonoTime(1),
             scale: 0.01,

@@ -348,9 +348,16 @@ impl Scheduler<'_> {
                     wait = wait.max(tl.thinking_done.saturating_sub(*last));
                 }
                 p.max_token_wait = Nanos(wait.as_nanos() as u64);
+                if t.outcome.stop_reason != pace_llm_bridge::StopReason::NoThinking {
+                    let first = tl.thinking.first().copied().unwrap_or(tl.thinking_done);
+                    p.first_token_wait = Nanos(first.as_nanos() as u64);
+                }
                 let snap = self.model.speed().snapshot();
                 if snap.samples > 0 {
                     p.live_tokens_per_s = snap.tokens_per_s;
+                }
+                if snap.waits > 0 {
+                    p.live_overhead_s = snap.overhead_s;
                 }
                 Ok(t.outcome)
             }

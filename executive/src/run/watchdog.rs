@@ -247,6 +247,8 @@ impl WatchdogCore {
                     GapCause::ServerError
                 } else if p.max_token_wait > self.cfg.stall_limit {
                     GapCause::ServerStall
+                } else if p.first_token_wait > self.cfg.stall_limit {
+                    GapCause::Prefill
                 } else if cut_total.is_some_and(|t| t > self.cfg.cut_latency_limit) {
                     GapCause::CutLatency
                 } else {
@@ -443,6 +445,7 @@ mod tests {
             alpha: 1.0,
             v: 150.0,
             answer_margin_s: 0.4,
+            overhead_s: 0.2,
             tries: 0,
             history_job: None,
             issued: MonoTime::ZERO,
@@ -631,6 +634,19 @@ mod tests {
         core.on_proposal(&proposal(&e2, ProposalKind::Valid, 4_200), &mut |e| {
             events.push(e)
         });
+        // prefill: a long wait for the first token, none between tokens.
+        let g1 = plan(8, 7, GrantReason::Pipelined, None, Some(5_000));
+        core.on_plan(&g1, now, &mut cutter, &mut |e| events.push(e));
+        let mut pg = proposal(&g1, ProposalKind::Valid, 5_300);
+        pg.first_token_wait = Nanos::from_millis(4_000);
+        core.on_proposal(&pg, &mut |e| events.push(e));
+        // A long first-token wait and a stall: the stall is named.
+        let h1 = plan(9, 8, GrantReason::Pipelined, None, Some(6_000));
+        core.on_plan(&h1, now, &mut cutter, &mut |e| events.push(e));
+        let mut ph = proposal(&h1, ProposalKind::Valid, 6_300);
+        ph.first_token_wait = Nanos::from_millis(4_000);
+        ph.max_token_wait = Nanos::from_millis(400);
+        core.on_proposal(&ph, &mut |e| events.push(e));
         // No window (first step): never a gap.
         let f = plan(7, 6, GrantReason::Serial, None, None);
         core.on_plan(&f, now, &mut cutter, &mut |e| events.push(e));
@@ -651,9 +667,11 @@ mod tests {
                 (3, GapCause::ServerStall),
                 (4, GapCause::Overrun),
                 (5, GapCause::ServerError),
+                (7, GapCause::Prefill),
+                (8, GapCause::ServerStall),
             ]
         );
-        assert_eq!(core.stats().gap_misses, 4);
+        assert_eq!(core.stats().gap_misses, 6);
         // The gap is ready minus deadline.
         let WatchdogEvent::Gap(g) = events[0] else {
             unreachable!()

@@ -182,6 +182,23 @@ impl VirtualModel {
         if let Some((tokens, decode, first)) = t.speed_sample {
             self.speed.record(tokens, decode, Some(first));
         }
+        // The waits for a first token, as the session records them: the thought's (all of
+        // its wait when cut before a token) and the answer request's.
+        let tl = &t.timeline;
+        if t.outcome.stop_reason == StopReason::NoThinking {
+            if let Some(f) = tl.answer.first() {
+                self.speed.record_first_token_wait(*f);
+            }
+        } else {
+            let thought = tl.thinking.first().copied().unwrap_or_else(|| {
+                Duration::from_secs_f64(t.outcome.timings.thinking_ms.max(0.0) / 1e3)
+            });
+            self.speed.record_first_token_wait(thought);
+            if let Some(f) = tl.answer.first() {
+                self.speed
+                    .record_first_token_wait(f.saturating_sub(tl.thinking_done));
+            }
+        }
     }
 
     /// The thought `req` would get (see [`VirtualModel::think`]), without remembering
