@@ -18,6 +18,10 @@ use pace_sim::Problem;
 const SCALE: f64 = 0.02;
 
 fn run_with(faults: Faults) -> Summary {
+    run_traced(faults, None)
+}
+
+fn run_traced(faults: Faults, trace: Option<std::path::PathBuf>) -> Summary {
     let problem = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
     let cfg = SyntheticConfig {
         tokens_per_s: 150.0 / SCALE,
@@ -32,7 +36,53 @@ fn run_with(faults: Faults) -> Summary {
     sc.stall_timeout = Duration::from_secs(5);
     let mut spec = RunSpec::new(Arc::new(problem), MethodConfig::preset("pace").unwrap(), sc);
     spec.time_scale = SCALE;
+    spec.trace = trace;
     run_episode(&spec).expect("the run itself starts")
+}
+
+#[test]
+fn a_slow_prefill_is_a_prefill_gap_and_the_budget_leaves_room_for_it() {
+    // Every request waits 1.5 nominal s for its first token (a CPU server's prefill):
+    // over the stall limit, but not a wait between tokens.
+    let trace =
+        std::env::temp_dir().join(format!("pace-tests-prefill-{}.jsonl", std::process::id()));
+    let s = run_traced(
+        Faults {
+            slow_first_token: Some(Duration::from_secs_f64(1.5 * SCALE)),
+            ..Faults::default()
+        },
+        Some(trace.clone()),
+    );
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let _ = std::fs::remove_file(&trace);
+    let causes: Vec<_> = s.records.iter().map(|r| (r.gap_cause, r.gap_s)).collect();
+    assert!(s.steps >= 3, "{s:?}");
+    assert!(
+        s.records
+            .iter()
+            .any(|r| r.gap_cause == Some(GapCause::Prefill)),
+        "no prefill gap: {causes:?}"
+    );
+    assert!(
+        s.records
+            .iter()
+            .all(|r| r.gap_cause != Some(GapCause::ServerStall)),
+        "a prefill taken for a stall: {causes:?}"
+    );
+    // After the first thought the grants leave room for the measured overhead: at least
+    // the 1.5 s wait, never less than the paper's 0.2 s floor.
+    let grants: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|r| r["kind"] == "grant" && r["reason"] != "stop")
+        .collect();
+    assert_eq!(grants[0]["overhead_s"], 0.2, "{}", grants[0]);
+    assert!(
+        grants[2..]
+            .iter()
+            .all(|g| g["overhead_s"].as_f64().unwrap() >= 1.5),
+        "{grants:?}"
+    );
 }
 
 #[test]
