@@ -3,9 +3,13 @@
 
 Peer of `sim_bench` (bench/src/bin/sim_bench.rs). Nothing of Robotouille is vendored
 here: the script imports it from a source checkout given with --src (or
-$ROBOTOUILLE_SRC). Rendering (pygame) and the legacy PDDLGym wrapper are never used for
-stepping, so `pygame` is stubbed before importing, exactly as the reference data in
-shared/robotouille/FORMAT.md was produced.
+$ROBOTOUILLE_SRC). Importing `robotouille.env` runs robotouille/__init__.py, which pulls in
+the simulator, the LLM agents, the tree's own pddlgym and the video recorder. Stepping uses
+none of them, so every third-party module of that chain that is not installed (pygame, cv2,
+openai, google.generativeai, anthropic, torch, transformers, matplotlib, imageio, skimage,
+PIL, ...: see IMPORT_ONLY) is replaced by an inert STUB before importing. The venv needs
+gym, numpy and omegaconf (robotouille_simulator.py imports omegaconf.DictConfig). A STUB
+called after the import (i.e. while stepping) is reported and fails the run.
 
 Two modes (both may be given):
   --check-traces DIR   replay the golden traces (optimal plans) and compare, step by
@@ -27,6 +31,8 @@ State.get_valid_actions_and_str() outside the timed region, as an agent loop doe
 import argparse
 import copy
 import glob
+import importlib.abc
+import importlib.util
 import json
 import os
 import platform
@@ -36,13 +42,111 @@ import time
 import types
 
 
-def stub_rendering():
-    """Rendering is not needed to step; make `import pygame` harmless."""
-    if "pygame" not in sys.modules:
-        pg = types.ModuleType("pygame")
-        pg.__dict__["__getattr__"] = lambda name: (_ for _ in ()).throw(
-            AttributeError(f"pygame is stubbed out (no rendering): pygame.{name}"))
-        sys.modules["pygame"] = pg
+# Modules that Robotouille's import chain pulls in but stepping never uses.
+# `from robotouille.env import RobotouilleEnv` runs robotouille/__init__.py, which imports
+# the simulator (pygame, omegaconf), the LLM agents, the tree's own pddlgym and the video
+# recorder. None of them is called by RobotouilleEnv.reset/step or State.step. Each module
+# below that is NOT importable in this interpreter is replaced by an inert STUB (see
+# StubFinder); a module that is installed is always imported for real.
+IMPORT_ONLY = {
+    "pygame": "rendering: renderer/, utils/robotouille_input.py, robotouille_simulator.py, agents",
+    "cv2": "utils/video_recorder.py (video of a run)",
+    "openai": "LLM agents: agents/*_agent.py, agents/prompt_builder/prompt_llm.py",
+    "google.generativeai": "LLM agents: agents/prompt_builder/prompt_llm.py",
+    "anthropic": "LLM agents: agents/prompt_builder/prompt_llm.py",
+    "torch": "LLM agents (local models): agents/prompt_builder/prompt_llm.py",
+    "transformers": "LLM agents (local models): agents/prompt_builder/prompt_llm.py",
+    "gpt_cost_estimator": "LLM agents: agents/prompt_builder/prompt_llm.py",
+    "matplotlib": "the tree's pddlgym: pddlgym/__init__.py, pddlgym/rendering/",
+    "imageio": "the tree's pddlgym: pddlgym/core.py, pddlgym/rendering/",
+    "skimage": "the tree's pddlgym: pddlgym/rendering/utils.py",
+    "PIL": "the tree's pddlgym: pddlgym/rendering/utils.py",
+}
+
+
+def importable(name):
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # a parent package is missing
+        return False
+
+
+STUB_CALLS = []  # qualified names of STUB attributes called, in order
+
+
+class _Inert:
+    """What any attribute of a STUB module is. Anything may be done with it at import time
+    (name it, call it, index it, subclass it, decorate with it) and it yields another _Inert;
+    every call is recorded in STUB_CALLS so that a STUB used while stepping is reported."""
+
+    def __init__(self, qualname):
+        self._qualname = qualname
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return _Inert(f"{self._qualname}.{name}")
+
+    def __call__(self, *args, **kwargs):
+        STUB_CALLS.append(self._qualname)
+        return _Inert(f"{self._qualname}()")
+
+    def __getitem__(self, key):
+        return _Inert(f"{self._qualname}[]")
+
+    def __mro_entries__(self, bases):
+        return (object,)
+
+    def __array__(self, dtype=None, copy=None):
+        # pddlgym/rendering/ loads its sprites with plt.imread at import time and rotates
+        # them with np.rot90: as an array, an _Inert is a blank 1x1 RGBA image.
+        import numpy
+        return numpy.zeros((1, 1, 4), dtype=dtype or numpy.float32)
+
+
+class _StubModule(types.ModuleType):
+    """A STUB package: every attribute is an _Inert, every submodule another STUB."""
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return _Inert(f"{self.__name__}.{name}")
+
+
+class StubFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Serves a STUB for each root in `roots` and for anything imported below it."""
+
+    def __init__(self, roots):
+        self.roots = set(roots)
+
+    def find_spec(self, fullname, path=None, target=None):
+        if any(fullname == r or fullname.startswith(r + ".") for r in self.roots):
+            return importlib.util.spec_from_loader(fullname, self, is_package=True)
+        return None
+
+    def create_module(self, spec):
+        return _StubModule(spec.name)
+
+    def exec_module(self, module):
+        module.__path__ = []
+        module.__file__ = f"<STUB {module.__name__}>"
+
+
+def stub_import_only_modules():
+    """Installs a STUB for every IMPORT_ONLY module that is not importable; returns their names.
+    For a dotted name the shallowest missing package is stubbed (`google` if there is no
+    `google` package at all, else only `google.generativeai`)."""
+    roots = []
+    for name in IMPORT_ONLY:
+        parts = name.split(".")
+        for i in range(1, len(parts) + 1):
+            prefix = ".".join(parts[:i])
+            if not importable(prefix):
+                roots.append(prefix)
+                break
+    if roots:
+        sys.meta_path.insert(0, StubFinder(roots))
+    return roots
 
 
 class NullRenderer:
@@ -59,15 +163,15 @@ def import_robotouille(src):
     src = os.path.abspath(src)
     sys.path.insert(0, src)
     os.chdir(src)  # the env opens domain_json["input_json"] relative to the checkout
-    stub_rendering()
+    stubbed = stub_import_only_modules()
     from robotouille.env import RobotouilleEnv  # noqa: E402
     from environments.env_generator import builder  # noqa: E402
-    return RobotouilleEnv, builder
+    return RobotouilleEnv, builder, stubbed
 
 
 class Peer:
     def __init__(self, src, instances_dir, domain_file):
-        self.RobotouilleEnv, self.builder = import_robotouille(src)
+        self.RobotouilleEnv, self.builder, self.stubbed = import_robotouille(src)
         self.instances_dir = os.path.abspath(instances_dir)
         domain_file = domain_file or os.path.join(os.path.abspath(src), "domain", "robotouille.json")
         with open(domain_file) as f:
@@ -191,7 +295,7 @@ def check_traces(peer, trace_dir):
             print(f"  ok {name} ({len(trace['steps'])} steps)")
     print(f"golden traces: {len(files) - bad}/{len(files)} replay identically in Robotouille's env "
           f"({steps} steps; observation, valid actions, true predicates, special effects, done)")
-    return bad == 0 and len(files) > 0
+    return {"traces": len(files), "identical": len(files) - bad, "steps": steps}
 
 
 def pct(sorted_samples, p):
@@ -267,6 +371,16 @@ def replay_walks(peer, walk_file, max_walks):
     return res
 
 
+def module_versions():
+    """Versions of the real (not stubbed) third-party modules the import chain loaded."""
+    out = {}
+    for name in ["gym", "numpy", "omegaconf", "yaml"]:
+        m = sys.modules.get(name)
+        if m is not None and not isinstance(m, _StubModule):
+            out[name] = getattr(m, "__version__", "?")
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--src", default=os.environ.get("ROBOTOUILLE_SRC"), help="Robotouille source checkout")
@@ -285,15 +399,25 @@ def main():
     json_out = os.path.abspath(args.json_out) if args.json_out else None
     domain = os.path.abspath(args.domain) if args.domain else None
     peer = Peer(args.src, instances_dir, domain)
+    calls_at_import = len(STUB_CALLS)
     print(f"python {platform.python_version()} | PYTHONHASHSEED={os.environ.get('PYTHONHASHSEED', 'random')}")
-    result = {"python": platform.python_version(), "src": os.path.abspath(args.src)}
+    print(f"STUBS (not installed, not needed to step): {', '.join(peer.stubbed) or 'none'}")
+    result = {"python": platform.python_version(), "src": os.path.abspath(args.src),
+              "stubbed_modules": peer.stubbed, "versions": module_versions()}
     ok = True
     if traces:
-        ok = check_traces(peer, traces)
+        result["golden_traces"] = check_traces(peer, traces)
+        t = result["golden_traces"]
+        ok = t["traces"] > 0 and t["identical"] == t["traces"]
         result["traces_identical"] = ok
     if walks:
         result["walks"] = replay_walks(peer, walks, args.max_walks)
         ok = ok and result["walks"]["final_observation_mismatches"] == 0
+    used = STUB_CALLS[calls_at_import:]
+    result["stub_calls_after_import"] = sorted(set(used))
+    if used:
+        ok = False
+        print(f"STUBS CALLED AFTER IMPORT (results invalid): {', '.join(sorted(set(used)))}")
     if json_out:
         with open(json_out, "w") as f:
             json.dump(result, f, indent=2)
