@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Gap misses per step against a real llama-server on CPU, with the paper's fixed 0.2 s
+# per-request overhead ("before") and with the bridge's live overhead estimate ("after"),
+# same task, seed and server, one after the other in this session.
+#
+#   bench/scripts/llama_overhead.sh [TASK] [SEED]
+#
+# Needs the llama-server and model that tests/run-all.sh provisions (PACE_LLAMA_CACHE or
+# .cache/llama). THREADS=1 (llama-server threads), SCALE=1 (time scale).
+set -euo pipefail
+
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+REPO="$(cd "$HERE/../.." && pwd)"
+TASK="${1:-synchronous/0_cheese_sandwich}"
+SEED="${2:-42}"
+THREADS="${THREADS:-1}"
+SCALE="${SCALE:-1}"
+CACHE="${PACE_LLAMA_CACHE:-$REPO/.cache/llama}"
+SERVER="$CACHE/bin/llama-server"
+MODEL="$CACHE/models/SmolLM2-135M-Instruct.Q4_1.gguf"
+[[ -x "$SERVER" && -f "$MODEL" ]] || { echo "no llama-server in $CACHE: run tests/run-all.sh once" >&2; exit 2; }
+
+WORK="$(mktemp -d -t pace-llama-overhead.XXXXXX)"
+cleanup() { [[ -n "${SPID:-}" ]] && kill "$SPID" 2>/dev/null; rm -rf "$WORK"; }
+trap cleanup EXIT
+
+echo "== machine =="
+echo "date (UTC): $(date -u +%Y-%m-%dT%H:%M:%SZ) | cores: $(nproc) | load: $(cat /proc/loadavg)"
+(cd "$REPO" && cargo build --release --quiet -p pace-executive)
+PACE="${CARGO_TARGET_DIR:-$REPO/target}/release/pace"
+
+"$SERVER" -m "$MODEL" --host 127.0.0.1 --port 0 -t "$THREADS" -c 4096 >"$WORK/server.log" 2>&1 &
+SPID=$!
+PORT=""
+for _ in $(seq 1 600); do
+    PORT="$(grep -o 'listening on http://127.0.0.1:[0-9]*' "$WORK/server.log" | grep -o '[0-9]*$' || true)"
+    if [[ -n "$PORT" ]] && curl -sf "http://127.0.0.1:$PORT/health" >/dev/null 2>&1; then break; fi
+    sleep 0.2
+done
+[[ -n "$PORT" ]] || { echo "llama-server did not start:"; tail -20 "$WORK/server.log"; exit 1; }
+echo "llama-server on port $PORT, $THREADS thread(s), SmolLM2-135M Q4_1"
+
+printf 'base = "pace"\nname = "pace-fixed-overhead"\n[budget]\nlive_overhead = false\n' >"$WORK/before.toml"
+printf 'base = "pace"\nname = "pace-live-overhead"\n' >"$WORK/after.toml"
+
+for run in before after; do
+    echo "== $run =="
+    "$PACE" run --task "$TASK" --seed "$SEED" --config "$WORK/$run.toml" \
+        --server "http://127.0.0.1:$PORT" --dialect llamacpp --time-scale "$SCALE" \
+        --trace "$WORK/$run.jsonl" --json >"$WORK/$run.json" 2>"$WORK/$run.err" || true
+    python3 - "$WORK/$run.json" "$WORK/$run.jsonl" "$run" <<'PY'
+import json, sys, collections
+s = json.load(open(sys.argv[1]))
+recs = [json.loads(l) for l in open(sys.argv[2])]
+steps = s["records"]
+gaps = [r for r in steps if r["gap_cause"] is not None]
+causes = collections.Counter(r["gap_cause"] for r in gaps)
+grants = [r for r in recs if r["kind"] == "grant" and r["reason"] != "stop"]
+over = [g.get("overhead_s") for g in grants]
+thought0 = sum(1 for r in recs if r["kind"] in ("proposal", "rejected") and r["tokens"] == 0)
+props = sum(1 for r in recs if r["kind"] in ("proposal", "rejected"))
+out = {
+    "run": sys.argv[3], "end": s["end"], "steps": s["steps"],
+    "gap_misses": len(gaps), "gap_misses_per_step": round(len(gaps) / max(1, s["steps"]), 3),
+    "gap_s_total": round(sum(r["gap_s"] for r in steps), 2), "causes": dict(causes),
+    "thoughts_with_0_tokens": thought0, "thoughts": props,
+    "overhead_s_median": sorted(over)[len(over) // 2] if over else None,
+    "overhead_s_max": max(over) if over else None,
+    "pipeline_s": s.get("pipeline_measured_s"),
+}
+print(json.dumps(out))
+PY
+done
+echo "load at end: $(cat /proc/loadavg)"
