@@ -24,3 +24,18 @@ pub fn run_pace_child(var: &str) {
     let code = pace_executive::cli::run(pace_executive::cli::Cli::parse_from(argv));
     std::process::exit(exit_code_number(code));
 }
+
+/// The records of the JSONL trace at `path`, which is removed afterwards. Panics with the
+/// line number and the parse error on a line that is not JSON.
+pub fn take_trace(path: &std::path::Path) -> Vec<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("trace {}: {e}", path.display()));
+    let _ = std::fs::remove_file(path);
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("{}:{}: {e}: {l}", path.display(), i + 1))
+        })
+        .collect()
+}

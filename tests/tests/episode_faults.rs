@@ -53,8 +53,7 @@ fn a_slow_prefill_is_a_prefill_gap_and_the_budget_leaves_room_for_it() {
         },
         Some(trace.clone()),
     );
-    let text = std::fs::read_to_string(&trace).unwrap();
-    let _ = std::fs::remove_file(&trace);
+    let recs = pace_tests::take_trace(&trace);
     let causes: Vec<_> = s.records.iter().map(|r| (r.gap_cause, r.gap_s)).collect();
     assert!(s.steps >= 3, "{s:?}");
     assert!(
@@ -71,9 +70,8 @@ fn a_slow_prefill_is_a_prefill_gap_and_the_budget_leaves_room_for_it() {
     );
     // After the first thought the grants leave room for the measured overhead: at least
     // the 1.5 s wait, never less than the paper's 0.2 s floor.
-    let grants: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+    let grants: Vec<&serde_json::Value> = recs
+        .iter()
         .filter(|r| r["kind"] == "grant" && r["reason"] != "stop")
         .collect();
     assert_eq!(grants[0]["overhead_s"], 0.2, "{}", grants[0]);

@@ -39,12 +39,7 @@ fn a_stalled_recorder_counts_and_reports_what_it_lost() {
     spec.trace = Some(trace.clone());
     spec.recorder_hook = Some(stall_once);
     let s = run_episode(&spec).expect("episode");
-    let text = std::fs::read_to_string(&trace).unwrap();
-    let _ = std::fs::remove_file(&trace);
-    let recs: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let recs = pace_tests::take_trace(&trace);
     assert!(STALLED.load(Ordering::Relaxed), "the stall never happened");
     assert!(s.trace_lost > 0, "nothing lost in a 1.5 s stall: {s:?}");
     // The `lost` record comes right before the summary and carries the same count.

@@ -50,12 +50,7 @@ fn a_virtual_trace_has_the_summary_s_steps() {
     a.seed = 84;
     a.trace = Some(trace.clone());
     let s = episode::run(&a).expect("virtual run");
-    let text = std::fs::read_to_string(&trace).unwrap();
-    let _ = std::fs::remove_file(&trace);
-    let recs: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let recs = pace_tests::take_trace(&trace);
     let kind = |k: &str| recs.iter().filter(|r| r["kind"] == k).count();
     assert_eq!(kind("episode_start"), 1);
     assert_eq!(kind("step"), s.records.len());
@@ -141,12 +136,7 @@ fn a_misprediction_is_dropped_re_planned_and_attributed_in_the_trace() {
     a.fail_steps = vec![3];
     a.trace = Some(trace.clone());
     let s = episode::run(&a).expect("virtual run");
-    let text = std::fs::read_to_string(&trace).unwrap();
-    let _ = std::fs::remove_file(&trace);
-    let recs: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let recs = pace_tests::take_trace(&trace);
     let of = |kind: &str, step: u64| -> Vec<&serde_json::Value> {
         recs.iter()
             .filter(|r| r["kind"] == kind && r["step"] == step)
