@@ -6,7 +6,8 @@
 #   bench/scripts/llama_overhead.sh [TASK] [SEED]
 #
 # Needs the llama-server and model that tests/run-all.sh provisions (PACE_LLAMA_CACHE or
-# .cache/llama). THREADS=1 (llama-server threads), SCALE=1 (time scale).
+# .cache/llama). THREADS=1 (llama-server threads), SCALE=1 (time scale), OUT=DIR (keep the
+# summaries, traces and the result lines there).
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -20,8 +21,12 @@ SERVER="$CACHE/bin/llama-server"
 MODEL="$CACHE/models/SmolLM2-135M-Instruct.Q4_1.gguf"
 [[ -x "$SERVER" && -f "$MODEL" ]] || { echo "no llama-server in $CACHE: run tests/run-all.sh once" >&2; exit 2; }
 
-WORK="$(mktemp -d -t pace-llama-overhead.XXXXXX)"
-cleanup() { [[ -n "${SPID:-}" ]] && kill "$SPID" 2>/dev/null; rm -rf "$WORK"; }
+WORK="${OUT:-$(mktemp -d -t pace-llama-overhead.XXXXXX)}"
+mkdir -p "$WORK"
+cleanup() {
+    [[ -n "${SPID:-}" ]] && kill "$SPID" 2>/dev/null
+    [[ -n "${OUT:-}" ]] || rm -rf "$WORK"
+}
 trap cleanup EXIT
 
 echo "== machine =="
@@ -56,16 +61,24 @@ steps = s["records"]
 gaps = [r for r in steps if r["gap_cause"] is not None]
 causes = collections.Counter(r["gap_cause"] for r in gaps)
 grants = [r for r in recs if r["kind"] == "grant" and r["reason"] != "stop"]
-over = [g.get("overhead_s") for g in grants]
-thought0 = sum(1 for r in recs if r["kind"] in ("proposal", "rejected") and r["tokens"] == 0)
-props = sum(1 for r in recs if r["kind"] in ("proposal", "rejected"))
+over = sorted(g["overhead_s"] for g in grants)
+answers = [r for r in recs if r["kind"] in ("proposal", "rejected")]
+waits = sorted(r["first_token_wait_s"] for r in answers if r["first_token_wait_s"] > 0)
+# A thought the deadline cut before its first token: the budget left no room for prefill.
+unstarted = [r for r in answers if r["tokens"] == 0 and r["stop_reason"] in ("deadline_cut", "hard_budget")]
+# Steps whose first answer was valid: their gaps are the budget's, not the model's.
+clean = [r for r in steps if r["step"] > 0 and r["rejected"] == 0]
+pct = lambda v, p: v[min(len(v) - 1, int(p * len(v)))] if v else None
 out = {
     "run": sys.argv[3], "end": s["end"], "steps": s["steps"],
     "gap_misses": len(gaps), "gap_misses_per_step": round(len(gaps) / max(1, s["steps"]), 3),
     "gap_s_total": round(sum(r["gap_s"] for r in steps), 2), "causes": dict(causes),
-    "thoughts_with_0_tokens": thought0, "thoughts": props,
-    "overhead_s_median": sorted(over)[len(over) // 2] if over else None,
-    "overhead_s_max": max(over) if over else None,
+    "thoughts": len(answers), "rejected": sum(1 for r in answers if r["kind"] == "rejected"),
+    "cut_before_first_token": len(unstarted),
+    "steps_valid_first_try": len(clean),
+    "their_gap_misses": sum(1 for r in clean if r["gap_cause"] is not None),
+    "first_token_wait_s": {"p50": pct(waits, 0.5), "p90": pct(waits, 0.9), "max": waits[-1] if waits else None},
+    "overhead_s": {"p50": pct(over, 0.5), "max": over[-1] if over else None},
     "pipeline_s": s.get("pipeline_measured_s"),
 }
 print(json.dumps(out))
