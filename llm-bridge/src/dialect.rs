@@ -49,6 +49,36 @@ impl Dialect {
         }
     }
 
+    /// The path of the chat-completions endpoint.
+    pub fn chat_path(self) -> &'static str {
+        "/v1/chat/completions"
+    }
+
+    /// Whether the dialect has a chat-completions endpoint (native llama.cpp: no).
+    pub fn has_chat(self) -> bool {
+        !matches!(self, Self::LlamaCppNative)
+    }
+
+    /// The per-request thinking-budget field of the chat endpoint, if the server has one:
+    /// vLLM `thinking_token_budget` (needs `--reasoning-parser`), SGLang
+    /// `custom_params.thinking_budget` (honoured only with `--enable-strict-thinking` or
+    /// its Qwen3 logit processor). llama-server has none per request (`--reasoning-budget`
+    /// at start), nor has the generic OpenAI API.
+    pub fn chat_budget_field(self) -> Option<&'static str> {
+        match self {
+            Self::Vllm => Some("thinking_token_budget"),
+            Self::SgLang => Some("custom_params.thinking_budget"),
+            _ => None,
+        }
+    }
+
+    /// Whether the chat endpoint continues a final assistant message
+    /// (`continue_final_message: true, add_generation_prompt: false`: vLLM, SGLang,
+    /// llama-server).
+    pub fn continues_final_message(self) -> bool {
+        matches!(self, Self::Vllm | Self::SgLang | Self::LlamaCpp)
+    }
+
     /// Whether the stream ends with `data: [DONE]` (the native llama.cpp endpoint ends
     /// with a chunk that has `"stop": true` instead).
     pub fn ends_with_done(self) -> bool {
@@ -63,6 +93,47 @@ impl Dialect {
             ThinkEnd::LiveControl => matches!(self, Self::LlamaCpp),
         }
     }
+}
+
+/// Which OpenAI-compatible endpoint the requests go to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Endpoint {
+    /// `/v1/completions` (native llama.cpp: `/completion`) with the bridge's own chat
+    /// template: the raw prompt opens the thinking block (the default).
+    #[default]
+    Completions,
+    /// `/v1/chat/completions`: `messages`, the server applies its chat template and its
+    /// reasoning parser splits the thought (`delta.reasoning` / `delta.reasoning_content`)
+    /// from the answer (`delta.content`).
+    Chat,
+}
+
+impl Endpoint {
+    /// Parses `completions` / `chat` (also `chat-completions`, `chat_completions`).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "completions" | "completion" => Some(Self::Completions),
+            "chat" | "chat-completions" | "chat_completions" => Some(Self::Chat),
+            _ => None,
+        }
+    }
+}
+
+/// How the answer follows a thought the bridge cut on the chat endpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChatAnswer {
+    /// The assistant-prefix continuation where the dialect supports it (vLLM, SGLang,
+    /// llama.cpp), the portable fallback elsewhere.
+    #[default]
+    Auto,
+    /// Assistant-prefix continuation: the partial thought, closed, is the final assistant
+    /// message, sent with `continue_final_message: true, add_generation_prompt: false`.
+    Continue,
+    /// The portable fallback: a fresh request whose user message carries the partial
+    /// thought and asks for the action only.
+    Fallback,
 }
 
 /// How a thought is ended at the budget or the deadline.
@@ -209,6 +280,96 @@ pub(crate) fn build_body(dialect: Dialect, spec: &BodySpec<'_>) -> Value {
     Value::Object(m)
 }
 
+/// One chat message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub(crate) struct ChatMessage {
+    pub role: &'static str,
+    pub content: String,
+}
+
+/// What one chat request asks for.
+#[derive(Debug, Clone)]
+pub(crate) struct ChatBodySpec<'a> {
+    pub messages: &'a [ChatMessage],
+    pub max_tokens: u32,
+    pub stop: &'a [String],
+    pub model: Option<&'a str>,
+    pub sampling: &'a Sampling,
+    /// The server's per-request thinking budget (where the dialect has a field for it).
+    pub thinking_budget: Option<u32>,
+    /// Continue the final (assistant) message instead of opening a new turn.
+    pub continue_final: bool,
+    /// `false`: ask the chat template not to think (`chat_template_kwargs.enable_thinking`,
+    /// sent to vLLM, SGLang and llama.cpp only).
+    pub thinking: bool,
+}
+
+pub(crate) fn build_chat_body(dialect: Dialect, spec: &ChatBodySpec<'_>) -> Value {
+    let mut m = Map::new();
+    if let Some(model) = spec.model {
+        m.insert("model".into(), json!(model));
+    }
+    m.insert("messages".into(), json!(spec.messages));
+    m.insert("stream".into(), json!(true));
+    m.insert("temperature".into(), json!(spec.sampling.temperature));
+    m.insert("top_p".into(), json!(spec.sampling.top_p));
+    if let Some(seed) = spec.sampling.seed {
+        m.insert("seed".into(), json!(seed));
+    }
+    if !spec.stop.is_empty() {
+        m.insert("stop".into(), json!(spec.stop));
+    }
+    match dialect {
+        // OpenAI-style hosted APIs: `max_tokens` is deprecated (and refused by reasoning
+        // models) on the chat endpoint.
+        Dialect::OpenAi => {
+            m.insert("max_completion_tokens".into(), json!(spec.max_tokens));
+            m.insert("stream_options".into(), json!({"include_usage": true}));
+        }
+        Dialect::Vllm => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert(
+                "stream_options".into(),
+                json!({"include_usage": true, "continuous_usage_stats": true}),
+            );
+        }
+        Dialect::LlamaCpp | Dialect::LlamaCppNative => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert("cache_prompt".into(), json!(true));
+            m.insert("stream_options".into(), json!({"include_usage": true}));
+        }
+        Dialect::SgLang => {
+            m.insert("max_tokens".into(), json!(spec.max_tokens));
+            m.insert("stream_options".into(), json!({"include_usage": true}));
+        }
+    }
+    if let Some(b) = spec.thinking_budget {
+        match dialect {
+            Dialect::Vllm => {
+                m.insert("thinking_token_budget".into(), json!(b));
+            }
+            Dialect::SgLang => {
+                m.insert("custom_params".into(), json!({"thinking_budget": b}));
+            }
+            _ => {}
+        }
+    }
+    if spec.continue_final {
+        m.insert("continue_final_message".into(), json!(true));
+        m.insert("add_generation_prompt".into(), json!(false));
+    }
+    if !spec.thinking && dialect != Dialect::OpenAi {
+        m.insert(
+            "chat_template_kwargs".into(),
+            json!({"enable_thinking": false}),
+        );
+    }
+    for (k, v) in &spec.sampling.extra {
+        m.insert(k.clone(), v.clone());
+    }
+    Value::Object(m)
+}
+
 /// Why the server ended a choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Finish {
@@ -223,8 +384,14 @@ pub enum Finish {
 /// One decoded stream chunk.
 #[derive(Debug, Clone, Default)]
 pub struct Delta {
-    /// The chunk's text.
+    /// The chunk's text (completions: `text`; chat: the answer, `delta.content`).
     pub text: String,
+    /// Chat: the thought's text (`delta.reasoning` or `delta.reasoning_content`).
+    pub reasoning: String,
+    /// Reasoning tokens reported by the server's usage
+    /// (`usage.completion_tokens_details.reasoning_tokens`, or SGLang's
+    /// `usage.reasoning_tokens`).
+    pub reasoning_tokens: Option<u32>,
     /// The finish reason, on the last chunk.
     pub finish: Option<Finish>,
     /// Cumulative completion tokens reported by the server (usage / tokens_predicted).
@@ -267,13 +434,35 @@ struct RawChoice<'a> {
     #[serde(borrow, default)]
     text: Option<Cow<'a, str>>,
     #[serde(borrow, default)]
+    delta: Option<RawDelta<'a>>,
+    #[serde(borrow, default)]
     finish_reason: Option<Cow<'a, str>>,
+}
+
+#[derive(Deserialize)]
+struct RawDelta<'a> {
+    #[serde(borrow, default)]
+    content: Option<Cow<'a, str>>,
+    #[serde(borrow, default)]
+    reasoning: Option<Cow<'a, str>>,
+    #[serde(borrow, default)]
+    reasoning_content: Option<Cow<'a, str>>,
 }
 
 #[derive(Deserialize)]
 struct RawUsage {
     #[serde(default)]
     completion_tokens: Option<u32>,
+    #[serde(default)]
+    completion_tokens_details: Option<RawDetails>,
+    #[serde(default)]
+    reasoning_tokens: Option<u32>,
+}
+
+#[derive(Deserialize)]
+struct RawDetails {
+    #[serde(default)]
+    reasoning_tokens: Option<u32>,
 }
 
 /// Why an event's data is not a chunk.
@@ -323,6 +512,16 @@ pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, ChunkError> {
         if let Some(t) = c.text {
             d.text = t.into_owned();
         }
+        if let Some(delta) = c.delta {
+            if let Some(t) = delta.content {
+                d.text = t.into_owned();
+            }
+            // Both spellings (vLLM: `reasoning`; SGLang, llama.cpp, older vLLM:
+            // `reasoning_content`); a server that sent both would send the same text.
+            if let Some(r) = delta.reasoning.or(delta.reasoning_content) {
+                d.reasoning = r.into_owned();
+            }
+        }
         d.finish = c.finish_reason.map(|f| match f.as_ref() {
             "stop" => Finish::Stop,
             "length" => Finish::Length,
@@ -331,6 +530,10 @@ pub fn decode_chunk(dialect: Dialect, data: &str) -> Result<Delta, ChunkError> {
     }
     if let Some(u) = raw.usage {
         d.completion_tokens = u.completion_tokens;
+        d.reasoning_tokens = u
+            .completion_tokens_details
+            .and_then(|x| x.reasoning_tokens)
+            .or(u.reasoning_tokens);
     }
     Ok(d)
 }
@@ -486,6 +689,101 @@ mod tests {
             )
             .is_ok()
         );
+    }
+
+    #[test]
+    fn decodes_chat_chunks_in_both_reasoning_spellings_and_usage_details() {
+        let d = decode_chunk(
+            Dialect::Vllm,
+            r#"{"id":"chatcmpl-1","choices":[{"index":0,"delta":{"reasoning":" so"},"finish_reason":null}]}"#,
+        )
+        .unwrap();
+        assert_eq!((d.reasoning.as_str(), d.text.as_str()), (" so", ""));
+        let d = decode_chunk(
+            Dialect::SgLang,
+            r#"{"choices":[{"index":0,"delta":{"role":"assistant","reasoning_content":" we","content":null}}]}"#,
+        )
+        .unwrap();
+        assert_eq!((d.reasoning.as_str(), d.text.as_str()), (" we", ""));
+        let d = decode_chunk(
+            Dialect::LlamaCpp,
+            r#"{"choices":[{"index":0,"delta":{"content":"Action:"}}]}"#,
+        )
+        .unwrap();
+        assert_eq!((d.reasoning.as_str(), d.text.as_str()), ("", "Action:"));
+        // OpenAI / newer llama.cpp usage details, and SGLang's own field.
+        let d = decode_chunk(
+            Dialect::OpenAi,
+            r#"{"choices":[],"usage":{"prompt_tokens":5,"completion_tokens":30,"total_tokens":35,"completion_tokens_details":{"reasoning_tokens":22}}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            (d.completion_tokens, d.reasoning_tokens),
+            (Some(30), Some(22))
+        );
+        let d = decode_chunk(
+            Dialect::SgLang,
+            r#"{"choices":[],"usage":{"completion_tokens":30,"reasoning_tokens":21}}"#,
+        )
+        .unwrap();
+        assert_eq!(d.reasoning_tokens, Some(21));
+        let d = decode_chunk(
+            Dialect::Vllm,
+            r#"{"choices":[],"usage":{"completion_tokens":30,"completion_tokens_details":null}}"#,
+        )
+        .unwrap();
+        assert_eq!(d.reasoning_tokens, None);
+    }
+
+    #[test]
+    fn chat_bodies_per_dialect() {
+        let s = Sampling::default();
+        let msgs = [
+            ChatMessage {
+                role: "user",
+                content: "u".into(),
+            },
+            ChatMessage {
+                role: "assistant",
+                content: "<think>\nx\n</think>\n\nAction:".into(),
+            },
+        ];
+        let body = |d: Dialect, budget: Option<u32>, cont: bool, thinking: bool| {
+            build_chat_body(
+                d,
+                &ChatBodySpec {
+                    messages: &msgs,
+                    max_tokens: 9,
+                    stop: &[],
+                    model: None,
+                    sampling: &s,
+                    thinking_budget: budget,
+                    continue_final: cont,
+                    thinking,
+                },
+            )
+        };
+        let v = body(Dialect::Vllm, Some(64), true, true);
+        assert_eq!(v["thinking_token_budget"], 64);
+        assert_eq!(v["continue_final_message"], true);
+        assert_eq!(v["add_generation_prompt"], false);
+        assert_eq!(v["stream_options"]["include_usage"], true);
+        assert_eq!(v["messages"][1]["role"], "assistant");
+        assert!(v.get("prompt").is_none() && v.get("chat_template_kwargs").is_none());
+        let v = body(Dialect::SgLang, Some(64), false, false);
+        assert_eq!(v["custom_params"]["thinking_budget"], 64);
+        assert_eq!(v["chat_template_kwargs"]["enable_thinking"], false);
+        assert!(v.get("continue_final_message").is_none());
+        let v = body(Dialect::OpenAi, Some(64), false, false);
+        assert_eq!(v["max_completion_tokens"], 9);
+        assert!(v.get("max_tokens").is_none() && v.get("chat_template_kwargs").is_none());
+        assert!(v.get("thinking_token_budget").is_none());
+        let v = body(Dialect::LlamaCpp, Some(64), true, true);
+        assert!(v.get("thinking_token_budget").is_none() && v.get("custom_params").is_none());
+        assert_eq!(v["max_tokens"], 9);
+        assert_eq!(Dialect::LlamaCpp.chat_budget_field(), None);
+        assert_eq!(Endpoint::parse("chat"), Some(Endpoint::Chat));
+        assert_eq!(Endpoint::default(), Endpoint::Completions);
     }
 
     #[test]

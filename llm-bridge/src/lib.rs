@@ -44,14 +44,14 @@ pub mod sse;
 pub mod synthetic;
 pub mod template;
 
-pub use dialect::{Dialect, Sampling, ThinkEnd};
+pub use dialect::{ChatAnswer, Dialect, Endpoint, Sampling, ThinkEnd};
 pub use error::{
     ApiError, ErrorCode, OracleError, Phase, ProbeError, ServeError, StreamErrorForm, ThinkError,
 };
 pub use oracle::{Oracle, OracleReply};
 pub use session::{
-    Cutter, EndedBy, EventKind, ServerConfig, Session, StopReason, ThinkEvent, ThinkOutcome,
-    ThinkRequest, ThinkTimings, TokenSource,
+    BudgetEnforcement, ChatParts, Cutter, EndedBy, EventKind, ServerConfig, Session, StopReason,
+    ThinkEvent, ThinkOutcome, ThinkRequest, ThinkTimings, TokenSource,
 };
 pub use speed::{SpeedEstimator, SpeedSnapshot};
 pub use template::{Delimiters, Template};

@@ -13,8 +13,8 @@
 //! server sees the disconnect then.
 
 use crate::dialect::{
-    BodySpec, ChunkError, Delta, Dialect, Finish, Sampling, ServerBudgetSpec, ThinkEnd, build_body,
-    decode_chunk,
+    BodySpec, ChatAnswer, ChatBodySpec, ChatMessage, ChunkError, Delta, Dialect, Endpoint, Finish,
+    Sampling, ServerBudgetSpec, ThinkEnd, build_body, build_chat_body, decode_chunk,
 };
 use crate::error::{ApiError, Phase, ProbeError, StreamErrorForm, ThinkError, excerpt};
 use crate::speed::SpeedEstimator;
@@ -38,6 +38,13 @@ pub struct ServerConfig {
     pub dialect: Dialect,
     /// How a thought is ended at the budget or the deadline.
     pub think_end: ThinkEnd,
+    /// Which endpoint the requests go to (default: completions, with the bridge's
+    /// template). On the chat endpoint `think_end` is `Portable` (the bridge cuts at the
+    /// hard budget) or `ServerBudget` (the dialect's per-request budget field, vLLM and
+    /// SGLang).
+    pub endpoint: Endpoint,
+    /// Chat endpoint: how the answer follows a cut thought.
+    pub chat_answer: ChatAnswer,
     /// `model` field of requests (vLLM/SGLang need it when they serve several).
     pub model: Option<String>,
     /// Name of an environment variable holding an API key, sent as `Authorization: Bearer`.
@@ -64,6 +71,8 @@ impl ServerConfig {
             base_url: base_url.into().trim_end_matches('/').to_string(),
             dialect,
             think_end: ThinkEnd::Portable,
+            endpoint: Endpoint::Completions,
+            chat_answer: ChatAnswer::Auto,
             model: None,
             api_key_env: None,
             connect_timeout: Duration::from_secs(2),
@@ -80,8 +89,13 @@ impl ServerConfig {
 #[derive(Debug, Clone)]
 pub struct ThinkRequest {
     /// The full prompt, chat template already applied; for thinking templates it ends
-    /// inside the opened thinking block (see [`Template::apply`]).
+    /// inside the opened thinking block (see [`Template::apply`]). The completions
+    /// endpoint sends it.
     pub prompt: String,
+    /// The untemplated system and user messages the chat endpoint sends (the server
+    /// applies its own template). Set by [`ThinkRequest::from_template`]; a request
+    /// without them cannot go to the chat endpoint.
+    pub chat: Option<ChatParts>,
     /// Whether the prompt opened a thinking block. `false` (non-thinking baselines): no
     /// thinking phase, only the answer request.
     pub thinking: bool,
@@ -111,11 +125,41 @@ pub struct ThinkRequest {
     pub tag: u64,
 }
 
+/// The messages of a chat request: an optional system message and one user message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChatParts {
+    /// The system message.
+    pub system: Option<String>,
+    /// The user message.
+    pub user: String,
+}
+
 impl ThinkRequest {
+    /// A request for either endpoint: `prompt` is `template` applied to `system` and
+    /// `user` (completions), `chat` keeps the two (chat); `thinking` is
+    /// [`Template::thinks`].
+    pub fn from_template(
+        template: Template,
+        system: Option<&str>,
+        user: &str,
+        delimiters: &Delimiters,
+        hard_budget: u32,
+    ) -> Self {
+        let mut r = Self::new(template.apply(system, user, delimiters), hard_budget);
+        r.chat = Some(ChatParts {
+            system: system.map(str::to_string),
+            user: user.to_string(),
+        });
+        r.thinking = template.thinks();
+        r.delimiters = delimiters.clone();
+        r
+    }
+
     /// A thinking request with paper defaults (`c_output` 30, soft = hard / 1.2).
     pub fn new(prompt: impl Into<String>, hard_budget: u32) -> Self {
         Self {
             prompt: prompt.into(),
+            chat: None,
             thinking: true,
             soft_budget: (f64::from(hard_budget) / 1.2).round() as u32,
             hard_budget,
@@ -148,6 +192,10 @@ impl ThinkOutcome {
             tokens_per_s: None,
             server_timings: None,
             think_end,
+            endpoint: Endpoint::Completions,
+            budget_enforced_by: None,
+            budget_note: None,
+            chat_answer: None,
         }
     }
 }
@@ -176,10 +224,39 @@ pub enum StopReason {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TokenSource {
-    /// Exact: the server's `usage.completion_tokens` / `tokens_predicted`.
+    /// Exact: the thinking request's `usage.completion_tokens` / `tokens_predicted`
+    /// (completions endpoint).
     Usage,
-    /// One per stream chunk with text (exact where the server sends one token per chunk).
+    /// Exact: the reasoning tokens of the chat endpoint's usage
+    /// (`usage.completion_tokens_details.reasoning_tokens`, SGLang `usage.reasoning_tokens`).
+    UsageReasoning,
+    /// Exact: the chat endpoint's `usage.completion_tokens` while the stream was still in
+    /// the thought (vLLM `continuous_usage_stats`, or a stream that ended in the thought).
+    UsageCompletion,
+    /// One per stream chunk with text (exact where the server sends one token per chunk;
+    /// an under-count where it batches, e.g. vLLM `--stream-interval`).
     Chunks,
+}
+
+impl TokenSource {
+    /// Whether the count came from the server's usage (exact).
+    pub fn is_exact(self) -> bool {
+        !matches!(self, Self::Chunks)
+    }
+}
+
+/// Who enforced the hard budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BudgetEnforcement {
+    /// The server, by the thinking request's `max_tokens` (completions, portable).
+    MaxTokens,
+    /// The server, by its thinking-budget field (vLLM `thinking_token_budget`, SGLang
+    /// `custom_params.thinking_budget`, llama.cpp `reasoning_budget_tokens`).
+    ServerField,
+    /// The bridge, by closing the stream when its count reached the budget (the chat
+    /// endpoint without a per-request budget field; `budget_note` says why).
+    ClientCut,
 }
 
 /// Which side ended the thought.
@@ -244,6 +321,15 @@ pub struct ThinkOutcome {
     pub server_timings: Option<Value>,
     /// How the thought was to be ended.
     pub think_end: ThinkEnd,
+    /// The endpoint the requests went to.
+    pub endpoint: Endpoint,
+    /// Who enforced the hard budget (`None`: no thinking phase).
+    pub budget_enforced_by: Option<BudgetEnforcement>,
+    /// Why the budget could only be enforced by the bridge's cut, and how exact that is.
+    pub budget_note: Option<String>,
+    /// Chat endpoint: how the answer after a cut thought was asked for (`None`: the answer
+    /// came in the thinking stream, or the completions endpoint).
+    pub chat_answer: Option<ChatAnswer>,
 }
 
 /// Kind of a streamed event.
@@ -385,7 +471,25 @@ impl Session {
                 cfg.base_url
             )));
         }
-        if !cfg.dialect.supports(cfg.think_end) {
+        if cfg.endpoint == Endpoint::Chat {
+            if !cfg.dialect.has_chat() {
+                return Err(ThinkError::InvalidRequest(format!(
+                    "dialect {:?} has no chat endpoint (use llamacpp)",
+                    cfg.dialect
+                )));
+            }
+            let ok = match cfg.think_end {
+                ThinkEnd::Portable => true,
+                ThinkEnd::ServerBudget => cfg.dialect.chat_budget_field().is_some(),
+                ThinkEnd::LiveControl => false,
+            };
+            if !ok {
+                return Err(ThinkError::InvalidRequest(format!(
+                    "dialect {:?} on the chat endpoint does not support think_end {:?} (no per-request thinking budget: use portable, the bridge cuts)",
+                    cfg.dialect, cfg.think_end
+                )));
+            }
+        } else if !cfg.dialect.supports(cfg.think_end) {
             return Err(ThinkError::InvalidRequest(format!(
                 "dialect {:?} does not support think_end {:?}",
                 cfg.dialect, cfg.think_end
@@ -540,8 +644,18 @@ impl Session {
         req: &ThinkRequest,
         on_event: &mut dyn FnMut(&ThinkEvent<'_>),
     ) -> Result<ThinkOutcome, ThinkError> {
+        if self.cfg.endpoint == Endpoint::Chat {
+            return self.run_chat(req, on_event);
+        }
         let t0 = Instant::now();
         let mut out = ThinkOutcome::empty(req, self.cfg.think_end);
+        if req.thinking {
+            out.budget_enforced_by = Some(if self.cfg.think_end == ThinkEnd::Portable {
+                BudgetEnforcement::MaxTokens
+            } else {
+                BudgetEnforcement::ServerField
+            });
+        }
         if !req.thinking {
             // Non-thinking baseline: only the answer request.
             self.answer_request(req, &req.prompt, t0, &mut out, on_event)?;
@@ -574,7 +688,7 @@ impl Session {
             live_control: self.cfg.think_end == ThinkEnd::LiveControl,
         };
         let body = build_body(self.cfg.dialect, &spec);
-        let stream = self.open(&body, Phase::Thinking);
+        let stream = self.open(self.cfg.dialect.completions_path(), &body, Phase::Thinking);
 
         let mut st = ThinkState::default();
         let mut deadline_rx = match req.deadline {
@@ -722,6 +836,311 @@ impl Session {
         finish(out)
     }
 
+    /// The chat endpoint: one stream for the thought (reasoning field) and, after a
+    /// natural end or the server's budget, the answer (`content`); after a cut, the
+    /// answer by assistant-prefix continuation or the portable fallback.
+    fn run_chat(
+        &self,
+        req: &ThinkRequest,
+        on_event: &mut dyn FnMut(&ThinkEvent<'_>),
+    ) -> Result<ThinkOutcome, ThinkError> {
+        let t0 = Instant::now();
+        let dialect = self.cfg.dialect;
+        let mut out = ThinkOutcome::empty(req, self.cfg.think_end);
+        out.endpoint = Endpoint::Chat;
+        let parts = req.chat.as_ref().ok_or_else(|| {
+            ThinkError::InvalidRequest(
+                "the chat endpoint needs the system and user messages (ThinkRequest::from_template)"
+                    .into(),
+            )
+        })?;
+        let mut messages = Vec::with_capacity(3);
+        if let Some(sys) = &parts.system {
+            messages.push(ChatMessage {
+                role: "system",
+                content: sys.clone(),
+            });
+        }
+        messages.push(ChatMessage {
+            role: "user",
+            content: parts.user.clone(),
+        });
+        let continuation = match self.cfg.chat_answer {
+            ChatAnswer::Auto => dialect.continues_final_message(),
+            ChatAnswer::Continue => true,
+            ChatAnswer::Fallback => false,
+        };
+        let path = dialect.chat_path();
+        let d = &req.delimiters;
+        if !req.thinking {
+            // Non-thinking baseline: only the answer, the answer line opened where the
+            // server continues an assistant message.
+            let prefixed = continuation && !req.answer_prefix.is_empty();
+            if prefixed {
+                messages.push(ChatMessage {
+                    role: "assistant",
+                    content: req.answer_prefix.clone(),
+                });
+                out.answer.push_str(&req.answer_prefix);
+            }
+            let body = build_chat_body(
+                dialect,
+                &ChatBodySpec {
+                    messages: &messages,
+                    max_tokens: req.c_output,
+                    stop: &req.answer_stop,
+                    model: self.cfg.model.as_deref(),
+                    sampling: &req.sampling,
+                    thinking_budget: None,
+                    continue_final: prefixed,
+                    thinking: false,
+                },
+            );
+            self.answer_stream(&body, path, prefixed, t0, &mut out, on_event)?;
+            out.timings.total_ms = ms(t0.elapsed());
+            return finish(out);
+        }
+
+        let server_budget = self.cfg.think_end == ThinkEnd::ServerBudget;
+        let field = dialect.chat_budget_field();
+        let count_exact = dialect == Dialect::Vllm; // continuous usage stats
+        if server_budget {
+            out.budget_enforced_by = Some(BudgetEnforcement::ServerField);
+            if dialect == Dialect::SgLang {
+                out.budget_note = Some(
+                    "SGLang honours custom_params.thinking_budget only with --enable-strict-thinking (or its Qwen3 logit processor); if it is ignored, the bridge cuts the thought"
+                        .into(),
+                );
+            }
+        } else {
+            out.budget_enforced_by = Some(BudgetEnforcement::ClientCut);
+            let why = match field {
+                Some(f) => format!(
+                    "its per-request budget field ({f}) was not asked for (think_end portable)"
+                ),
+                None => "the server has no per-request thinking budget".into(),
+            };
+            let counted = if count_exact {
+                "counted from the server's continuous usage (exact)"
+            } else {
+                "counted from stream chunks (a server that sends several tokens per chunk makes the thought overshoot)"
+            };
+            out.budget_note = Some(format!(
+                "chat endpoint ({dialect:?}): max_tokens bounds the thought and the answer together and {why}: the hard budget was enforced by the bridge's cut, {counted}"
+            ));
+        }
+        let body = build_chat_body(
+            dialect,
+            &ChatBodySpec {
+                messages: &messages,
+                // Room for the whole thought and the answer in this stream.
+                max_tokens: req
+                    .hard_budget
+                    .saturating_add(req.c_output)
+                    .saturating_add(64),
+                // The caller's answer stop sequences would stop the thought too: they
+                // are applied by the bridge.
+                stop: &[],
+                model: self.cfg.model.as_deref(),
+                sampling: &req.sampling,
+                thinking_budget: server_budget.then_some(req.hard_budget),
+                continue_final: false,
+                thinking: true,
+            },
+        );
+        let stream = self.open(path, &body, Phase::Thinking);
+        // Where the bridge cuts: at the budget, or (server budget) well past it, when the
+        // server did not enforce its field.
+        let cut_at = if server_budget {
+            req.hard_budget.saturating_add(16)
+        } else {
+            req.hard_budget
+        };
+        let mut st = ChatState::default();
+        let mut deadline_rx = match req.deadline {
+            Some(dl) => crossbeam_channel::at(dl),
+            None => crossbeam_channel::never(),
+        };
+        let mut last_msg = t0;
+        let mut opened = false;
+        let mut stop_mark: Option<Instant> = None;
+        let end: ThinkEnding = loop {
+            let wait = if opened && st.first_token.is_some() {
+                self.cfg.stall_timeout
+            } else {
+                self.cfg.first_token_timeout
+            };
+            let phase = if st.first_token.is_some() {
+                Phase::Thinking
+            } else {
+                Phase::FirstToken
+            };
+            let timeout = crossbeam_channel::at(last_msg + wait);
+            let cut: Option<(Instant, StopReason)> = select! {
+                recv(stream.rx) -> msg => {
+                    let now = Instant::now();
+                    last_msg = now;
+                    match msg {
+                        Ok(ReaderMsg::Opened) => opened = true,
+                        Ok(ReaderMsg::Deltas(batch)) => {
+                            let mut answered = false;
+                            let mut over = false;
+                            for delta in batch {
+                                if st.apply(delta, now, req, on_event) {
+                                    answered = true;
+                                    break;
+                                }
+                                if !st.in_answer && st.thought_count() >= cut_at {
+                                    over = true;
+                                    break;
+                                }
+                            }
+                            if answered {
+                                break st.in_stream_ending(server_budget, req.hard_budget);
+                            }
+                            if over {
+                                if server_budget {
+                                    out.budget_enforced_by = Some(BudgetEnforcement::ClientCut);
+                                    out.budget_note = Some(format!(
+                                        "the server did not enforce {}: the bridge cut the thought at {} tokens",
+                                        field.unwrap_or("its thinking budget"),
+                                        st.thought_count()
+                                    ));
+                                }
+                                stop_mark = Some(now);
+                                break ThinkEnding::Portable { reason: StopReason::HardBudget, cut: true };
+                            }
+                        }
+                        Ok(ReaderMsg::Done) => break st.stream_end(server_budget, req.hard_budget),
+                        Ok(ReaderMsg::Eof) => {
+                            if dialect.ends_with_done() {
+                                return Err(ThinkError::NoDone { phase: Phase::Thinking });
+                            }
+                            break st.stream_end(server_budget, req.hard_budget);
+                        }
+                        Ok(ReaderMsg::Err(e)) => return Err(e),
+                        Err(_) => return Err(ThinkError::ServerClosed { phase, detail: "reader thread ended".into() }),
+                    }
+                    None
+                }
+                recv(self.cut_rx) -> _ => {
+                    let cut_at = self.cut.state.lock().cut_at.unwrap_or_else(Instant::now);
+                    (!st.in_answer).then_some((cut_at, StopReason::Cut))
+                }
+                recv(deadline_rx) -> _ => {
+                    deadline_rx = crossbeam_channel::never();
+                    let dl = req.deadline.unwrap_or_else(Instant::now);
+                    (!st.in_answer).then_some((dl, StopReason::DeadlineCut))
+                }
+                recv(timeout) -> _ => {
+                    return Err(ThinkError::Timeout { phase, waited_ms: wait.as_millis() as u64 });
+                }
+            };
+            let Some((mark, reason)) = cut else { continue };
+            out.timings.cut_latency_us = Some(us(mark.elapsed()));
+            stop_mark = Some(mark);
+            break ThinkEnding::Portable { reason, cut: true };
+        };
+        drop(stream);
+        let think_done = Instant::now();
+        self.cut.state.lock().active = false;
+        out.timings.ttft_ms = st.first_token.map(|t| ms(t - t0));
+        out.timings.thinking_ms = ms(st.think_end_at.unwrap_or(think_done) - t0);
+        out.thinking_chunks = st.chunks;
+        (out.thinking_tokens, out.token_source) = if let Some(r) = st.reasoning_tokens {
+            (r, TokenSource::UsageReasoning)
+        } else if let Some(u) = st.usage_thought {
+            (u, TokenSource::UsageCompletion)
+        } else {
+            (st.chunks, TokenSource::Chunks)
+        };
+        out.server_timings = st.timings.take();
+        if let (Some(a), Some(b)) = (st.first_token, st.last_token)
+            && out.thinking_tokens >= 2
+            && b > a
+        {
+            out.tokens_per_s = Some(f64::from(out.thinking_tokens - 1) / (b - a).as_secs_f64());
+            self.speed
+                .record(out.thinking_tokens, b - a, st.first_token.map(|t| t - t0));
+        }
+        out.thinking = std::mem::take(&mut st.thinking);
+        match end {
+            ThinkEnding::InStream { reason, ended_by } => {
+                out.stop_reason = reason;
+                out.ended_by = ended_by;
+                out.answer = std::mem::take(&mut st.answer);
+                out.answer_tokens = st.answer_chunks;
+                if let (Some(mark), Some(first)) = (st.think_end_at, st.first_answer) {
+                    out.timings.cut_to_first_answer_token_ms =
+                        Some(ms(first.saturating_duration_since(mark)));
+                }
+                if let Some(ta) = st.think_end_at {
+                    out.timings.answer_ms = ms(st
+                        .answer_last
+                        .unwrap_or(think_done)
+                        .saturating_duration_since(ta));
+                }
+            }
+            ThinkEnding::Portable { reason, cut } => {
+                out.stop_reason = reason;
+                out.ended_by = if cut { EndedBy::Client } else { EndedBy::Model };
+                if reason == StopReason::HardBudget && stop_mark.is_none() {
+                    // The server's max_tokens ended the stream inside the thought.
+                    out.ended_by = EndedBy::Server;
+                }
+                let mark = stop_mark.unwrap_or(think_done);
+                let close = Template::close_thought(d, cut);
+                let body = if continuation {
+                    let mut content = String::with_capacity(out.thinking.len() + 200);
+                    content.push_str(&d.think_start);
+                    content.push('\n');
+                    content.push_str(&out.thinking);
+                    content.push_str(&close);
+                    content.push_str(&req.answer_prefix);
+                    messages.push(ChatMessage {
+                        role: "assistant",
+                        content,
+                    });
+                    out.answer.push_str(&req.answer_prefix);
+                    out.chat_answer = Some(ChatAnswer::Continue);
+                    build_chat_body(
+                        dialect,
+                        &ChatBodySpec {
+                            messages: &messages,
+                            max_tokens: req.c_output,
+                            stop: &req.answer_stop,
+                            model: self.cfg.model.as_deref(),
+                            sampling: &req.sampling,
+                            thinking_budget: None,
+                            continue_final: true,
+                            thinking: true,
+                        },
+                    )
+                } else {
+                    let user = messages.last_mut().expect("the user message");
+                    user.content = fallback_user_message(&parts.user, &out.thinking, &close, req);
+                    out.chat_answer = Some(ChatAnswer::Fallback);
+                    build_chat_body(
+                        dialect,
+                        &ChatBodySpec {
+                            messages: &messages,
+                            max_tokens: req.c_output,
+                            stop: &req.answer_stop,
+                            model: self.cfg.model.as_deref(),
+                            sampling: &req.sampling,
+                            thinking_budget: None,
+                            continue_final: false,
+                            thinking: false,
+                        },
+                    )
+                };
+                self.answer_stream(&body, path, continuation, mark, &mut out, on_event)?;
+            }
+        }
+        out.timings.total_ms = ms(t0.elapsed());
+        finish(out)
+    }
+
     /// The portable answer phase: one streamed request with `max_tokens = c_output`.
     fn answer_request(
         &self,
@@ -731,7 +1150,6 @@ impl Session {
         out: &mut ThinkOutcome,
         on_event: &mut dyn FnMut(&ThinkEvent<'_>),
     ) -> Result<(), ThinkError> {
-        let start = Instant::now();
         let with_prefix;
         let prompt = if req.answer_prefix.is_empty() {
             prompt
@@ -750,7 +1168,32 @@ impl Session {
             live_control: false,
         };
         let body = build_body(self.cfg.dialect, &spec);
-        let stream = self.open(&body, Phase::Answer);
+        self.answer_stream(
+            &body,
+            self.cfg.dialect.completions_path(),
+            false,
+            mark,
+            out,
+            on_event,
+        )
+    }
+
+    /// Streams an answer request's `body` to `path`: the answer text goes into
+    /// `out.answer`. `reasoning_is_answer`: a chat server's reasoning field is answer text
+    /// too (a continuation after the closed thought, which a reasoning parser that does
+    /// not see the prompt's end delimiter may still label as reasoning); otherwise it is
+    /// dropped.
+    fn answer_stream(
+        &self,
+        body: &Value,
+        path: &str,
+        reasoning_is_answer: bool,
+        mark: Instant,
+        out: &mut ThinkOutcome,
+        on_event: &mut dyn FnMut(&ThinkEvent<'_>),
+    ) -> Result<(), ThinkError> {
+        let start = Instant::now();
+        let stream = self.open(path, body, Phase::Answer);
         let mut first: Option<Instant> = None;
         let mut last = start;
         let mut chunks = 0u32;
@@ -783,15 +1226,23 @@ impl Session {
                 ReaderMsg::Deltas(batch) => {
                     let mut fin = false;
                     for delta in batch {
-                        if !delta.text.is_empty() {
+                        let reasoning = if reasoning_is_answer {
+                            delta.reasoning.as_str()
+                        } else {
+                            ""
+                        };
+                        for text in [reasoning, delta.text.as_str()] {
+                            if text.is_empty() {
+                                continue;
+                            }
                             chunks += 1;
                             if first.is_none() {
                                 first = Some(now);
                             }
-                            out.answer.push_str(&delta.text);
+                            out.answer.push_str(text);
                             on_event(&ThinkEvent {
                                 kind: EventKind::Answer,
-                                text: &delta.text,
+                                text,
                                 tokens: chunks,
                                 at: now,
                             });
@@ -873,12 +1324,8 @@ impl Session {
         }
     }
 
-    fn open(&self, body: &Value, phase: Phase) -> Stream {
-        let url = format!(
-            "{}{}",
-            self.cfg.base_url,
-            self.cfg.dialect.completions_path()
-        );
+    fn open(&self, path: &str, body: &Value, phase: Phase) -> Stream {
+        let url = format!("{}{path}", self.cfg.base_url);
         let bytes = serde_json::to_vec(body).unwrap_or_default();
         let (tx, rx) = bounded(self.cfg.channel_capacity.max(1));
         let stop = Arc::new(AtomicBool::new(false));
@@ -1139,6 +1586,189 @@ impl ThinkState {
                 cut: false,
             },
         })
+    }
+}
+
+/// The portable fallback's user message: the original one, the partial thought in the
+/// thinking delimiters, and the request for the action only.
+fn fallback_user_message(user: &str, thought: &str, close: &str, req: &ThinkRequest) -> String {
+    let d = &req.delimiters;
+    let mut s = String::with_capacity(user.len() + thought.len() + 300);
+    s.push_str(user.trim_end());
+    s.push_str("\n\n");
+    s.push_str(&d.think_start);
+    s.push('\n');
+    s.push_str(thought);
+    s.push_str(close);
+    s.push_str("(Between the thinking delimiters above is your thinking so far.) Do not think any further: give only the final answer now");
+    if req.answer_prefix.is_empty() {
+        s.push('.');
+    } else {
+        s.push_str(&format!(
+            ", one line starting with `{}`.",
+            req.answer_prefix.trim()
+        ));
+    }
+    s
+}
+
+/// The chat endpoint's thinking stream, as it arrives.
+#[derive(Default)]
+struct ChatState {
+    thinking: String,
+    answer: String,
+    /// Chunks with reasoning text.
+    chunks: u32,
+    answer_chunks: u32,
+    /// `usage.completion_tokens` of the last chunk still in the thought.
+    usage_thought: Option<u32>,
+    /// The usage's reasoning tokens.
+    reasoning_tokens: Option<u32>,
+    first_token: Option<Instant>,
+    last_token: Option<Instant>,
+    first_answer: Option<Instant>,
+    answer_last: Option<Instant>,
+    think_end_at: Option<Instant>,
+    in_answer: bool,
+    last_finish: Option<Finish>,
+    timings: Option<Value>,
+}
+
+impl ChatState {
+    /// Thinking tokens so far: the server's count where it reports one during the
+    /// thought, else the chunks.
+    fn thought_count(&self) -> u32 {
+        self.usage_thought.unwrap_or(self.chunks)
+    }
+
+    /// Applies one chunk; `true` when the answer is complete (`c_output` chunks or a
+    /// stop sequence).
+    fn apply(
+        &mut self,
+        d: Delta,
+        now: Instant,
+        req: &ThinkRequest,
+        on_event: &mut dyn FnMut(&ThinkEvent<'_>),
+    ) -> bool {
+        if d.timings.is_some() {
+            self.timings = d.timings;
+        }
+        if d.finish.is_some() {
+            self.last_finish = d.finish;
+        }
+        if let Some(r) = d.reasoning_tokens {
+            self.reasoning_tokens = Some(r);
+        }
+        if let Some(c) = d.completion_tokens
+            && !self.in_answer
+            && d.text.is_empty()
+        {
+            self.usage_thought = Some(c);
+        }
+        if !d.reasoning.is_empty() {
+            self.first_token.get_or_insert(now);
+            if self.in_answer {
+                if self.answer_text(&d.reasoning, now, req, on_event) {
+                    return true;
+                }
+            } else {
+                self.chunks += 1;
+                self.last_token = Some(now);
+                self.thinking.push_str(&d.reasoning);
+                on_event(&ThinkEvent {
+                    kind: EventKind::Thinking,
+                    text: &d.reasoning,
+                    tokens: self.chunks,
+                    at: now,
+                });
+            }
+        }
+        if d.text.is_empty() {
+            return false;
+        }
+        self.first_token.get_or_insert(now);
+        if !self.in_answer {
+            // The first content: the thought is over.
+            self.in_answer = true;
+            self.think_end_at = Some(now);
+        }
+        let text = if self.answer.is_empty() {
+            d.text.trim_start_matches(['\n', ' '])
+        } else {
+            &d.text
+        };
+        if text.is_empty() {
+            return false;
+        }
+        let text = text.to_string();
+        self.answer_text(&text, now, req, on_event)
+    }
+
+    fn answer_text(
+        &mut self,
+        text: &str,
+        now: Instant,
+        req: &ThinkRequest,
+        on_event: &mut dyn FnMut(&ThinkEvent<'_>),
+    ) -> bool {
+        self.first_answer.get_or_insert(now);
+        self.answer_last = Some(now);
+        self.answer_chunks += 1;
+        self.answer.push_str(text);
+        on_event(&ThinkEvent {
+            kind: EventKind::Answer,
+            text,
+            tokens: self.answer_chunks,
+            at: now,
+        });
+        let mut done = self.answer_chunks >= req.c_output;
+        for s in &req.answer_stop {
+            if let Some(p) = self.answer.find(s.as_str()) {
+                self.answer.truncate(p);
+                done = true;
+            }
+        }
+        done
+    }
+
+    /// The answer came in the thinking stream: who ended the thought.
+    fn in_stream_ending(&self, server_budget: bool, hard: u32) -> ThinkEnding {
+        if server_budget && self.thought_count().max(self.reasoning_tokens.unwrap_or(0)) >= hard {
+            ThinkEnding::InStream {
+                reason: StopReason::HardBudget,
+                ended_by: EndedBy::Server,
+            }
+        } else {
+            ThinkEnding::InStream {
+                reason: StopReason::Natural,
+                ended_by: EndedBy::Model,
+            }
+        }
+    }
+
+    /// The thinking stream ended (`[DONE]`).
+    fn stream_end(&mut self, server_budget: bool, hard: u32) -> ThinkEnding {
+        if self.think_end_at.is_none() {
+            self.think_end_at = self.last_token;
+        }
+        if self.in_answer {
+            return self.in_stream_ending(server_budget, hard);
+        }
+        // The stream ended inside the thought: ask for the answer.
+        match self.last_finish {
+            Some(Finish::Length) => ThinkEnding::Portable {
+                reason: StopReason::HardBudget,
+                cut: true,
+            },
+            Some(Finish::Stop) | None => ThinkEnding::Portable {
+                reason: StopReason::Natural,
+                cut: false,
+            },
+            Some(Finish::Other) => ThinkEnding::Portable {
+                reason: StopReason::ServerEnd,
+                cut: true,
+            },
+        }
     }
 }
 

@@ -22,6 +22,7 @@ fn api_key_from_env_is_sent_as_bearer_and_never_printed() {
     let server = SyntheticServer::start(cfg, Arc::new(TestOracle)).expect("start");
     let t = Target {
         url: server.url(),
+        endpoint: pace_llm_bridge::Endpoint::Completions,
         dialect: Dialect::Vllm,
         extra: Default::default(),
     };

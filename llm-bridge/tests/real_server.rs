@@ -30,6 +30,7 @@ fn target(s: &LlamaServer, dialect: Dialect) -> Target {
     extra.insert("ignore_eos".into(), serde_json::Value::Bool(true));
     Target {
         url: s.url(),
+        endpoint: pace_llm_bridge::Endpoint::Completions,
         dialect,
         extra,
     }

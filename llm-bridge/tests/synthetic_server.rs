@@ -26,6 +26,7 @@ fn server(f: impl FnOnce(&mut SyntheticConfig)) -> SyntheticServer {
 fn target(s: &SyntheticServer) -> Target {
     Target {
         url: s.url(),
+        endpoint: pace_llm_bridge::Endpoint::Completions,
         dialect: Dialect::Vllm,
         extra: Default::default(),
     }

@@ -352,7 +352,7 @@ mod tests {
     use super::*;
     use crate::budget::Tier;
     use iceoryx2_bb_container::string::String as _;
-    use pace_llm_bridge::{Dialect, EndedBy, ThinkEnd, ThinkTimings, TokenSource};
+    use pace_llm_bridge::{Dialect, EndedBy, Endpoint, ThinkEnd, ThinkTimings, TokenSource};
 
     fn core() -> (ReasonCore, State) {
         let problem =
@@ -407,6 +407,10 @@ mod tests {
             tokens_per_s: Some(150.0),
             server_timings: None,
             think_end: ThinkEnd::Portable,
+            endpoint: Endpoint::Completions,
+            budget_enforced_by: None,
+            budget_note: None,
+            chat_answer: None,
         }
     }
 

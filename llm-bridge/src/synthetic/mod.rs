@@ -52,6 +52,25 @@ pub struct Faults {
     pub slow_first_token: Option<Duration>,
 }
 
+/// The field a chat stream carries the thought in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReasoningField {
+    /// `delta.reasoning` (vLLM since late 2025).
+    #[default]
+    Reasoning,
+    /// `delta.reasoning_content` (SGLang, llama.cpp, older vLLM).
+    ReasoningContent,
+}
+
+impl ReasoningField {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Reasoning => "reasoning",
+            Self::ReasoningContent => "reasoning_content",
+        }
+    }
+}
+
 /// Parameters of the synthetic model and server.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SyntheticConfig {
@@ -91,6 +110,11 @@ pub struct SyntheticConfig {
     pub faults: Faults,
     /// If set, every request must carry `Authorization: Bearer <key>` (else 401).
     pub api_key: Option<String>,
+    /// Chat endpoint: the delta field of the thought.
+    pub reasoning_field: ReasoningField,
+    /// Chat endpoint: tokens per stream chunk (vLLM `--stream-interval`); 1 = one token
+    /// per chunk. A chunk never mixes thought and answer.
+    pub chunk_tokens: u32,
 }
 
 impl Default for SyntheticConfig {
@@ -115,6 +139,8 @@ impl Default for SyntheticConfig {
             delimiters: Delimiters::default(),
             faults: Faults::default(),
             api_key: None,
+            reasoning_field: ReasoningField::default(),
+            chunk_tokens: 1,
         }
     }
 }
@@ -145,6 +171,9 @@ impl SyntheticConfig {
         if self.delimiters.think_start.is_empty() || self.delimiters.think_end.is_empty() {
             return bad("delimiters must not be empty");
         }
+        if self.chunk_tokens == 0 {
+            return bad("chunk_tokens must be >= 1");
+        }
         Ok(())
     }
 }
@@ -172,6 +201,10 @@ impl Oracle for PromptListOracle {
 /// What happened to one completions request (the server's view).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct RequestRecord {
+    /// `completions` or `chat`.
+    pub endpoint: &'static str,
+    /// The request body as received.
+    pub body: Value,
     /// `think`, `answer` or `plain`.
     pub mode: &'static str,
     /// Tokens generated (sent).
@@ -391,15 +424,18 @@ fn connection(conn: TcpStream, sh: Arc<Shared>) {
                 let body = json!({"object": "list", "data": [{"id": sh.cfg.model_name, "object": "model", "owned_by": "pace"}]}).to_string();
                 http::write_json(&mut w, 200, &body, keep, "").is_ok()
             }
-            ("POST", "/v1/completions") => completions(&sh, &mut w, &req.body, keep),
-            (_, "/health" | "/v1/models" | "/v1/completions") => http::write_json(
-                &mut w,
-                405,
-                r#"{"error":{"message":"method not allowed"}}"#,
-                keep,
-                "",
-            )
-            .is_ok(),
+            ("POST", "/v1/completions") => completions(&sh, &mut w, &req.body, keep, false),
+            ("POST", "/v1/chat/completions") => completions(&sh, &mut w, &req.body, keep, true),
+            (_, "/health" | "/v1/models" | "/v1/completions" | "/v1/chat/completions") => {
+                http::write_json(
+                    &mut w,
+                    405,
+                    r#"{"error":{"message":"method not allowed"}}"#,
+                    keep,
+                    "",
+                )
+                .is_ok()
+            }
             _ => http::write_json(
                 &mut w,
                 404,
@@ -483,7 +519,117 @@ fn sleep_until(t: Instant, sh: &Shared) -> bool {
     }
 }
 
-fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool {
+/// What a chat token is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// In the thought (the reasoning field).
+    Reasoning,
+    /// The end delimiter: generated, counted as reasoning, not sent (as a reasoning parser
+    /// swallows it).
+    Hidden,
+    /// The answer (`content`).
+    Content,
+}
+
+impl Gen {
+    fn chat_kind(&self, i: u32) -> Kind {
+        if self.mode != "think" || i > self.think_left + 1 {
+            Kind::Content
+        } else if i == self.think_left + 1 {
+            Kind::Hidden
+        } else {
+            Kind::Reasoning
+        }
+    }
+
+    /// Reasoning tokens among the first `n` (chat usage).
+    fn reasoning_tokens(&self, n: u32) -> u32 {
+        if self.mode == "think" {
+            n.min(self.think_left + 2)
+        } else {
+            0
+        }
+    }
+}
+
+/// The text of a message's `content` (a string, or an array of text parts).
+fn content_text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Array(a) => a
+            .iter()
+            .filter_map(|p| p["text"].as_str())
+            .collect::<Vec<_>>()
+            .join(""),
+        _ => String::new(),
+    }
+}
+
+/// Reads a chat request's messages as the model sees them: the user part (system and
+/// last user message, trimmed), what the model already said after the thinking start
+/// (`None`: not thinking), whether the answer line is already open, and the prefix-cache
+/// key.
+fn read_chat(
+    cfg: &SyntheticConfig,
+    v: &Value,
+) -> Result<(String, Option<String>, bool, String), String> {
+    let msgs = v["messages"]
+        .as_array()
+        .ok_or("messages must be an array")?;
+    let d = &cfg.delimiters;
+    let mut system = String::new();
+    let mut user: Option<String> = None;
+    for m in msgs {
+        match m["role"].as_str() {
+            Some("system" | "developer") => system.push_str(&content_text(&m["content"])),
+            Some("user") => user = Some(content_text(&m["content"])),
+            _ => {}
+        }
+    }
+    let user = user.ok_or("no user message")?;
+    let cont = v["continue_final_message"].as_bool().unwrap_or(false);
+    let gen_prompt = v["add_generation_prompt"].as_bool().unwrap_or(!cont);
+    if cont && gen_prompt {
+        return Err(
+            "cannot set both add_generation_prompt and continue_final_message to true".into(),
+        );
+    }
+    let last_assistant = msgs
+        .last()
+        .filter(|m| m["role"] == "assistant")
+        .map(|m| content_text(&m["content"]));
+    let thinking = v["chat_template_kwargs"]["enable_thinking"]
+        .as_bool()
+        .unwrap_or(true);
+    // The portable fallback carries the thought in the user message.
+    let (body, fallback) = match user.rfind(&d.think_start) {
+        Some(i) => (&user[..i], Some(&user[i + d.think_start.len()..])),
+        None => (user.as_str(), None),
+    };
+    let user_part = if system.is_empty() {
+        body.trim_end().to_string()
+    } else {
+        format!("{system}\n{}", body.trim_end())
+    };
+    let (after, opens) = match (cont, last_assistant) {
+        (true, Some(a)) => {
+            let opens = a.trim_end().ends_with("Action:");
+            match a.find(&d.think_start) {
+                Some(i) => (Some(a[i + d.think_start.len()..].to_string()), opens),
+                None => (None, opens),
+            }
+        }
+        _ => match fallback {
+            Some(f) => (Some(f.to_string()), false),
+            None if thinking => (Some(String::new()), false),
+            None => (None, false),
+        },
+    };
+    let key = format!("{user_part}{}", after.as_deref().unwrap_or(""));
+    Ok((user_part, after, opens, key))
+}
+
+fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bool) -> bool {
     let t_req = Instant::now();
     let faults = sh.faults.lock().clone();
     let v: Value = match serde_json::from_slice(body) {
@@ -501,17 +647,28 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
                 .to_string();
         return http::write_json(w, status, &body, keep, extra).is_ok();
     }
-    let prompt = match &v["prompt"] {
-        Value::String(s) => s.clone(),
-        Value::Array(a) if a.len() == 1 && a[0].is_string() => {
+    let chat_read = if chat {
+        match read_chat(&sh.cfg, &v) {
+            Ok(r) => Some(r),
+            Err(e) => return error_json(w, 400, &e, keep),
+        }
+    } else {
+        None
+    };
+    let prompt = match (&chat_read, &v["prompt"]) {
+        (Some((.., key)), _) => key.clone(),
+        (None, Value::String(s)) => s.clone(),
+        (None, Value::Array(a)) if a.len() == 1 && a[0].is_string() => {
             a[0].as_str().unwrap_or("").to_string()
         }
         _ => return error_json(w, 400, "prompt must be a string", keep),
     };
-    // vLLM: max_tokens defaults to 16 on /v1/completions.
+    // vLLM: max_tokens defaults to 16 on /v1/completions; the chat endpoint's default is
+    // the rest of the context.
     let max_tokens = v["max_tokens"]
         .as_u64()
-        .unwrap_or(16)
+        .or(v["max_completion_tokens"].as_u64())
+        .unwrap_or(if chat { u64::from(u32::MAX) } else { 16 })
         .min(u64::from(u32::MAX)) as u32;
     let stream = v["stream"].as_bool().unwrap_or(false);
     let stops: Vec<String> = match &v["stop"] {
@@ -531,10 +688,23 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         .unwrap_or(false);
     let thinking_budget = v["thinking_token_budget"]
         .as_u64()
+        .or(v["custom_params"]["thinking_budget"].as_u64())
         .map(|b| b.min(u64::from(u32::MAX)) as u32);
     let req_seed = v["seed"].as_u64().unwrap_or(0);
 
-    let g = match plan_request(&sh.cfg, &*sh.oracle, &prompt, thinking_budget, req_seed) {
+    let planned = match &chat_read {
+        Some((user, after, opens, _)) => plan_parts(
+            &sh.cfg,
+            &*sh.oracle,
+            user,
+            after.as_deref(),
+            *opens,
+            thinking_budget,
+            req_seed,
+        ),
+        None => plan_request(&sh.cfg, &*sh.oracle, &prompt, thinking_budget, req_seed),
+    };
+    let g = match planned {
         Ok(g) => g,
         // The oracle reads the prompt: what it cannot read is the request's fault.
         Err(e) => return error_json(w, 400, &unreadable_prompt(&e).message, keep),
@@ -550,7 +720,11 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
     } else {
         None
     };
-    let id = format!("cmpl-synth-{}", sh.next_id.fetch_add(1, Ordering::Relaxed));
+    let id = format!(
+        "{}-synth-{}",
+        if chat { "chatcmpl" } else { "cmpl" },
+        sh.next_id.fetch_add(1, Ordering::Relaxed)
+    );
     let created = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -558,6 +732,8 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
     let model_json = serde_json::to_string(&sh.cfg.model_name).unwrap_or_else(|_| "\"\"".into());
 
     let mut record = RequestRecord {
+        endpoint: if chat { "chat" } else { "completions" },
+        body: v.clone(),
         mode: g.mode,
         generated: 0,
         planned_thinking: g.planned,
@@ -580,10 +756,53 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
     let mut alive = true;
     let max_stop = stops.iter().map(String::len).max().unwrap_or(0);
     let usage = |n: u32| {
-        format!(
-            r#"{{"prompt_tokens":{prompt_tokens},"completion_tokens":{n},"total_tokens":{}}}"#,
-            prompt_tokens + n
-        )
+        if chat {
+            format!(
+                r#"{{"prompt_tokens":{prompt_tokens},"completion_tokens":{n},"total_tokens":{},"completion_tokens_details":{{"reasoning_tokens":{}}}}}"#,
+                prompt_tokens + n,
+                g.reasoning_tokens(n)
+            )
+        } else {
+            format!(
+                r#"{{"prompt_tokens":{prompt_tokens},"completion_tokens":{n},"total_tokens":{}}}"#,
+                prompt_tokens + n
+            )
+        }
+    };
+    let field = sh.cfg.reasoning_field.name();
+    // Chat: text not yet sent (batched chunks), its kind and token count.
+    let mut pend = String::new();
+    let mut pend_kind = Kind::Content;
+    let mut pend_n = 0u32;
+    let mut role_sent = false;
+    let mut chat_event = |ev: &mut Vec<u8>, text: &str, kind: Kind, n: u32| {
+        if !role_sent {
+            role_sent = true;
+            let _ = write!(
+                ev,
+                r#"data: {{"id":"{id}","object":"chat.completion.chunk","created":{created},"model":{model_json},"choices":[{{"index":0,"delta":{{"role":"assistant","content":""}},"logprobs":null,"finish_reason":null}}]}}"#
+            );
+            ev.extend_from_slice(b"\n\n");
+        }
+        let text = serde_json::to_string(text).unwrap_or_else(|_| "\"\"".into());
+        let name = if kind == Kind::Reasoning {
+            field
+        } else {
+            "content"
+        };
+        let _ = write!(
+            ev,
+            r#"data: {{"id":"{id}","object":"chat.completion.chunk","created":{created},"model":{model_json},"choices":[{{"index":0,"delta":{{"{name}":{text}}},"logprobs":null,"finish_reason":null}}]"#
+        );
+        if continuous {
+            // Running counts: vLLM's continuous usage has no reasoning details.
+            let _ = write!(
+                ev,
+                r#","usage":{{"prompt_tokens":{prompt_tokens},"completion_tokens":{n},"total_tokens":{}}}"#,
+                prompt_tokens + n
+            );
+        }
+        ev.extend_from_slice(b"}\n\n");
     };
     loop {
         if n >= max_tokens {
@@ -643,7 +862,30 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         } else {
             ""
         };
-        if stream && (!piece.is_empty() || stop_at.is_none()) {
+        if stream && chat {
+            let kind = g.chat_kind(n - 1);
+            ev.clear();
+            if (kind != pend_kind || kind == Kind::Hidden) && pend_n > 0 {
+                chat_event(&mut ev, &pend, pend_kind, n - 1);
+                pend.clear();
+                pend_n = 0;
+            }
+            if kind != Kind::Hidden && !piece.is_empty() {
+                pend.push_str(piece);
+                pend_n += 1;
+                pend_kind = kind;
+                sh.stats.tokens.fetch_add(1, Ordering::Relaxed);
+            }
+            if pend_n >= sh.cfg.chunk_tokens {
+                chat_event(&mut ev, &pend, pend_kind, n);
+                pend.clear();
+                pend_n = 0;
+            }
+            if !ev.is_empty() && http::write_chunk(w, &ev, &mut scratch).is_err() {
+                alive = false;
+                break;
+            }
+        } else if stream && (!piece.is_empty() || stop_at.is_none()) {
             ev.clear();
             let text = serde_json::to_string(piece).unwrap_or_else(|_| "\"\"".into());
             let _ = write!(
@@ -683,7 +925,52 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool) -> bool 
         record.thinking_received = None;
     }
     log(sh, record);
-    if stream {
+    if stream && chat {
+        ev.clear();
+        if pend_n > 0 {
+            chat_event(&mut ev, &pend, pend_kind, n);
+        }
+        let _ = write!(
+            ev,
+            r#"data: {{"id":"{id}","object":"chat.completion.chunk","created":{created},"model":{model_json},"choices":[{{"index":0,"delta":{{}},"logprobs":null,"finish_reason":"{finish}"}}]"#
+        );
+        if continuous {
+            let _ = write!(ev, r#","usage":{}"#, usage(n));
+        }
+        ev.extend_from_slice(b"}\n\n");
+        if include_usage {
+            let _ = write!(
+                ev,
+                r#"data: {{"id":"{id}","object":"chat.completion.chunk","created":{created},"model":{model_json},"choices":[],"usage":{}}}"#,
+                usage(n)
+            );
+            ev.extend_from_slice(b"\n\n");
+        }
+        ev.extend_from_slice(b"data: [DONE]\n\n");
+        if http::write_chunk(w, &ev, &mut scratch).is_err() || http::end_chunked(w).is_err() {
+            return false;
+        }
+        keep
+    } else if chat {
+        let text_of = |k: Kind| -> String {
+            (0..n)
+                .filter(|&i| g.chat_kind(i) == k)
+                .filter_map(|i| g.token(i))
+                .collect()
+        };
+        let reasoning = text_of(Kind::Reasoning);
+        let mut content = text_of(Kind::Content);
+        if let Some(p) = stops.iter().filter_map(|s| content.find(s.as_str())).min() {
+            content.truncate(p);
+        }
+        let body = json!({
+            "id": id, "object": "chat.completion", "created": created, "model": sh.cfg.model_name,
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": content, field: reasoning}, "finish_reason": finish}],
+            "usage": serde_json::from_str::<Value>(&usage(n)).unwrap_or(Value::Null),
+        })
+        .to_string();
+        http::write_json(w, 200, &body, keep, "").is_ok() && keep
+    } else if stream {
         ev.clear();
         let _ = write!(
             ev,
@@ -730,6 +1017,32 @@ fn plan_request(
         Some(i) => (&prompt[..i], Some(&prompt[i + d.think_start.len()..])),
         None => (prompt, None),
     };
+    let strip_action =
+        after.is_some_and(|t| t.contains(&d.think_end)) && prompt.trim_end().ends_with("Action:");
+    plan_parts(
+        cfg,
+        oracle,
+        user,
+        after,
+        strip_action,
+        thinking_budget,
+        req_seed,
+    )
+}
+
+/// Draws everything the model will emit for a user part and what follows the thinking
+/// start (`None`: no thinking block; with the end delimiter: an answer request).
+/// `opens_answer`: the request already opened the answer line (`Action:`).
+fn plan_parts(
+    cfg: &SyntheticConfig,
+    oracle: &dyn Oracle,
+    user: &str,
+    after: Option<&str>,
+    opens_answer: bool,
+    thinking_budget: Option<u32>,
+    req_seed: u64,
+) -> Result<Gen, crate::OracleError> {
+    let d = &cfg.delimiters;
     let base = fnv(user.as_bytes()) ^ cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
     let reply = oracle.consult(user)?;
     let plan = plan_step(cfg, base, user);
@@ -775,7 +1088,7 @@ fn plan_request(
     let mut answer = answer_tokens(choice.action());
     // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
     // only the rest of it.
-    if g.mode == "answer" && prompt.trim_end().ends_with("Action:") {
+    if opens_answer && g.mode != "think" {
         answer.remove(0);
     }
     g.tail.extend(answer);

@@ -4,8 +4,8 @@
 
 use pace_llm_bridge::oracle::valid_actions_block;
 use pace_llm_bridge::{
-    Delimiters, Dialect, EventKind, Oracle, OracleError, OracleReply, Phase, ServerConfig, Session,
-    StopReason, Template, ThinkError, ThinkRequest, TokenSource,
+    Delimiters, Dialect, Endpoint, EventKind, Oracle, OracleError, OracleReply, Phase,
+    ServerConfig, Session, StopReason, Template, ThinkError, ThinkRequest, TokenSource,
 };
 use std::time::{Duration, Instant};
 
@@ -51,16 +51,40 @@ pub struct Target {
     /// Extra sampling fields (e.g. `ignore_eos` for the tiny real model so it does not end
     /// a thought on its own during timing checks).
     pub extra: serde_json::Map<String, serde_json::Value>,
+    /// Completions (the bridge's template) or chat (the server's).
+    pub endpoint: Endpoint,
 }
 
 impl Target {
+    pub fn config(&self) -> ServerConfig {
+        let mut c = ServerConfig::new(self.url.clone(), self.dialect);
+        c.endpoint = self.endpoint;
+        c
+    }
+
     pub fn session(&self) -> Session {
-        Session::new(ServerConfig::new(self.url.clone(), self.dialect)).expect("session")
+        Session::new(self.config()).expect("session")
+    }
+
+    /// How a thought the bridge cut at its budget is counted: the thinking request's
+    /// usage (completions), vLLM's continuous usage (chat), else the chunks (chat: the
+    /// stream is closed before its usage chunk).
+    pub fn cut_source(&self) -> TokenSource {
+        match (self.endpoint, self.dialect) {
+            (Endpoint::Completions, _) => TokenSource::Usage,
+            (Endpoint::Chat, Dialect::Vllm) => TokenSource::UsageCompletion,
+            (Endpoint::Chat, _) => TokenSource::Chunks,
+        }
     }
 
     pub fn request(&self, hard: u32) -> ThinkRequest {
-        let prompt = Template::ChatMl.apply(None, &user_message(1), &Delimiters::default());
-        let mut r = ThinkRequest::new(prompt, hard);
+        let mut r = ThinkRequest::from_template(
+            Template::ChatMl,
+            None,
+            &user_message(1),
+            &Delimiters::default(),
+            hard,
+        );
         r.c_output = 12;
         r.sampling.temperature = 0.0;
         r.sampling.seed = Some(7);
@@ -101,7 +125,8 @@ pub fn check_streaming_counts_match_usage(t: &Target) {
         })
         .expect("think");
     assert!(monotonic && running_ok);
-    assert_eq!(out.token_source, TokenSource::Usage, "{out:?}");
+    assert_eq!(out.token_source, t.cut_source(), "{out:?}");
+    assert_eq!(out.endpoint, t.endpoint);
     assert_eq!(out.thinking_tokens, 24, "{out:?}");
     assert_eq!(out.thinking_chunks, think_events);
     assert_eq!(
@@ -127,6 +152,7 @@ pub fn check_hard_budget_exact(t: &Target, budgets: &[u32]) {
         );
         assert_eq!(out.thinking_tokens, n, "budget {n}: {out:?}");
         assert_eq!(out.thinking_chunks, n, "budget {n}: {out:?}");
+        assert_eq!(out.token_source, t.cut_source(), "budget {n}: {out:?}");
         assert!(out.answer_tokens >= 1 && out.answer_tokens <= 12, "{out:?}");
     }
 }
