@@ -8,7 +8,7 @@ use crate::oracle::RobotouilleOracle;
 use crate::run::{RunError, RunSpec, Summary, run_episode};
 use clap::Args;
 use pace_llm_bridge::synthetic::{SyntheticConfig, SyntheticServer};
-use pace_llm_bridge::{Dialect, ServerConfig, Template};
+use pace_llm_bridge::{Dialect, Endpoint, ServerConfig, Template};
 use pace_sim::Problem;
 use std::sync::Arc;
 use std::time::Duration;
@@ -75,6 +75,11 @@ pub struct EpisodeOptions {
     /// `model` field for --server.
     #[arg(long)]
     pub model: Option<String>,
+    /// Endpoint of the server (--server, or the synthetic one): completions (the bridge
+    /// applies the chat template) or chat (/v1/chat/completions, the server's template
+    /// and reasoning parser).
+    #[arg(long, default_value = "completions")]
+    pub endpoint: String,
     /// Write a JSONL trace (schema: executive/TRACE.md).
     #[arg(long)]
     pub trace: Option<std::path::PathBuf>,
@@ -193,7 +198,12 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
     if virtual_clock && (a.server.is_some() || a.actuator != "sim") {
         return Err("--clock virtual runs the in-process synthetic model and the simulated actuator only (no --server, --actuator sim)".into());
     }
-    let (_server, server_cfg) = match &a.server {
+    let endpoint = Endpoint::parse(&a.endpoint)
+        .ok_or_else(|| format!("unknown --endpoint {} (completions or chat)", a.endpoint))?;
+    if virtual_clock && endpoint != Endpoint::Completions {
+        return Err("--clock virtual runs the model in process: no --endpoint".into());
+    }
+    let (_server, mut server_cfg) = match &a.server {
         Some(url) => {
             let d = Dialect::parse(&a.dialect)
                 .ok_or_else(|| format!("unknown dialect {}", a.dialect))?;
@@ -231,6 +241,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         }
         other => return Err(format!("unknown --actuator {other} (sim or iceoryx2)").into()),
     };
+    server_cfg.endpoint = endpoint;
     let spec = RunSpec {
         problem: Arc::new(problem),
         method,

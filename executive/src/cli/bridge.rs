@@ -4,8 +4,8 @@
 use clap::Args;
 use pace_llm_bridge::synthetic::{PromptListOracle, SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{
-    Delimiters, Dialect, EventKind, Oracle, ServerConfig, Session, Template, ThinkEnd,
-    ThinkOutcome, ThinkRequest,
+    ChatAnswer, Delimiters, Dialect, Endpoint, EventKind, Oracle, ServerConfig, Session, Template,
+    ThinkEnd, ThinkOutcome, ThinkRequest,
 };
 use std::io::Write;
 use std::process::ExitCode;
@@ -21,6 +21,15 @@ pub struct ThinkArgs {
     /// Server dialect: vllm, llamacpp, llamacpp-native, sglang or openai.
     #[arg(long, default_value = "openai")]
     pub dialect: String,
+    /// Endpoint: completions (the --template is applied by the bridge) or chat
+    /// (/v1/chat/completions: the server's template and reasoning parser; --template only
+    /// says whether to think, plain = no).
+    #[arg(long, default_value = "completions")]
+    pub endpoint: String,
+    /// Chat endpoint: how the answer follows a cut thought: auto (assistant-prefix
+    /// continuation where the dialect has it, else the fallback), continue or fallback.
+    #[arg(long, default_value = "auto")]
+    pub chat_answer: String,
     /// Chat template applied to the prompt file: chatml (Qwen3, thinking opened),
     /// deepseek (R1 style, thinking opened) or plain (no thinking).
     #[arg(long, default_value = "chatml")]
@@ -99,13 +108,18 @@ fn think_inner(a: ThinkArgs) -> Result<ExitCode, String> {
     };
     let mut cfg = ServerConfig::new(a.server.clone(), dialect);
     cfg.think_end = think_end;
+    endpoint_options(&a, &mut cfg)?;
     cfg.model = a.model.clone();
     cfg.api_key_env = a.api_key_env.clone();
     let mut session = Session::new(cfg).map_err(|e| e.to_string())?;
     let delims = Delimiters::default();
-    let prompt = template.apply(system.as_deref(), user.trim_end(), &delims);
-    let mut req = ThinkRequest::new(prompt, a.hard_budget);
-    req.thinking = template.thinks();
+    let mut req = ThinkRequest::from_template(
+        template,
+        system.as_deref(),
+        user.trim_end(),
+        &delims,
+        a.hard_budget,
+    );
     req.c_output = a.c_output;
     req.answer_stop = a.answer_stop.iter().map(|s| unescape(s)).collect();
     req.sampling.temperature = a.temperature;
@@ -179,6 +193,23 @@ fn think_inner(a: ThinkArgs) -> Result<ExitCode, String> {
             }
         }
     }
+}
+
+/// `--endpoint` and `--chat-answer` into `cfg`.
+fn endpoint_options(a: &ThinkArgs, cfg: &mut ServerConfig) -> Result<(), String> {
+    cfg.endpoint = Endpoint::parse(&a.endpoint)
+        .ok_or_else(|| format!("unknown --endpoint {} (completions or chat)", a.endpoint))?;
+    cfg.chat_answer = match a.chat_answer.as_str() {
+        "auto" => ChatAnswer::Auto,
+        "continue" => ChatAnswer::Continue,
+        "fallback" => ChatAnswer::Fallback,
+        other => {
+            return Err(format!(
+                "unknown --chat-answer {other} (auto, continue or fallback)"
+            ));
+        }
+    };
+    Ok(())
 }
 
 /// The `--json` object: the outcome plus `ok`, `dialect` and `template`.
@@ -322,6 +353,59 @@ mod tests {
             assert!(v["timings"][t].is_number(), "{t}: {v}");
         }
         assert_eq!(unescape("a\\nb"), "a\nb");
+    }
+
+    #[test]
+    fn think_over_the_chat_endpoint() {
+        use clap::{Args as _, FromArgMatches as _};
+        let server = SyntheticServer::start(
+            SyntheticConfig {
+                tokens_per_s: 0.0,
+                ..SyntheticConfig::default()
+            },
+            Arc::new(PromptListOracle),
+        )
+        .expect("server");
+        let parse = |extra: &[&str]| {
+            let url = server.url();
+            let mut argv = vec!["think", "--server", &url, "--dialect", "vllm"];
+            argv.extend(["--prompt-file", "p.txt", "--hard-budget", "12"]);
+            argv.extend(extra);
+            let m = ThinkArgs::augment_args(clap::Command::new("think"))
+                .try_get_matches_from(argv)
+                .expect("parses");
+            ThinkArgs::from_arg_matches(&m).expect("args")
+        };
+        let mut cfg = ServerConfig::new(server.url(), Dialect::Vllm);
+        endpoint_options(&parse(&[]), &mut cfg).expect("defaults");
+        assert_eq!(
+            (cfg.endpoint, cfg.chat_answer),
+            (Endpoint::Completions, ChatAnswer::Auto)
+        );
+        endpoint_options(
+            &parse(&["--endpoint", "chat", "--chat-answer", "fallback"]),
+            &mut cfg,
+        )
+        .expect("chat");
+        assert_eq!(
+            (cfg.endpoint, cfg.chat_answer),
+            (Endpoint::Chat, ChatAnswer::Fallback)
+        );
+        assert!(endpoint_options(&parse(&["--endpoint", "x"]), &mut cfg).is_err());
+        let mut session = Session::new(cfg).expect("session");
+        let user = "Valid Actions:\nmove(robot1, table1)\npick(robot1, lettuce1)\n\nAnswer.";
+        let req =
+            ThinkRequest::from_template(Template::ChatMl, None, user, &Delimiters::default(), 12);
+        let v = outcome_json(
+            &session.think(&req).expect("think"),
+            Dialect::Vllm,
+            Template::ChatMl,
+        );
+        assert_eq!(v["endpoint"], "chat");
+        assert_eq!(v["thinking_tokens"], 12);
+        assert_eq!(v["token_source"], "usage_completion");
+        assert_eq!(v["chat_answer"], "fallback");
+        assert_eq!(server.stats().log[0].endpoint, "chat");
     }
 
     #[test]

@@ -330,8 +330,14 @@ fn request(
     } else {
         Template::Plain
     };
-    let text = tpl.apply(Some(prompt::SYSTEM), &user, delims);
-    let mut req = ThinkRequest::new(text, plan.hard_cap.max(1));
+    // Both endpoints: the templated prompt (completions) and the messages (chat).
+    let mut req = ThinkRequest::from_template(
+        tpl,
+        Some(prompt::SYSTEM),
+        &user,
+        delims,
+        plan.hard_cap.max(1),
+    );
     req.thinking = plan.think && tpl.thinks() && plan.hard_cap > 0;
     req.soft_budget = plan.soft;
     req.c_output = cfg.method.budget.c_output;
