@@ -11,7 +11,8 @@ mod common;
 use common::Target;
 use pace_llm_bridge::real_server::LlamaServer;
 use pace_llm_bridge::{
-    Dialect, EndedBy, EventKind, ServerConfig, Session, StopReason, ThinkEnd, TokenSource,
+    BudgetEnforcement, ChatAnswer, Dialect, EndedBy, Endpoint, EventKind, ServerConfig, Session,
+    StopReason, ThinkEnd, TokenSource,
 };
 use parking_lot::Mutex;
 use std::time::{Duration, Instant};
@@ -211,4 +212,89 @@ fn real_cut_stops_the_servers_generation() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// llama-server on the chat endpoint: `--jinja` with a template that opens a thinking
+/// block (`real-server/think.jinja`), so its reasoning parser streams SmolLM2's output as
+/// `delta.reasoning_content`, as it would a reasoning model's.
+fn start_chat() -> LlamaServer {
+    let template = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/real-server/think.jinja");
+    match LlamaServer::start(2, 4096, &["--jinja", "--chat-template-file", template]) {
+        Ok(s) => s,
+        Err(e) => panic!("real llama-server unavailable: {e}"),
+    }
+}
+
+fn chat_target(s: &LlamaServer) -> Target {
+    let mut t = target(s, Dialect::LlamaCpp);
+    t.endpoint = Endpoint::Chat;
+    t
+}
+
+#[test]
+fn real_chat_streaming_budget_and_cuts() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start_chat();
+    let t = chat_target(&s);
+    // The thought streams in the reasoning field, one token per chunk; the bridge cuts it
+    // at the budget (llama-server has no per-request thinking budget) and the answer
+    // follows by continuing the assistant message.
+    common::check_streaming_counts_match_usage(&t);
+    common::check_hard_budget_exact(&t, &[1, 9, 40]);
+    common::check_deadline_cut(&t, Duration::from_millis(1500));
+    common::check_cutter(&t, Duration::from_millis(1200));
+}
+
+#[test]
+fn real_chat_usage_continuation_and_fallback() {
+    let _g = ONE_AT_A_TIME.lock();
+    let s = start_chat();
+    let t = chat_target(&s);
+    for answer in [ChatAnswer::Continue, ChatAnswer::Fallback] {
+        let mut cfg = t.config();
+        cfg.chat_answer = answer;
+        let mut sess = Session::new(cfg).expect("session");
+        // The server's max_tokens ends the stream inside the thought: its usage chunk
+        // comes, and counts the thought. (Extra fields go into every request: the answer
+        // request's max_tokens is 20 too.)
+        let mut req = t.request(100);
+        req.sampling
+            .extra
+            .insert("max_tokens".into(), serde_json::json!(20));
+        req.answer_prefix = "Action:".into();
+        let mut thinking_events = 0;
+        let out = sess
+            .think_with(&req, &mut |ev| {
+                if ev.kind == EventKind::Thinking {
+                    thinking_events += 1;
+                }
+            })
+            .expect("think");
+        assert_eq!(out.endpoint, Endpoint::Chat);
+        assert_eq!(out.stop_reason, StopReason::HardBudget, "{out:?}");
+        assert_eq!(out.ended_by, EndedBy::Server, "{out:?}");
+        assert_eq!(
+            (out.thinking_tokens, out.token_source),
+            (20, TokenSource::UsageCompletion),
+            "{out:?}"
+        );
+        assert_eq!(out.thinking_chunks, thinking_events);
+        assert!(!out.thinking.trim().is_empty(), "{out:?}");
+        assert_eq!(out.chat_answer, Some(answer), "{out:?}");
+        assert_eq!(out.budget_enforced_by, Some(BudgetEnforcement::ClientCut));
+        assert!(out.budget_note.is_some());
+        assert!(out.answer_tokens >= 1 && out.answer_tokens <= 20, "{out:?}");
+        assert!(!out.answer.trim().is_empty(), "{out:?}");
+        if answer == ChatAnswer::Continue {
+            assert!(out.answer.starts_with("Action:"), "{out:?}");
+        }
+        assert!(
+            out.timings.cut_to_first_answer_token_ms.is_some(),
+            "{out:?}"
+        );
+    }
+    // No per-request thinking budget on llama-server's chat endpoint: refused.
+    let mut cfg = t.config();
+    cfg.think_end = ThinkEnd::ServerBudget;
+    assert!(Session::new(cfg).is_err());
 }
