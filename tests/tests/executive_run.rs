@@ -136,3 +136,36 @@ fn a_toml_method_file_is_used() {
     assert!(s.records.iter().all(|r| r.soft == 100), "{s:?}");
     let _ = std::fs::remove_file(path);
 }
+
+#[test]
+fn pace_run_over_the_chat_endpoint() {
+    // `pace run --server URL --dialect vllm --endpoint chat` against a synthetic server
+    // with the planner as its oracle: every request goes to /v1/chat/completions.
+    use pace_llm_bridge::synthetic::SyntheticServer;
+    let scale = 0.02;
+    let oracle =
+        pace_executive::oracle::RobotouilleOracle::load("synchronous/0_cheese_sandwich", 42)
+            .expect("oracle");
+    let cfg = episode::synthetic_config(42, 150.0, scale);
+    let server = SyntheticServer::start(cfg, std::sync::Arc::new(oracle)).expect("server");
+    let mut a = args("pace", scale);
+    a.server = Some(server.url());
+    a.dialect = "vllm".into();
+    a.endpoint = "chat".into();
+    let s = episode::run(&a).expect("run");
+    assert!(s.steps > 0 && s.think_s > 0.0, "{s:?}");
+    let log = server.stats().log;
+    assert!(log.len() >= 2, "{log:?}");
+    assert!(log.iter().all(|r| r.endpoint == "chat"), "{log:?}");
+    assert!(log.iter().any(|r| r.mode == "think"));
+    // The executive's system and user messages, not a templated prompt.
+    assert_eq!(log[0].body["messages"][0]["role"], "system");
+    assert!(log[0].body.get("prompt").is_none());
+    // A wrong endpoint is an option error; virtual time has no endpoint.
+    a.endpoint = "x".into();
+    assert!(episode::run(&a).is_err());
+    let mut v = args("pace", scale);
+    v.clock = "virtual".into();
+    v.endpoint = "chat".into();
+    assert!(episode::run(&v).is_err());
+}

@@ -3,7 +3,9 @@
 //! `include_usage` / `continuous_usage_stats`, `thinking_token_budget`) and simulates a
 //! reasoning model. See `llm-bridge/SYNTHETIC.md` for the model and its calibration.
 //!
-//! Endpoints: `POST /v1/completions` (streamed or not), `GET /v1/models`, `GET /health`.
+//! Endpoints: `POST /v1/completions` and `POST /v1/chat/completions` (streamed or not;
+//! chat: the thought in a reasoning field, usage with reasoning tokens,
+//! `continue_final_message`, batched chunks), `GET /v1/models`, `GET /health`.
 //!
 //! How a prompt is read: the text before the last thinking-start delimiter (`<think>`) is
 //! the *user part* (handed to the [`Oracle`]); the text after it is what the model already
