@@ -348,8 +348,14 @@ fn request(
     } else {
         Template::Plain
     };
-    let text = tpl.apply(Some(prompt::SYSTEM), &user, delims);
-    let mut req = ThinkRequest::new(text, plan.hard_cap.max(1));
+    // Both endpoints: the templated prompt (completions) and the messages (chat).
+    let mut req = ThinkRequest::from_template(
+        tpl,
+        Some(prompt::SYSTEM),
+        &user,
+        delims,
+        plan.hard_cap.max(1),
+    );
     req.thinking = plan.think && tpl.thinks() && plan.hard_cap > 0;
     req.soft_budget = plan.soft;
     req.c_output = cfg.method.budget.c_output;
@@ -370,7 +376,7 @@ mod tests {
     use super::*;
     use crate::budget::Tier;
     use iceoryx2_bb_container::string::String as _;
-    use pace_llm_bridge::{Dialect, EndedBy, ThinkEnd, ThinkTimings, TokenSource};
+    use pace_llm_bridge::{Dialect, EndedBy, Endpoint, ThinkEnd, ThinkTimings, TokenSource};
 
     fn core() -> (ReasonCore, State) {
         let problem =
@@ -426,6 +432,10 @@ mod tests {
             tokens_per_s: Some(150.0),
             server_timings: None,
             think_end: ThinkEnd::Portable,
+            endpoint: Endpoint::Completions,
+            budget_enforced_by: None,
+            budget_note: None,
+            chat_answer: None,
         }
     }
 
