@@ -786,24 +786,12 @@ impl Session {
             TokenSource::Chunks
         };
         out.server_timings = st.timings.take();
-        // The per-request overhead: the wait for the first token, or all of the wait when
-        // the thought was cut before one came (prefill that outlasted the window).
-        match st.first_token {
-            Some(f) => self.speed.record_first_token_wait(f - t0),
-            None => self
-                .speed
-                .record_first_token_wait(st.think_end_at.unwrap_or(think_done) - t0),
-        }
-        if let Some(p) = out
-            .server_timings
-            .as_ref()
-            .and_then(|t| t.get("prompt_ms"))
-            .and_then(Value::as_f64)
-            .filter(|p| p.is_finite() && *p >= 0.0)
-        {
-            self.speed
-                .record_server_prefill(Duration::from_secs_f64(p / 1e3));
-        }
+        self.record_overhead(
+            t0,
+            st.first_token,
+            st.think_end_at.unwrap_or(think_done),
+            out.server_timings.as_ref(),
+        );
         if let (Some(a), Some(b)) = (st.first_token, st.last_token)
             && out.thinking_tokens >= 2
             && b > a
@@ -857,6 +845,28 @@ impl Session {
     /// The chat endpoint: one stream for the thought (reasoning field) and, after a
     /// natural end or the server's budget, the answer (`content`); after a cut, the
     /// answer by assistant-prefix continuation or the portable fallback.
+    /// The per-request overhead a thought showed: its wait for the first token, or all of
+    /// its wait when it ended before one came (prefill that outlasted the window), and the
+    /// server's own prefill time where it reports one (llama.cpp `timings.prompt_ms`).
+    fn record_overhead(
+        &self,
+        t0: Instant,
+        first_token: Option<Instant>,
+        think_end: Instant,
+        server_timings: Option<&Value>,
+    ) {
+        self.speed
+            .record_first_token_wait(first_token.unwrap_or(think_end) - t0);
+        if let Some(p) = server_timings
+            .and_then(|t| t.get("prompt_ms"))
+            .and_then(Value::as_f64)
+            .filter(|p| p.is_finite() && *p >= 0.0)
+        {
+            self.speed
+                .record_server_prefill(Duration::from_secs_f64(p / 1e3));
+        }
+    }
+
     fn run_chat(
         &self,
         req: &ThinkRequest,
@@ -1073,6 +1083,12 @@ impl Session {
             (st.chunks, TokenSource::Chunks)
         };
         out.server_timings = st.timings.take();
+        self.record_overhead(
+            t0,
+            st.first_token,
+            st.think_end_at.unwrap_or(think_done),
+            out.server_timings.as_ref(),
+        );
         if let (Some(a), Some(b)) = (st.first_token, st.last_token)
             && out.thinking_tokens >= 2
             && b > a

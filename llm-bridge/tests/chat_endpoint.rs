@@ -442,3 +442,17 @@ fn chat_errors_are_typed() {
         })
     ));
 }
+
+#[test]
+fn chat_thoughts_feed_the_per_request_overhead_estimate() {
+    // Every request waits 300 ms for its first token (a slow prefill).
+    let s = server(|c| c.faults.slow_first_token = Some(Duration::from_millis(300)));
+    let t = target(&s, Dialect::Vllm);
+    let mut sess = t.session();
+    assert_eq!(sess.speed().snapshot().waits, 0);
+    sess.think(&t.request(5)).expect("think");
+    let snap = sess.speed().snapshot();
+    // The thought's wait and the answer's (a continuation is a second request).
+    assert_eq!(snap.waits, 2, "{snap:?}");
+    assert!(snap.overhead_s >= 0.3, "{snap:?}");
+}
