@@ -311,8 +311,9 @@ pub struct Proposal {
     pub max_token_wait: Nanos,
     /// Live decode rate of the server, tokens per wall second (0 = unknown).
     pub live_tokens_per_s: f64,
-    /// Request sent to the first thinking token, or to the cut when none came (zero for
-    /// a thought without thinking).
+    /// The longest wait for a first token over the try's requests: request sent to the
+    /// first thinking token (to the cut when none came), and the answer request's wait
+    /// for its first token after the thinking ended.
     pub first_token_wait: Nanos,
     /// The bridge's per-request overhead estimate, wall seconds (0 = unknown): see
     /// `pace_llm_bridge::SpeedSnapshot::overhead_s`.

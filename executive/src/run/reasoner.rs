@@ -252,6 +252,7 @@ pub fn run(
         // Progress, and the longest wait for a token (time to first token included).
         let mut last_at = started;
         let mut first_at: Option<Instant> = None;
+        let mut first_answer_at: Option<Instant> = None;
         let mut max_wait = Duration::ZERO;
         let mut pm = Progress {
             job: plan.job,
@@ -272,6 +273,8 @@ pub fn run(
                 }
                 first_at.get_or_insert(ev.at);
                 last_at = ev.at;
+            } else {
+                first_answer_at.get_or_insert(ev.at);
             }
             if phase != pm.phase || ev.tokens % PROGRESS_EVERY == 0 {
                 pm.phase = phase;
@@ -291,28 +294,34 @@ pub fn run(
         if snap.waits > 0 {
             out.live_overhead_s = snap.overhead_s;
         }
-        let think_end = result
-            .as_ref()
-            .ok()
-            .filter(|o| o.stop_reason != pace_llm_bridge::StopReason::NoThinking)
-            .map(|o| started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0));
+        let thought = result.as_ref().ok().map(|o| {
+            let thinks = o.stop_reason != pace_llm_bridge::StopReason::NoThinking;
+            let end = started + Duration::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
+            (thinks, end)
+        });
         core.conclude(&plan, &state, result, &mut out);
-        if let Some(think_end) = think_end {
-            match first_at {
-                // A thought cut while the server was silent after a token: a stall.
-                Some(first) => {
-                    let tail =
-                        Nanos(think_end.saturating_duration_since(last_at).as_nanos() as u64);
-                    out.max_token_wait = out.max_token_wait.max(tail);
-                    out.first_token_wait =
-                        Nanos(first.saturating_duration_since(started).as_nanos() as u64);
-                }
-                // No token at all before the thought ended: the wait was the prefill.
-                None => {
-                    out.first_token_wait =
-                        Nanos(think_end.saturating_duration_since(started).as_nanos() as u64);
+        if let Some((thinks, think_end)) = thought {
+            let since =
+                |a: Instant, b: Instant| Nanos(a.saturating_duration_since(b).as_nanos() as u64);
+            // The longest wait for a first token over the thought's requests: the thought's
+            // own (to the cut when no token came: the prefill outlasted it), and the answer
+            // request's from the end of thinking.
+            let mut wait = Nanos::ZERO;
+            if thinks {
+                match first_at {
+                    // A thought cut while the server was silent after a token: a stall.
+                    Some(first) => {
+                        out.max_token_wait = out.max_token_wait.max(since(think_end, last_at));
+                        wait = since(first, started);
+                    }
+                    None => wait = since(think_end, started),
                 }
             }
+            if let Some(a) = first_answer_at {
+                let from = if thinks { think_end } else { started };
+                wait = wait.max(since(a, from));
+            }
+            out.first_token_wait = wait;
         }
         if !proposals.publish(&out) {
             stats.publish_failures += 1;

@@ -348,10 +348,22 @@ impl Scheduler<'_> {
                     wait = wait.max(tl.thinking_done.saturating_sub(*last));
                 }
                 p.max_token_wait = Nanos(wait.as_nanos() as u64);
-                if t.outcome.stop_reason != pace_llm_bridge::StopReason::NoThinking {
-                    let first = tl.thinking.first().copied().unwrap_or(tl.thinking_done);
-                    p.first_token_wait = Nanos(first.as_nanos() as u64);
+                // The longest wait for a first token, as the real reasoner measures it.
+                let thinks = t.outcome.stop_reason != pace_llm_bridge::StopReason::NoThinking;
+                let mut first_wait = if thinks {
+                    tl.thinking.first().copied().unwrap_or(tl.thinking_done)
+                } else {
+                    Duration::ZERO
+                };
+                if let Some(a) = tl.answer.first() {
+                    let from = if thinks {
+                        tl.thinking_done
+                    } else {
+                        Duration::ZERO
+                    };
+                    first_wait = first_wait.max(a.saturating_sub(from));
                 }
+                p.first_token_wait = Nanos(first_wait.as_nanos() as u64);
                 let snap = self.model.speed().snapshot();
                 if snap.samples > 0 {
                     p.live_tokens_per_s = snap.tokens_per_s;
