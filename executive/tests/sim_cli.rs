@@ -97,9 +97,8 @@ fn solve_json_reports_an_optimal_plan() {
 
 #[test]
 fn invalid_actions_in_a_trace_consume_no_step() {
-    let dir = std::env::temp_dir().join(format!("pace-sim-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let actions = dir.join("actions.txt");
+    let dir = TempDir::new("pace-sim-cli");
+    let actions = dir.0.join("actions.txt");
     std::fs::write(
         &actions,
         "Juggle robot1\nMove robot1 from table1 to board1\n",
@@ -145,9 +144,8 @@ fn bad_input_is_a_clear_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown instance"));
 
-    let dir = std::env::temp_dir().join(format!("pace-sim-cli-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let env = dir.join("kitchen.json");
+    let dir = TempDir::new("pace-sim-cli-bad");
+    let env = dir.0.join("kitchen.json");
     std::fs::write(
         &env,
         "{\n  \"stations\": [ {\"name\": \"table\", \"x\": \"zero\"} ]\n}\n",
@@ -160,4 +158,22 @@ fn bad_input_is_a_clear_error() {
         stderr.contains("kitchen.json:2:") && stderr.contains("stations[0].x"),
         "{stderr}"
     );
+}
+
+/// A folder of its own under the system's temporary folder, removed when dropped (also
+/// when the test fails).
+struct TempDir(std::path::PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
