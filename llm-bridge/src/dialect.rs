@@ -205,21 +205,27 @@ pub(crate) struct ServerBudgetSpec<'a> {
     pub message: &'a str,
 }
 
-pub(crate) fn build_body(dialect: Dialect, spec: &BodySpec<'_>) -> Value {
+/// What every streamed request carries on both endpoints: model, stream, sampling, stops.
+fn stream_body(model: Option<&str>, sampling: &Sampling, stop: &[String]) -> Map<String, Value> {
     let mut m = Map::new();
-    if let Some(model) = spec.model {
+    if let Some(model) = model {
         m.insert("model".into(), json!(model));
     }
-    m.insert("prompt".into(), json!(spec.prompt));
     m.insert("stream".into(), json!(true));
-    m.insert("temperature".into(), json!(spec.sampling.temperature));
-    m.insert("top_p".into(), json!(spec.sampling.top_p));
-    if let Some(seed) = spec.sampling.seed {
+    m.insert("temperature".into(), json!(sampling.temperature));
+    m.insert("top_p".into(), json!(sampling.top_p));
+    if let Some(seed) = sampling.seed {
         m.insert("seed".into(), json!(seed));
     }
-    if !spec.stop.is_empty() {
-        m.insert("stop".into(), json!(spec.stop));
+    if !stop.is_empty() {
+        m.insert("stop".into(), json!(stop));
     }
+    m
+}
+
+pub(crate) fn build_body(dialect: Dialect, spec: &BodySpec<'_>) -> Value {
+    let mut m = stream_body(spec.model, spec.sampling, spec.stop);
+    m.insert("prompt".into(), json!(spec.prompt));
     match dialect {
         Dialect::LlamaCppNative => {
             m.insert("n_predict".into(), json!(spec.max_tokens));
@@ -305,20 +311,8 @@ pub(crate) struct ChatBodySpec<'a> {
 }
 
 pub(crate) fn build_chat_body(dialect: Dialect, spec: &ChatBodySpec<'_>) -> Value {
-    let mut m = Map::new();
-    if let Some(model) = spec.model {
-        m.insert("model".into(), json!(model));
-    }
+    let mut m = stream_body(spec.model, spec.sampling, spec.stop);
     m.insert("messages".into(), json!(spec.messages));
-    m.insert("stream".into(), json!(true));
-    m.insert("temperature".into(), json!(spec.sampling.temperature));
-    m.insert("top_p".into(), json!(spec.sampling.top_p));
-    if let Some(seed) = spec.sampling.seed {
-        m.insert("seed".into(), json!(seed));
-    }
-    if !spec.stop.is_empty() {
-        m.insert("stop".into(), json!(spec.stop));
-    }
     match dialect {
         // OpenAI-style hosted APIs: `max_tokens` is deprecated (and refused by reasoning
         // models) on the chat endpoint.
