@@ -37,6 +37,7 @@ pub mod budget;
 pub mod cli;
 pub mod config;
 pub mod episode;
+pub mod eval;
 pub mod events;
 pub mod gantt;
 pub mod oracle;

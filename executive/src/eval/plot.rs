@@ -1,0 +1,1 @@
+//! Plots of an evaluation (see the module docs of `eval`).

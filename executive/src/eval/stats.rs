@@ -1,0 +1,1 @@
+//! Statistics of an evaluation (see the module docs of `eval`).
