@@ -7,7 +7,7 @@ use crate::config::MethodConfig;
 use crate::oracle::RobotouilleOracle;
 use crate::run::{RunError, RunSpec, Summary, run_episode};
 use clap::Args;
-use pace_llm_bridge::synthetic::{SyntheticConfig, SyntheticServer};
+use pace_llm_bridge::synthetic::{ModelParams, Profile, SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{Dialect, Endpoint, ServerConfig, Template};
 use pace_sim::Problem;
 use std::sync::Arc;
@@ -89,6 +89,12 @@ pub struct EpisodeOptions {
     /// Decode rate of the in-process synthetic model, tokens per nominal second.
     #[arg(long, default_value_t = 150.0)]
     pub synthetic_tokens_per_s: f64,
+    /// Parameters of the in-process synthetic model: `demo` (a stronger simulated
+    /// reasoner: the default episode usually reaches its goal) or `paper` (fitted to the
+    /// paper's tables, as `pace eval` uses). Success under either is a property of the
+    /// simulation.
+    #[arg(long, default_value = "demo")]
+    pub profile: String,
     /// Real-time policy of the execution thread: off, warn or strict.
     #[arg(long, default_value = "off")]
     pub rt: String,
@@ -148,17 +154,44 @@ pub fn synthetic_server(
     Ok((server, c))
 }
 
-/// The synthetic model of `pace run`: seeded by the instance seed, decoding at
-/// `tokens_per_s` per nominal second, every duration scaled by `time_scale`.
+/// The synthetic model of `pace run` under the `demo` profile: seeded by the instance
+/// seed, decoding at `tokens_per_s` per nominal second, every duration scaled by
+/// `time_scale`.
 pub fn synthetic_config(seed: u64, tokens_per_s: f64, time_scale: f64) -> SyntheticConfig {
-    SyntheticConfig {
-        seed,
-        tokens_per_s: tokens_per_s / time_scale,
-        ttft_base: Duration::from_secs_f64(0.06 * time_scale),
-        // Prefill scales with time like decoding does.
-        prefill_tokens_per_s: SyntheticConfig::default().prefill_tokens_per_s / time_scale,
-        ..SyntheticConfig::default()
+    ModelParams {
+        tokens_per_s,
+        ..Profile::Demo.params()
     }
+    .config(seed, time_scale)
+}
+
+/// Starts the in-process synthetic server with `params` for `problem` (its planner is
+/// the oracle), seeded with `seed`, every duration scaled by `time_scale`.
+pub fn synthetic_server_with(
+    problem: &Problem,
+    params: &ModelParams,
+    seed: u64,
+    time_scale: f64,
+) -> Result<(SyntheticServer, ServerConfig), String> {
+    let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
+    let server =
+        SyntheticServer::start(params.config(seed, time_scale), oracle).map_err(|e| e.to_string())?;
+    let c = ServerConfig::new(server.url(), Dialect::Vllm);
+    Ok((server, c))
+}
+
+/// The model parameters of `--profile` with `--synthetic-tokens-per-s`.
+pub fn model_params(profile: &str, tokens_per_s: f64) -> Result<ModelParams, String> {
+    let p = Profile::parse(profile).ok_or_else(|| {
+        let names: Vec<&str> = Profile::ALL.iter().map(|p| p.name()).collect();
+        format!("unknown --profile {profile} (one of {})", names.join(", "))
+    })?;
+    let params = ModelParams {
+        tokens_per_s,
+        ..p.params()
+    };
+    params.validate().map_err(|e| format!("--synthetic-tokens-per-s: {e}"))?;
+    Ok(params)
 }
 
 /// Loads the instance and method, starts the synthetic server unless `server` is given,
@@ -203,6 +236,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
     if virtual_clock && endpoint != Endpoint::Completions {
         return Err("--clock virtual runs the model in process: no --endpoint".into());
     }
+    let params = model_params(&a.profile, a.synthetic_tokens_per_s)?;
     let (_server, mut server_cfg) = match &a.server {
         Some(url) => {
             let d = Dialect::parse(&a.dialect)
@@ -217,8 +251,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
             ServerConfig::new("http://virtual.invalid", Dialect::Vllm),
         ),
         None => {
-            let (server, c) =
-                synthetic_server(&problem, a.seed, a.synthetic_tokens_per_s, a.time_scale)?;
+            let (server, c) = synthetic_server_with(&problem, &params, a.seed, a.time_scale)?;
             (Some(server), c)
         }
     };
@@ -263,7 +296,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
             return Err("--clock virtual drives the simulated actuator only".into());
         };
         let setup = crate::run::virtual_time::VirtualSetup {
-            model: synthetic_config(a.seed, a.synthetic_tokens_per_s, a.time_scale),
+            model: params.config(a.seed, a.time_scale),
             oracle: Arc::new(RobotouilleOracle::new((*spec.problem).clone())),
             faults,
         };
@@ -271,6 +304,10 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
     } else {
         run_episode(&spec)?
     };
+    let mut s = s;
+    if a.server.is_none() {
+        s.model = Some(params);
+    }
     if let Some(p) = &a.gantt {
         std::fs::write(p, crate::gantt::svg(&s)).map_err(|source| EpisodeError::Gantt {
             path: p.clone(),

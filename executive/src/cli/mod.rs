@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod actuator;
 pub mod bridge;
+pub mod eval;
 pub mod monitor;
 pub mod run;
 pub mod sim;
@@ -23,6 +24,10 @@ pub enum Command {
     /// Run one episode of the Interleaved Think-Act loop (defaults work out of the box:
     /// synthetic server and simulated actuator in-process).
     Run(run::RunArgs),
+    /// Run the paper's experiments (suites of methods over the benchmark's instances):
+    /// resumable episodes, tables with the paper's figures beside them, paired
+    /// statistics, the sweep fit and the Pareto plot.
+    Eval(eval::EvalArgs),
     /// The Robotouille world model: list, solve, trace and play instances.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -44,6 +49,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> std::process::ExitCode {
     match cli.command {
         Command::Run(args) => run::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Sim(cmd) => sim::run(cmd),
         Command::Actuator(args) => actuator::run(args),
         Command::Think(args) => bridge::think(args),

@@ -51,6 +51,12 @@ fn print_table(s: &Summary) {
     println!("services            {}", s.prefix);
     println!("instance            {}", s.instance);
     println!("method              {}", s.method);
+    if let Some(m) = &s.model {
+        let what = pace_llm_bridge::synthetic::Profile::parse(&m.profile)
+            .map(|p| p.describe())
+            .unwrap_or("synthetic model, custom parameters (simulated success rates)");
+        println!("model profile       {}: {what}", m.profile);
+    }
     println!(
         "result              {} ({}{}, {} steps)",
         if s.success { "success" } else { "failure" },

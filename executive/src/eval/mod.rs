@@ -7,3 +7,8 @@
 
 pub mod plot;
 pub mod stats;
+pub mod paper;
+pub mod store;
+pub mod runner;
+pub mod suite;
+pub mod report;

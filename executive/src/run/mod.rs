@@ -186,6 +186,9 @@ pub struct Summary {
     pub end: EndReason,
     /// What went wrong, for the ends that are faults (server errors, actuator, world).
     pub end_detail: Option<String>,
+    /// The synthetic model's parameters and profile, when it was the reasoner (set by
+    /// [`crate::episode::run`] and `pace eval`; `None` for a real server).
+    pub model: Option<pace_llm_bridge::synthetic::ModelParams>,
     /// Per-step records.
     pub records: Vec<StepRecord>,
 }
@@ -893,6 +896,7 @@ fn summarize(
         ),
         end: o.end.reason,
         end_detail: o.end.detail,
+        model: None,
         records,
     }
 }

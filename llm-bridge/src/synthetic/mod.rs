@@ -16,8 +16,10 @@
 
 mod http;
 pub(crate) mod model;
+pub mod profile;
 mod virtual_model;
 
+pub use profile::{ModelParams, Profile};
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
 use crate::error::{ApiError, ErrorCode, ServeError};

@@ -1,0 +1,228 @@
+//! `pace eval`: the paper's experiments over many episodes, resumable, with tables,
+//! statistics and plots in one folder.
+
+use crate::config::MethodConfig;
+use crate::eval::runner::{EvalClock, EvalPlan, MethodEntry};
+use crate::eval::store::Store;
+use crate::eval::suite::{Suite, instances};
+use crate::eval::{report, runner};
+use clap::Args;
+use pace_llm_bridge::{Dialect, Endpoint, ServerConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Run an evaluation suite (defaults: synthetic model, `paper` profile, virtual time).
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Suite: main, control, allocation, sweep, complexity or all.
+    #[arg(long, default_value = "main")]
+    pub suite: String,
+    /// Dataset: synchronous or asynchronous.
+    #[arg(long, default_value = "synchronous")]
+    pub dataset: String,
+    /// Tasks (default: all of the dataset), by name (`0_cheese_sandwich`) or index (`0`).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// Instance seeds (default: the 10 testing seeds 42, 84, ..., 420).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+    /// Methods instead of the suite's own: presets (`pace`, `fixed-N`, ...) or TOML
+    /// method files (`*.toml`).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<String>,
+    /// 2 seeds per task (42, 84): a quick look (with the main suite unless --suite says).
+    #[arg(long)]
+    pub quick: bool,
+    /// Clock: virtual (default with the synthetic model: deterministic, milliseconds per
+    /// episode) or real (threads and the wall clock; the only mode with --server).
+    #[arg(long)]
+    pub clock: Option<String>,
+    /// Wall seconds per nominal second (default 1 in virtual time, where it changes
+    /// nothing but rounding; 0.01 in real time).
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// Episodes in parallel (default: every core in virtual time; 1 in real time, because
+    /// each episode pins its execution thread and watchdog to core 0 and its reasoning
+    /// thread to core 1, and two episodes on one core 0 would delay each other's
+    /// execution cycles: the jitter a real-time table measures).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Synthetic model profile: paper (fitted to the paper's tables) or demo.
+    #[arg(long, default_value = "paper")]
+    pub profile: String,
+    /// Base URL of a real server (instead of the synthetic model; real time).
+    #[arg(long)]
+    pub server: Option<String>,
+    /// Dialect of --server: vllm, llamacpp, sglang or openai.
+    #[arg(long, default_value = "openai")]
+    pub dialect: String,
+    /// `model` field for --server.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Endpoint of --server: completions or chat.
+    #[arg(long, default_value = "completions")]
+    pub endpoint: String,
+    /// Keep the Gantt charts of this many episodes per method (in DIR/gantt).
+    #[arg(long, default_value_t = 0)]
+    pub gantt: usize,
+    /// Output folder: episodes.jsonl (resumable), tables, stats, plots, summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Exit code of an evaluation stopped by Ctrl-C (resumable).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// Runs `pace eval`.
+pub fn run(a: EvalArgs) -> ExitCode {
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    match eval(a, &command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("pace eval: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Resolves the options into a plan (every name checked before anything runs).
+pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
+    let suites = Suite::parse_list(&a.suite)?;
+    let mut names: Vec<String> = Vec::new();
+    if a.methods.is_empty() {
+        for s in &suites {
+            names.extend(s.methods());
+        }
+    } else {
+        names = a.methods.clone();
+    }
+    let mut methods: Vec<MethodEntry> = Vec::new();
+    for n in names {
+        let cfg = if n.ends_with(".toml") {
+            MethodConfig::load(std::path::Path::new(&n))?
+        } else {
+            MethodConfig::preset(&n).ok_or_else(|| {
+                format!(
+                    "unknown method {n} (one of {}, or a .toml file)",
+                    crate::config::PRESETS.join(", ")
+                )
+            })?
+        };
+        if !methods.iter().any(|m| m.name == cfg.name) {
+            methods.push(MethodEntry::new(cfg));
+        }
+    }
+    let seeds: Vec<u64> = if a.quick && a.seeds.is_empty() {
+        pace_sim::testing_seeds().into_iter().take(2).collect()
+    } else {
+        a.seeds.clone()
+    };
+    let instances = instances(&a.dataset, &a.tasks, &seeds)?;
+    let clock = match (a.clock.as_deref(), &a.server) {
+        (Some("virtual"), Some(_)) => {
+            return Err("--clock virtual runs the synthetic model in process: no --server".into());
+        }
+        (Some("virtual"), None) | (None, None) => EvalClock::Virtual,
+        (Some("real"), _) | (None, Some(_)) => EvalClock::Real,
+        (Some(other), _) => return Err(format!("unknown --clock {other} (virtual or real)")),
+    };
+    let time_scale = a.time_scale.unwrap_or(match clock {
+        EvalClock::Virtual => 1.0,
+        EvalClock::Real => 0.01,
+    });
+    if !(time_scale.is_finite() && time_scale > 0.0) {
+        return Err("--time-scale must be > 0".into());
+    }
+    let jobs = match (a.jobs, clock) {
+        (Some(0), _) => return Err("--jobs must be >= 1".into()),
+        (Some(n), _) => n,
+        (None, EvalClock::Virtual) => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        (None, EvalClock::Real) => 1,
+    };
+    let endpoint = Endpoint::parse(&a.endpoint)
+        .ok_or_else(|| format!("unknown --endpoint {} (completions or chat)", a.endpoint))?;
+    let (model, server) = match &a.server {
+        Some(url) => {
+            let d = Dialect::parse(&a.dialect)
+                .ok_or_else(|| format!("unknown dialect {}", a.dialect))?;
+            let mut c = ServerConfig::new(url.clone(), d);
+            c.model = a.model.clone();
+            c.endpoint = endpoint;
+            (None, Some(c))
+        }
+        None => {
+            if endpoint != Endpoint::Completions {
+                return Err("--endpoint applies to --server".into());
+            }
+            (Some(crate::episode::model_params(&a.profile, 150.0)?), None)
+        }
+    };
+    Ok((
+        EvalPlan {
+            methods,
+            instances,
+            clock,
+            time_scale,
+            jobs,
+            model,
+            server,
+            gantt: a.gantt,
+            out: a.out.clone(),
+            progress: !a.quiet,
+        },
+        suites,
+    ))
+}
+
+fn eval(a: EvalArgs, command: &str) -> Result<ExitCode, String> {
+    let (plan, suites) = plan(&a)?;
+    let mut store = Store::open(&plan.out, &plan.identity()).map_err(|e| e.to_string())?;
+    if let Some(w) = &store.repaired {
+        tracing::warn!("{w}");
+        eprintln!("pace eval: warning: {w}");
+    }
+    let planned = plan.keys().len();
+    let done = {
+        let have: std::collections::HashSet<_> = store.rows().iter().map(|r| r.key()).collect();
+        plan.keys().iter().filter(|(k, _)| have.contains(k)).count()
+    };
+    eprintln!(
+        "pace eval: {} methods x {} instances = {planned} episodes ({} clock, {}); {done} already in {}, {} to run on {} worker(s)",
+        plan.methods.len(),
+        plan.instances.iter().map(|(_, s)| s.len()).sum::<usize>(),
+        plan.clock.name(),
+        plan.model
+            .as_ref()
+            .map(|m| format!("synthetic model, profile {}", m.profile))
+            .unwrap_or_else(|| "real server".into()),
+        store.path().display(),
+        planned - done,
+        plan.jobs
+    );
+    let run = runner::execute(&plan, &mut store).map_err(|e| e.to_string())?;
+    let summary = report::build(&plan, &suites, &store, &run, command);
+    let files = report::write_all(&plan.out, &summary, &suites).map_err(|e| e.to_string())?;
+    for t in &summary.tables {
+        println!("{}", report::table_md(&summary, t));
+    }
+    eprintln!(
+        "pace eval: {} episodes run in {:.1} s, {} skipped; wrote {} files to {}",
+        run.ran,
+        run.wall_s,
+        run.skipped,
+        files.len(),
+        plan.out.display()
+    );
+    if run.interrupted {
+        eprintln!(
+            "pace eval: interrupted; the finished episodes are stored, rerun the same command to resume"
+        );
+        return Ok(ExitCode::from(EXIT_INTERRUPTED));
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,212 @@
+//! Named parameter sets of the synthetic model.
+//!
+//! - `paper`: fitted to the PACE paper's published tables by `pace eval calibrate`
+//!   (the default of `pace eval`; method, residuals and values in `SYNTHETIC.md`);
+//! - `demo`: a stronger simulated reasoner, under which the quick start's default
+//!   episode usually reaches its goal (the default of `pace run`).
+//!
+//! A profile's success rates are a property of the simulation, never a finding about a
+//! language model; every summary names the profile it ran with.
+
+use super::SyntheticConfig;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// The model parameters a profile fixes (the rest of [`SyntheticConfig`] is the server's:
+/// address, seed, faults, field names), in nominal units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelParams {
+    /// The profile's name (`paper`, `demo`, or `custom` after an override).
+    pub profile: String,
+    /// Decode rate, tokens per nominal second.
+    pub tokens_per_s: f64,
+    /// Fixed part of the time to first token, nominal s.
+    pub ttft_base_s: f64,
+    /// Prefill rate of uncached prompt tokens, tokens per nominal second.
+    pub prefill_tokens_per_s: f64,
+    /// Median of the wanted thinking length, tokens.
+    pub think_median_tokens: f64,
+    /// Log-standard deviation of the wanted thinking length.
+    pub think_sigma: f64,
+    /// Soft-budget compliance c.
+    pub soft_compliance: f64,
+    /// Log-standard deviation of the compliance noise.
+    pub soft_noise_sigma: f64,
+    /// Probability of the right action with no thinking.
+    pub p_floor: f64,
+    /// Probability of the right action with unlimited thinking.
+    pub p_ceil: f64,
+    /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
+    pub tau_tokens: f64,
+    /// Share of wrong answers that are invalid strings.
+    pub invalid_share: f64,
+}
+
+/// A named profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// Fitted to the paper's tables (`pace eval calibrate`).
+    Paper,
+    /// A stronger simulated reasoner for demonstrations (`pace run`).
+    Demo,
+}
+
+impl Profile {
+    /// Every profile, for help texts and errors.
+    pub const ALL: [Profile; 2] = [Profile::Paper, Profile::Demo];
+
+    /// `paper` or `demo`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Paper => "paper",
+            Profile::Demo => "demo",
+        }
+    }
+
+    /// Parses a profile name.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// One line saying what the profile is, for summaries.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Profile::Paper => {
+                "synthetic model fitted to the PACE paper's tables (simulated success rates)"
+            }
+            Profile::Demo => {
+                "synthetic model, a stronger simulated reasoner for demonstrations (simulated success rates)"
+            }
+        }
+    }
+
+    /// The profile's parameters.
+    pub fn params(self) -> ModelParams {
+        let demo = ModelParams::from_config("demo", &SyntheticConfig::default());
+        match self {
+            Profile::Demo => demo,
+            // Fitted by `pace eval calibrate` (SYNTHETIC.md, "Calibration").
+            Profile::Paper => ModelParams {
+                profile: "paper".into(),
+                ..demo
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl ModelParams {
+    /// The model parameters of `cfg`, named `profile`.
+    pub fn from_config(profile: &str, cfg: &SyntheticConfig) -> Self {
+        ModelParams {
+            profile: profile.into(),
+            tokens_per_s: cfg.tokens_per_s,
+            ttft_base_s: cfg.ttft_base.as_secs_f64(),
+            prefill_tokens_per_s: cfg.prefill_tokens_per_s,
+            think_median_tokens: cfg.think_median_tokens,
+            think_sigma: cfg.think_sigma,
+            soft_compliance: cfg.soft_compliance,
+            soft_noise_sigma: cfg.soft_noise_sigma,
+            p_floor: cfg.p_floor,
+            p_ceil: cfg.p_ceil,
+            tau_tokens: cfg.tau_tokens,
+            invalid_share: cfg.invalid_share,
+        }
+    }
+
+    /// A server config with these parameters, seeded with `seed`, every duration scaled by
+    /// `time_scale` (wall seconds per nominal second) and the decode rate with it.
+    pub fn config(&self, seed: u64, time_scale: f64) -> SyntheticConfig {
+        SyntheticConfig {
+            seed,
+            tokens_per_s: self.tokens_per_s / time_scale,
+            ttft_base: Duration::from_secs_f64((self.ttft_base_s * time_scale).max(0.0)),
+            prefill_tokens_per_s: self.prefill_tokens_per_s / time_scale,
+            think_median_tokens: self.think_median_tokens,
+            think_sigma: self.think_sigma,
+            soft_compliance: self.soft_compliance,
+            soft_noise_sigma: self.soft_noise_sigma,
+            p_floor: self.p_floor,
+            p_ceil: self.p_ceil,
+            tau_tokens: self.tau_tokens,
+            invalid_share: self.invalid_share,
+            ..SyntheticConfig::default()
+        }
+    }
+
+    /// Why these parameters cannot describe a model, if they cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("tokens_per_s", self.tokens_per_s),
+            ("prefill_tokens_per_s", self.prefill_tokens_per_s),
+            ("think_median_tokens", self.think_median_tokens),
+            ("tau_tokens", self.tau_tokens),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be > 0 (got {v})"));
+            }
+        }
+        let unit = [
+            ("soft_compliance", self.soft_compliance),
+            ("p_floor", self.p_floor),
+            ("p_ceil", self.p_ceil),
+            ("invalid_share", self.invalid_share),
+        ];
+        for (name, v) in unit {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name} must lie in [0, 1] (got {v})"));
+            }
+        }
+        for (name, v) in [
+            ("ttft_base_s", self.ttft_base_s),
+            ("think_sigma", self.think_sigma),
+            ("soft_noise_sigma", self.soft_noise_sigma),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be >= 0 (got {v})"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profiles_round_trip_through_their_config() {
+        for p in Profile::ALL {
+            let params = p.params();
+            params.validate().unwrap();
+            assert_eq!(Profile::parse(p.name()), Some(p));
+            let back = ModelParams::from_config(p.name(), &params.config(7, 1.0));
+            assert_eq!(back, params);
+        }
+        assert_eq!(Profile::parse("nope"), None);
+    }
+
+    #[test]
+    fn a_time_scale_scales_rates_and_durations_together() {
+        let p = Profile::Demo.params();
+        let c = p.config(1, 0.5);
+        assert_eq!(c.tokens_per_s, p.tokens_per_s * 2.0);
+        assert_eq!(c.ttft_base.as_secs_f64(), p.ttft_base_s * 0.5);
+        assert_eq!(c.seed, 1);
+    }
+
+    #[test]
+    fn invalid_parameters_are_named() {
+        let mut p = Profile::Demo.params();
+        p.p_ceil = 1.5;
+        assert!(p.validate().unwrap_err().contains("p_ceil"));
+    }
+}

@@ -1,0 +1,178 @@
+//! `pace eval` end to end (virtual time): outputs, resuming, sharing episodes between two
+//! names of one configuration, a torn last line, a folder of another configuration,
+//! unknown names before anything runs, and Ctrl-C in a child process.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use clap::Parser as _;
+
+const CHILD_ENV: &str = "PACE_TESTS_EVAL_CLI";
+
+/// Entry point of the child process of the Ctrl-C test (a no-op without the variable).
+#[test]
+#[ignore = "entry point of the child process, started by the Ctrl-C test"]
+fn child_pace_cli() {
+    pace_tests::run_pace_child(CHILD_ENV);
+}
+
+fn pace(args: &[&str]) -> i32 {
+    let argv = std::iter::once("pace").chain(args.iter().copied());
+    let cli = pace_executive::cli::Cli::parse_from(argv);
+    pace_tests::exit_code_number(pace_executive::cli::run(cli))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pace-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn lines(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn outputs_resume_and_shared_configurations() {
+    let d = tmp("resume");
+    let out = d.to_str().unwrap();
+    let args = [
+        "eval", "--suite", "main", "--methods", "pace,react", "--tasks", "0,3", "--seeds",
+        "42,84", "--out", out, "--quiet",
+    ];
+    assert_eq!(pace(&args), 0);
+    let first = lines(&d);
+    assert_eq!(first.len(), 8, "2 methods x 2 tasks x 2 seeds");
+    for f in [
+        "table-main.md",
+        "table-main.csv",
+        "stats.md",
+        "summary.json",
+        "README.md",
+        "pareto.svg",
+        "pareto.png",
+    ] {
+        assert!(d.join(f).exists(), "{f} missing");
+    }
+    let md = std::fs::read_to_string(d.join("table-main.md")).unwrap();
+    assert!(md.contains("| PACE (default) | 4 |"), "{md}");
+    assert!(md.contains("| ↳ paper | 100 | 10 | [5.8, 16.2] | 38.33 ± 9.4"), "{md}");
+    assert!(md.contains("property of the"), "the simulation label: {md}");
+    let stats = std::fs::read_to_string(d.join("stats.md")).unwrap();
+    assert!(stats.contains("| pace vs react | 4 |"), "{stats}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["run"]["model"]["profile"], "paper");
+    assert_eq!(summary["episodes"][0], 8);
+    // Every row carries the method's configuration, the run identity and the commit.
+    for r in &first {
+        assert_eq!(r["run"]["clock"], "virtual");
+        assert!(r["method_config"]["budget"].is_object());
+        assert!(!r["commit"].as_str().unwrap().is_empty());
+        assert_eq!(r["run_hash"].as_str().unwrap().len(), 16);
+    }
+
+    // The same command again: nothing runs, the file is unchanged.
+    let before = std::fs::read(d.join("episodes.jsonl")).unwrap();
+    assert_eq!(pace(&args), 0);
+    assert_eq!(std::fs::read(d.join("episodes.jsonl")).unwrap(), before);
+
+    // `pace-b` is `pace` under another name: it shares the stored episodes.
+    let args_b = [
+        "eval", "--methods", "pace,pace-b", "--tasks", "0,3", "--seeds", "42,84", "--out", out,
+        "--quiet",
+    ];
+    assert_eq!(pace(&args_b), 0);
+    assert_eq!(lines(&d).len(), 8);
+    let md = std::fs::read_to_string(d.join("table-main.md")).unwrap();
+    assert!(md.contains("| PACE-B (balanced) | 4 |"), "{md}");
+
+    // Power loss in the middle of the last line: it is dropped and its episode runs again.
+    let text = String::from_utf8(before).unwrap();
+    let cut = text.len() - text.lines().last().unwrap().len() / 2 - 1;
+    std::fs::write(d.join("episodes.jsonl"), &text[..cut]).unwrap();
+    assert_eq!(pace(&args), 0);
+    let again = lines(&d);
+    assert_eq!(again.len(), 8);
+    assert_eq!(again[7]["metrics"], first[7]["metrics"], "virtual time is deterministic");
+
+    // Another model profile into the same folder is refused, naming the difference.
+    let demo = [
+        "eval", "--methods", "pace", "--tasks", "0", "--seeds", "42", "--profile", "demo",
+        "--out", out, "--quiet",
+    ];
+    assert_eq!(pace(&demo), 1);
+    assert_eq!(lines(&d).len(), 8, "nothing mixed in");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn unknown_names_are_refused_before_anything_runs() {
+    for (what, flag, value) in [
+        ("suite", "--suite", "mian"),
+        ("method", "--methods", "pace,nope"),
+        ("task", "--tasks", "pizza"),
+        ("seed", "--seeds", "43"),
+        ("profile", "--profile", "strong"),
+        ("clock", "--clock", "wall"),
+    ] {
+        let d = tmp(&format!("unknown-{what}"));
+        let code = pace(&["eval", flag, value, "--out", d.to_str().unwrap(), "--quiet"]);
+        assert_eq!(code, 1, "{what}");
+        assert!(!d.exists(), "{what}: the output folder was created");
+    }
+}
+
+#[test]
+fn ctrl_c_leaves_a_valid_resumable_file() {
+    let d = tmp("sigint");
+    let out = d.to_str().unwrap().to_string();
+    let args = ["eval", "--suite", "sweep", "--jobs", "1", "--out", &out, "--quiet"];
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pace_cli", "--ignored", "--nocapture"])
+        .args(["--test-threads", "1"])
+        .env(CHILD_ENV, args.join("\x1f"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+            .collect::<Vec<_>>()
+    });
+    // Wait until episodes are being stored (the signal handler is installed by then).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::read_to_string(d.join("episodes.jsonl"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+        < 3
+    {
+        assert!(Instant::now() < deadline, "no episode stored");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on the child's pid, which we own and have not waited for yet.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let status = child.wait().unwrap();
+    let err = reader.join().unwrap().join("\n");
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let stored = lines(&d);
+    assert!(stored.len() < 900, "stopped early: {}", stored.len());
+    // Resume: only the missing episodes run; the table then covers all 900.
+    let code = pace(&["eval", "--suite", "sweep", "--methods", "fixed-30", "--out", &out, "--quiet"]);
+    assert_eq!(code, 0);
+    let done = lines(&d);
+    assert!(done.len() >= 100 && done.len() <= stored.len() + 100);
+    std::fs::remove_dir_all(&d).unwrap();
+}
