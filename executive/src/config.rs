@@ -73,6 +73,10 @@ pub struct MethodConfig {
     pub history: bool,
     /// Budget enforcement. Default hybrid.
     pub control: Control,
+    /// Whether the watchdog also cuts a hard-controlled thought at the running action's
+    /// deadline (this executive's addition; the paper enforces budgets in tokens only).
+    /// Default true.
+    pub deadline_cut: bool,
     /// Thinking cap when hard control is off (and the absolute cap always). Default 4096.
     pub max_think_tokens: u32,
     /// Tries per step before the proposal counts as exhausted (Robotouille: 5).
@@ -94,6 +98,7 @@ impl Default for MethodConfig {
             thinking: true,
             history: true,
             control: Control::Hybrid,
+            deadline_cut: true,
             max_think_tokens: 4096,
             max_tries_per_step: 5,
             max_exhausted: 3,

@@ -11,6 +11,52 @@ use pace_llm_bridge::{Dialect, Endpoint, ServerConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// `pace eval [OPTIONS]` runs a suite; `pace eval calibrate` fits the synthetic model.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct EvalCommand {
+    /// `calibrate`, or nothing to run a suite.
+    #[command(subcommand)]
+    pub sub: Option<EvalSub>,
+    /// The suite's options.
+    #[command(flatten)]
+    pub args: EvalArgs,
+}
+
+/// Subcommands of `pace eval`.
+#[derive(Debug, clap::Subcommand)]
+pub enum EvalSub {
+    /// Fit the synthetic model's parameters to the paper's tables by running the
+    /// executive in virtual time (writes calibration.md and calibration.json to --out).
+    Calibrate(CalibrateArgs),
+}
+
+/// Options of `pace eval calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seeds per task in the time fit (of the 10 testing seeds).
+    #[arg(long, default_value_t = 2)]
+    pub time_seeds: usize,
+    /// Nelder-Mead evaluations of the time fit.
+    #[arg(long, default_value_t = 40)]
+    pub time_evals: usize,
+    /// Model seeds per instance when measuring S(q).
+    #[arg(long, default_value_t = 3)]
+    pub replicas: u64,
+    /// The q grid of S(q): FROM:TO:STEP.
+    #[arg(long, default_value = "0.0:1.0:0.025")]
+    pub q_grid: String,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Start from this profile's parameters.
+    #[arg(long, default_value = "paper")]
+    pub profile: String,
+}
+
 /// Run an evaluation suite (defaults: synthetic model, `paper` profile, virtual time).
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -47,6 +93,12 @@ pub struct EvalArgs {
     /// execution cycles: the jitter a real-time table measures).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// How budgets are enforced: `paper` (in tokens only, with the fixed 0.2 s overhead,
+    /// as the paper ran its methods: `deadline_cut = false`, `budget.live_overhead =
+    /// false`) or `executive` (the presets as `pace run` runs them: the watchdog also cuts
+    /// at the running action's deadline, the overhead is measured live).
+    #[arg(long, default_value = "paper")]
+    pub budgets: String,
     /// Synthetic model profile: paper (fitted to the paper's tables) or demo.
     #[arg(long, default_value = "paper")]
     pub profile: String,
@@ -66,8 +118,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub gantt: usize,
     /// Output folder: episodes.jsonl (resumable), tables, stats, plots, summary.json.
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -77,9 +129,13 @@ pub struct EvalArgs {
 pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Runs `pace eval`.
-pub fn run(a: EvalArgs) -> ExitCode {
+pub fn run(c: EvalCommand) -> ExitCode {
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    match eval(a, &command) {
+    let result = match c.sub {
+        Some(EvalSub::Calibrate(a)) => calibrate(a),
+        None => eval(c.args, &command),
+    };
+    match result {
         Ok(code) => code,
         Err(e) => {
             eprintln!("pace eval: {e}");
@@ -99,6 +155,11 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
     } else {
         names = a.methods.clone();
     }
+    let paper_budgets = match a.budgets.as_str() {
+        "paper" => true,
+        "executive" => false,
+        other => return Err(format!("unknown --budgets {other} (paper or executive)")),
+    };
     let mut methods: Vec<MethodEntry> = Vec::new();
     for n in names {
         let cfg = if n.ends_with(".toml") {
@@ -111,6 +172,11 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
                 )
             })?
         };
+        let mut cfg = cfg;
+        if paper_budgets {
+            cfg.deadline_cut = false;
+            cfg.budget.live_overhead = false;
+        }
         if !methods.iter().any(|m| m.name == cfg.name) {
             methods.push(MethodEntry::new(cfg));
         }
@@ -172,7 +238,8 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
             model,
             server,
             gantt: a.gantt,
-            out: a.out.clone(),
+            budgets: a.budgets.clone(),
+            out: a.out.clone().ok_or("--out is required")?,
             progress: !a.quiet,
         },
         suites,
@@ -224,5 +291,52 @@ fn eval(a: EvalArgs, command: &str) -> Result<ExitCode, String> {
         );
         return Ok(ExitCode::from(EXIT_INTERRUPTED));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
+    use crate::eval::calibrate::{CalibrateOptions, calibrate, report_md};
+    let grid: Vec<f64> = a
+        .q_grid
+        .split(':')
+        .map(|x| x.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("--q-grid {}: {e} (FROM:TO:STEP)", a.q_grid))?;
+    let [from, to, step] = grid[..] else {
+        return Err(format!("--q-grid {}: expected FROM:TO:STEP", a.q_grid));
+    };
+    if !(0.0..=1.0).contains(&from) || !(from..=1.0).contains(&to) || step <= 0.0 {
+        return Err(format!("--q-grid {}: need 0 <= FROM <= TO <= 1 and STEP > 0", a.q_grid));
+    }
+    if a.time_seeds == 0 || a.replicas == 0 {
+        return Err("--time-seeds and --replicas must be >= 1".into());
+    }
+    let start = crate::episode::model_params(&a.profile, 150.0)?;
+    let workers = a.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let o = CalibrateOptions {
+        time_seeds: a.time_seeds,
+        success_replicas: a.replicas,
+        q_grid: (from, to, step),
+        time_evals: a.time_evals,
+        workers,
+        start,
+    };
+    let c = calibrate(&o, |line| eprintln!("pace eval calibrate: {line}")).map_err(|e| e.to_string())?;
+    let md = report_md(&c);
+    let write = |name: &str, text: &str| {
+        let p = a.out.join(name);
+        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    write("calibration.md", &md)?;
+    write(
+        "calibration.json",
+        &serde_json::to_string_pretty(&c).unwrap_or_default(),
+    )?;
+    println!("{md}");
     Ok(ExitCode::SUCCESS)
 }

@@ -27,7 +27,7 @@ pub enum Command {
     /// Run the paper's experiments (suites of methods over the benchmark's instances):
     /// resumable episodes, tables with the paper's figures beside them, paired
     /// statistics, the sweep fit and the Pareto plot.
-    Eval(eval::EvalArgs),
+    Eval(eval::EvalCommand),
     /// The Robotouille world model: list, solve, trace and play instances.
     #[command(subcommand)]
     Sim(sim::SimCommand),

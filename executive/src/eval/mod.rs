@@ -12,3 +12,4 @@ pub mod store;
 pub mod runner;
 pub mod suite;
 pub mod report;
+pub mod calibrate;

@@ -231,6 +231,8 @@ pub struct EvalSummary {
     pub command: String,
     /// The run identity.
     pub run: super::store::RunIdentity,
+    /// `paper` or `executive` budgets.
+    pub budgets: String,
     /// Commits of the stored episodes.
     pub commits: Vec<String>,
     /// Suites.
@@ -313,6 +315,7 @@ pub fn build(plan: &EvalPlan, suites: &[Suite], store: &Store, run: &RunReport, 
     EvalSummary {
         command: command.into(),
         run: plan.identity(),
+        budgets: plan.budgets.clone(),
         commits,
         tables,
         per_task,
@@ -421,7 +424,12 @@ simulation (profile named above), not findings about a language model. Its times
 executive's own.";
 
 fn model_line(s: &EvalSummary) -> String {
-    match (&s.run.model, &s.run.server) {
+    let budgets = if s.budgets == "paper" {
+        "Budgets: `paper` (enforced in tokens only, fixed 0.2 s overhead, as the paper ran its methods; no deadline cut).\n\n"
+    } else {
+        "Budgets: `executive` (the presets as `pace run` runs them: the watchdog also cuts at the action's deadline, live overhead).\n\n"
+    };
+    budgets.to_string() + &match (&s.run.model, &s.run.server) {
         (Some(m), _) => format!(
             "Model: synthetic, profile `{}`; clock {}, time scale {}.\n\n{SIMULATED}\n",
             m.profile, s.run.clock, s.run.time_scale

@@ -90,6 +90,8 @@ pub struct EvalPlan {
     pub model: Option<ModelParams>,
     /// A real server.
     pub server: Option<ServerConfig>,
+    /// `paper` (budgets in tokens only) or `executive` (with the deadline cut).
+    pub budgets: String,
     /// Keep the Gantt charts of this many episodes per method (of those run now).
     pub gantt: usize,
     /// The output folder (charts go to `gantt/` in it).

@@ -736,7 +736,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                 None => self.alloc.first(self.live),
             },
         };
-        let cut_at = (window.is_some() && m.control.hard() && m.thinking).then(|| {
+        let cut_at = (window.is_some() && m.control.hard() && m.deadline_cut && m.thinking).then(|| {
             let margin = self.scale.wall(g.answer_margin_s);
             // At least b_min tokens of thought, even when the window is already short.
             let min_think = self.scale.wall(f64::from(m.budget.b_min) / g.v.max(1e-9));

@@ -1,0 +1,660 @@
+//! `pace eval calibrate`: fits the synthetic model's parameters to the paper's tables by
+//! running the real executive in virtual time (SYNTHETIC.md, "Calibration", explains the
+//! method and gives the result).
+//!
+//! Two fits, each a least-squares problem solved by Nelder-Mead on the episodes' own
+//! figures:
+//! 1. **Time** (`ttft_base_s`, `soft_compliance`, `soft_noise_sigma`): thinking seconds
+//!    per step of the nine sweep levels and of PACE-Soft, and PACE-Soft's hiding rate,
+//!    as relative residuals. Virtual time makes these smooth in the parameters.
+//! 2. **Success** (`p_floor`, `p_ceil`, `tau_tokens`). Episode success is a product of
+//!    many steps and their recoveries, so it is not fitted per step in the abstract:
+//!    first the executive measures S(q), the episode success rate when every answer is
+//!    right with probability q (a grid of q, every instance, several model seeds); then
+//!    each sweep level's per-step correctness is the mean of p(t) over the thinking
+//!    tokens t its steps actually received (measured in fit 1's runs), and the fit
+//!    minimises sum_b (S(mean p(t_b)) - SR_b)^2 over the levels b. The fitted model is
+//!    then run on the sweep (every instance) and its simulated success rates are the
+//!    residuals reported, beside the paper's 95% Wilson intervals.
+//!
+//! Budgets are the paper's (`--budgets paper`: tokens only, fixed overhead), because the
+//! paper's figures come from methods without a deadline cut.
+
+use super::paper;
+use super::runner::EvalError;
+use super::stats;
+use super::suite::SWEEP_LEVELS;
+use crate::config::MethodConfig;
+use crate::oracle::RobotouilleOracle;
+use crate::run::virtual_time::{VirtualSetup, run_virtual};
+use crate::run::{RunSpec, Summary};
+use pace_llm_bridge::synthetic::ModelParams;
+use pace_llm_bridge::{Dialect, ServerConfig};
+use pace_sim::Problem;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+/// A method as the paper ran it: budgets in tokens only, the fixed overhead.
+pub fn paper_method(name: &str) -> Result<MethodConfig, String> {
+    let mut m = MethodConfig::preset(name).ok_or_else(|| format!("unknown method {name}"))?;
+    m.deadline_cut = false;
+    m.budget.live_overhead = false;
+    Ok(m)
+}
+
+/// One episode to run: method, instance, model seed offset.
+#[derive(Debug, Clone)]
+pub struct BatchJob {
+    /// The method.
+    pub method: Arc<MethodConfig>,
+    /// The instance.
+    pub problem: Arc<Problem>,
+    /// Its seed (the model is seeded with it plus `model_seed_offset`).
+    pub seed: u64,
+    /// Added to the model's seed: independent draws on the same instance.
+    pub model_seed_offset: u64,
+}
+
+/// Runs `jobs` in virtual time with `params` on `workers` threads; summaries in job
+/// order.
+pub fn run_batch(
+    jobs: &[BatchJob],
+    params: &ModelParams,
+    workers: usize,
+) -> Result<Vec<Summary>, EvalError> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<parking_lot::Mutex<Option<Result<Summary, String>>>> =
+        jobs.iter().map(|_| parking_lot::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..workers.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(j) = jobs.get(i) else { break };
+                    let r = run_virtual_job(j, params).map_err(|e| e.to_string());
+                    *results[i].lock() = Some(r);
+                }
+            });
+        }
+    });
+    results
+        .into_iter()
+        .zip(jobs)
+        .map(|(r, j)| match r.into_inner() {
+            Some(Ok(s)) => Ok(s),
+            Some(Err(e)) => Err(EvalError::Options(format!(
+                "{} on {} seed {}: {e}",
+                j.method.name,
+                j.problem.task().unwrap_or("?"),
+                j.seed
+            ))),
+            None => Err(EvalError::Options("an episode did not run".into())),
+        })
+        .collect()
+}
+
+fn run_virtual_job(j: &BatchJob, params: &ModelParams) -> Result<Summary, crate::run::RunError> {
+    let server = ServerConfig::new("http://virtual.invalid", Dialect::Vllm);
+    let mut spec = RunSpec::new(j.problem.clone(), (*j.method).clone(), server);
+    spec.time_scale = 1.0;
+    let setup = VirtualSetup {
+        model: params.config(j.seed.wrapping_add(j.model_seed_offset), 1.0),
+        oracle: Arc::new(RobotouilleOracle::new((*j.problem).clone())),
+        faults: Default::default(),
+    };
+    run_virtual(&spec, setup)
+}
+
+/// Minimises `f` from `x0` by Nelder-Mead (standard coefficients: reflection 1,
+/// expansion 2, contraction 0.5, shrink 0.5), with initial steps `step`; stops after
+/// `max_evals` evaluations or when the simplex's values agree within `tol`. Returns the
+/// best point, its value and the evaluations used.
+pub fn nelder_mead(
+    mut f: impl FnMut(&[f64]) -> f64,
+    x0: &[f64],
+    step: &[f64],
+    max_evals: usize,
+    tol: f64,
+) -> (Vec<f64>, f64, usize) {
+    let n = x0.len();
+    let mut evals = 0;
+    let mut eval = |x: &[f64], evals: &mut usize| {
+        *evals += 1;
+        let v = f(x);
+        if v.is_finite() { v } else { f64::INFINITY }
+    };
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    simplex.push((x0.to_vec(), eval(x0, &mut evals)));
+    for i in 0..n {
+        let mut x = x0.to_vec();
+        x[i] += step[i];
+        let v = eval(&x, &mut evals);
+        simplex.push((x, v));
+    }
+    while evals < max_evals {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (best, worst) = (simplex[0].1, simplex[n].1);
+        if (worst - best).abs() <= tol * (1.0 + best.abs()) {
+            break;
+        }
+        let centroid: Vec<f64> = (0..n)
+            .map(|k| simplex[..n].iter().map(|(x, _)| x[k]).sum::<f64>() / n as f64)
+            .collect();
+        let along = |t: f64| -> Vec<f64> {
+            (0..n)
+                .map(|k| centroid[k] + t * (simplex[n].0[k] - centroid[k]))
+                .collect()
+        };
+        let xr = along(-1.0);
+        let fr = eval(&xr, &mut evals);
+        if fr < simplex[0].1 {
+            let xe = along(-2.0);
+            let fe = eval(&xe, &mut evals);
+            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (xr, fr);
+        } else {
+            let (xc, fc) = if fr < simplex[n].1 {
+                let x = along(-0.5);
+                let v = eval(&x, &mut evals);
+                (x, v)
+            } else {
+                let x = along(0.5);
+                let v = eval(&x, &mut evals);
+                (x, v)
+            };
+            if fc < simplex[n].1.min(fr) {
+                simplex[n] = (xc, fc);
+            } else {
+                let b = simplex[0].0.clone();
+                for (x, v) in simplex.iter_mut().skip(1) {
+                    for k in 0..n {
+                        x[k] = b[k] + 0.5 * (x[k] - b[k]);
+                    }
+                    *v = eval(x, &mut evals);
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let (x, v) = simplex.swap_remove(0);
+    (x, v, evals)
+}
+
+/// The calibration's options.
+#[derive(Debug, Clone)]
+pub struct CalibrateOptions {
+    /// Seeds per task for the time fit (the first k testing seeds).
+    pub time_seeds: usize,
+    /// Model seeds per instance for S(q).
+    pub success_replicas: u64,
+    /// The q grid of S(q): from, to, step.
+    pub q_grid: (f64, f64, f64),
+    /// Nelder-Mead evaluations of the time fit.
+    pub time_evals: usize,
+    /// Worker threads.
+    pub workers: usize,
+    /// Where to start.
+    pub start: ModelParams,
+}
+
+/// One target of the time fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct TimeTarget {
+    /// What (`sweep 300 think s/step`, ...).
+    pub what: String,
+    /// The paper's value.
+    pub paper: f64,
+    /// The fitted model's value.
+    pub fitted: f64,
+    /// Relative residual (fitted - paper) / paper.
+    pub relative: f64,
+}
+
+/// One sweep level of the success fit and its verification.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuccessLevel {
+    /// Budget, tokens.
+    pub budget: u32,
+    /// Mean thinking tokens per step received.
+    pub tokens_per_step: f64,
+    /// Mean p(t) over the steps, fitted model.
+    pub q: f64,
+    /// Predicted episode SR from S(q), %.
+    pub predicted_sr: f64,
+    /// Simulated SR of the fitted model over every instance, %.
+    pub simulated_sr: f64,
+    /// The paper's SR, %.
+    pub paper_sr: f64,
+    /// The paper value's 95% Wilson interval at n = 100, %.
+    pub paper_ci: (f64, f64),
+    /// The simulated SR lies inside it.
+    pub inside: bool,
+}
+
+/// The calibration's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// The fitted parameters.
+    pub params: ModelParams,
+    /// Time fit: targets and residuals.
+    pub time: Vec<TimeTarget>,
+    /// Time fit: objective and evaluations.
+    pub time_objective: (f64, usize),
+    /// S(q): (q, episode SR) over every instance and replica.
+    pub s_of_q: Vec<(f64, f64)>,
+    /// Success fit per level.
+    pub success: Vec<SuccessLevel>,
+    /// Success fit: objective (sum of squared SR fractions) and evaluations.
+    pub success_objective: (f64, usize),
+    /// Wall seconds.
+    pub wall_s: f64,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
+fn instances(seeds_per_task: usize) -> Result<Vec<Arc<Problem>>, EvalError> {
+    let mut out = Vec::new();
+    for (task, seeds) in super::suite::instances("synchronous", &[], &[]).map_err(EvalError::Options)? {
+        for s in seeds.into_iter().take(seeds_per_task) {
+            out.push(Arc::new(
+                Problem::load_instance(&task, Some(s)).map_err(|e| EvalError::Options(e.to_string()))?,
+            ));
+        }
+    }
+    Ok(out)
+}
+
+fn jobs_for(methods: &[Arc<MethodConfig>], problems: &[Arc<Problem>], offset: u64) -> Vec<BatchJob> {
+    let mut v = Vec::new();
+    for m in methods {
+        for p in problems {
+            v.push(BatchJob {
+                method: m.clone(),
+                problem: p.clone(),
+                seed: p.seed().unwrap_or(0),
+                model_seed_offset: offset,
+            });
+        }
+    }
+    v
+}
+
+struct TimeFigures {
+    /// Per sweep level: think s per step, tokens per step (received), and every step's
+    /// tokens.
+    sweep: Vec<(f64, f64, Vec<u32>)>,
+    soft_think_per_step: f64,
+    soft_hiding: f64,
+}
+
+fn per_step(sums: &[Summary]) -> (f64, f64, Vec<u32>) {
+    let steps: u32 = sums.iter().map(|s| s.steps).sum();
+    let think: f64 = sums.iter().map(|s| s.think_s).sum();
+    let tokens: Vec<u32> = sums
+        .iter()
+        .flat_map(|s| s.records.iter().map(|r| r.tokens))
+        .collect();
+    let n = f64::from(steps.max(1));
+    (think / n, tokens.iter().map(|&t| f64::from(t)).sum::<f64>() / n, tokens)
+}
+
+fn time_figures(
+    params: &ModelParams,
+    problems: &[Arc<Problem>],
+    workers: usize,
+    episodes: &mut usize,
+) -> Result<TimeFigures, EvalError> {
+    let mut methods: Vec<Arc<MethodConfig>> = SWEEP_LEVELS
+        .iter()
+        .map(|b| paper_method(&format!("fixed-{b}")).map(Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(EvalError::Options)?;
+    methods.push(Arc::new(paper_method("pace-soft").map_err(EvalError::Options)?));
+    let jobs = jobs_for(&methods, problems, 0);
+    let sums = run_batch(&jobs, params, workers)?;
+    *episodes += sums.len();
+    let n = problems.len();
+    let sweep = (0..SWEEP_LEVELS.len())
+        .map(|i| per_step(&sums[i * n..(i + 1) * n]))
+        .collect();
+    let soft = &sums[SWEEP_LEVELS.len() * n..];
+    let (soft_think_per_step, _, _) = per_step(soft);
+    let think: f64 = soft.iter().map(|s| s.think_s).sum();
+    let hidden: f64 = soft.iter().map(|s| s.think_s * s.hiding_rate).sum();
+    Ok(TimeFigures {
+        sweep,
+        soft_think_per_step,
+        soft_hiding: if think > 0.0 { 100.0 * hidden / think } else { 0.0 },
+    })
+}
+
+fn time_targets(f: &TimeFigures) -> Vec<TimeTarget> {
+    let mut v = Vec::new();
+    for (i, (b, row)) in paper::SWEEP.iter().enumerate() {
+        let paper = row.think_s / row.steps;
+        v.push(TimeTarget {
+            what: format!("sweep {b}: think s per step"),
+            paper,
+            fitted: f.sweep[i].0,
+            relative: (f.sweep[i].0 - paper) / paper,
+        });
+    }
+    let soft = paper::CONTROL[1].1;
+    let paper_soft = soft.think_s / soft.steps;
+    v.push(TimeTarget {
+        what: "PACE-Soft: think s per step".into(),
+        paper: paper_soft,
+        fitted: f.soft_think_per_step,
+        relative: (f.soft_think_per_step - paper_soft) / paper_soft,
+    });
+    v.push(TimeTarget {
+        what: "PACE-Soft: hiding %".into(),
+        paper: soft.hiding,
+        fitted: f.soft_hiding,
+        relative: (f.soft_hiding - soft.hiding) / soft.hiding,
+    });
+    v
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+fn logit(p: f64) -> f64 {
+    let p = p.clamp(1e-6, 1.0 - 1e-6);
+    (p / (1.0 - p)).ln()
+}
+
+/// S(q) by linear interpolation on the measured grid (clamped at its ends).
+fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
+    if grid.is_empty() {
+        return 0.0;
+    }
+    if q <= grid[0].0 {
+        return grid[0].1;
+    }
+    for w in grid.windows(2) {
+        let ((q0, s0), (q1, s1)) = (w[0], w[1]);
+        if q <= q1 {
+            return s0 + (s1 - s0) * (q - q0) / (q1 - q0).max(1e-12);
+        }
+    }
+    grid[grid.len() - 1].1
+}
+
+fn p_of(params: &ModelParams, t: u32) -> f64 {
+    params.p_floor
+        + (params.p_ceil - params.p_floor) * (1.0 - (-f64::from(t) / params.tau_tokens).exp())
+}
+
+/// Runs the calibration.
+pub fn calibrate(o: &CalibrateOptions, mut progress: impl FnMut(&str)) -> Result<Calibration, EvalError> {
+    let started = std::time::Instant::now();
+    let mut episodes = 0usize;
+    let quick = instances(o.time_seeds)?;
+    let all = instances(usize::MAX)?;
+
+    // 1. Time.
+    let start = o.start.clone();
+    let x0 = [
+        start.ttft_base_s.max(0.05).ln(),
+        logit(start.soft_compliance),
+        start.soft_noise_sigma.max(0.01).ln(),
+    ];
+    let with_time = |x: &[f64]| ModelParams {
+        profile: "paper".into(),
+        ttft_base_s: x[0].exp(),
+        soft_compliance: sigmoid(x[1]),
+        soft_noise_sigma: x[2].exp(),
+        ..start.clone()
+    };
+    let mut failure: Option<EvalError> = None;
+    let mut evals_done = 0usize;
+    let (xt, time_obj, time_evals) = nelder_mead(
+        |x| {
+            evals_done += 1;
+            match time_figures(&with_time(x), &quick, o.workers, &mut episodes) {
+                Ok(f) => {
+                    let obj: f64 = time_targets(&f).iter().map(|t| t.relative.powi(2)).sum();
+                    progress(&format!(
+                        "time fit {evals_done}: ttft {:.3} s, c {:.3}, sigma {:.3}: objective {obj:.4}",
+                        x[0].exp(),
+                        sigmoid(x[1]),
+                        x[2].exp()
+                    ));
+                    obj
+                }
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    f64::INFINITY
+                }
+            }
+        },
+        &x0,
+        &[0.5, 0.7, 0.5],
+        o.time_evals,
+        1e-4,
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let timed = with_time(&xt);
+    let figures = time_figures(&timed, &quick, o.workers, &mut episodes)?;
+    let time = time_targets(&figures);
+
+    // 2. S(q): constant correctness q on every instance, several model seeds.
+    let s_method = Arc::new(paper_method("fixed-100").map_err(EvalError::Options)?);
+    let mut s_of_q = Vec::new();
+    let (q_from, q_to, q_step) = o.q_grid;
+    let mut q = q_from;
+    while q <= q_to + 1e-9 {
+        let params = ModelParams {
+            p_floor: q,
+            p_ceil: q,
+            ..timed.clone()
+        };
+        let mut wins = 0usize;
+        let mut n = 0usize;
+        for r in 0..o.success_replicas {
+            let jobs = jobs_for(std::slice::from_ref(&s_method), &all, 7919 * r);
+            let sums = run_batch(&jobs, &params, o.workers)?;
+            episodes += sums.len();
+            wins += sums.iter().filter(|s| s.success).count();
+            n += sums.len();
+        }
+        let sr = wins as f64 / n.max(1) as f64;
+        progress(&format!("S({q:.3}) = {:.1}% over {n} episodes", 100.0 * sr));
+        s_of_q.push((q, sr));
+        q += q_step;
+    }
+
+    // 3. The success curve: least squares of S(mean p(t_b)) against the sweep.
+    let targets: Vec<f64> = paper::SWEEP.iter().map(|(_, r)| r.sr / 100.0).collect();
+    let tokens: Vec<&Vec<u32>> = figures.sweep.iter().map(|(_, _, t)| t).collect();
+    let with_success = |x: &[f64]| {
+        let p_floor = sigmoid(x[0]);
+        ModelParams {
+            p_floor,
+            p_ceil: p_floor + (1.0 - p_floor) * sigmoid(x[1]),
+            tau_tokens: x[2].exp(),
+            ..timed.clone()
+        }
+    };
+    let predict = |params: &ModelParams| -> Vec<(f64, f64)> {
+        tokens
+            .iter()
+            .map(|ts| {
+                let q = if ts.is_empty() {
+                    params.p_floor
+                } else {
+                    ts.iter().map(|&t| p_of(params, t)).sum::<f64>() / ts.len() as f64
+                };
+                (q, s_at(&s_of_q, q))
+            })
+            .collect()
+    };
+    let sx0 = [
+        logit(start.p_floor),
+        logit((start.p_ceil - start.p_floor) / (1.0 - start.p_floor).max(1e-6)),
+        start.tau_tokens.ln(),
+    ];
+    let objective = |x: &[f64]| -> f64 {
+        predict(&with_success(x))
+            .iter()
+            .zip(&targets)
+            .map(|((_, s), t)| (s - t).powi(2))
+            .sum()
+    };
+    // A few starts: the profile in q is flat where S(q) is.
+    let mut best = nelder_mead(objective, &sx0, &[1.0, 1.0, 0.7], 600, 1e-10);
+    for start_x in [[0.0, 0.0, 6.0], [1.0, 1.0, 7.0], [-1.0, 2.0, 5.0]] {
+        let r = nelder_mead(objective, &start_x, &[1.0, 1.0, 0.7], 600, 1e-10);
+        if r.1 < best.1 {
+            best = r;
+        }
+    }
+    let (xs, success_obj, success_evals) = best;
+    let fitted = with_success(&xs);
+
+    // 4. Verification: the fitted model on the sweep, every instance.
+    let sweep_methods: Vec<Arc<MethodConfig>> = SWEEP_LEVELS
+        .iter()
+        .map(|b| paper_method(&format!("fixed-{b}")).map(Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(EvalError::Options)?;
+    let sums = run_batch(&jobs_for(&sweep_methods, &all, 0), &fitted, o.workers)?;
+    episodes += sums.len();
+    let n = all.len();
+    let predicted = predict(&fitted);
+    let mut success = Vec::new();
+    for (i, (b, row)) in paper::SWEEP.iter().enumerate() {
+        let chunk = &sums[i * n..(i + 1) * n];
+        let wins = chunk.iter().filter(|s| s.success).count();
+        let ci = stats::wilson(row.sr.round() as u64, 100, 0.95)
+            .map(|c| (100.0 * c.lo, 100.0 * c.hi))
+            .unwrap_or((0.0, 100.0));
+        let sim = 100.0 * wins as f64 / n as f64;
+        success.push(SuccessLevel {
+            budget: *b,
+            tokens_per_step: figures.sweep[i].1,
+            q: predicted[i].0,
+            predicted_sr: 100.0 * predicted[i].1,
+            simulated_sr: sim,
+            paper_sr: row.sr,
+            paper_ci: ci,
+            inside: sim >= ci.0 - 1e-9 && sim <= ci.1 + 1e-9,
+        });
+    }
+    Ok(Calibration {
+        params: fitted,
+        time,
+        time_objective: (time_obj, time_evals),
+        s_of_q,
+        success,
+        success_objective: (success_obj, success_evals),
+        wall_s: started.elapsed().as_secs_f64(),
+        episodes,
+    })
+}
+
+/// `calibration.md`.
+pub fn report_md(c: &Calibration) -> String {
+    let mut out = String::from("# Calibration of the synthetic model (`pace eval calibrate`)\n\n");
+    let _ = writeln!(
+        out,
+        "{} episodes in virtual time, {:.0} s of wall time. Budgets as the paper ran them (tokens only).\n",
+        c.episodes, c.wall_s
+    );
+    let _ = writeln!(
+        out,
+        "Fitted parameters (the `paper` profile):\n\n```json\n{}\n```\n",
+        serde_json::to_string_pretty(&c.params).unwrap_or_default()
+    );
+    let _ = writeln!(
+        out,
+        "## 1. Time (ttft_base_s, soft_compliance, soft_noise_sigma)\n\nNelder-Mead on the sum of squared relative residuals: {:.4} after {} evaluations.\n",
+        c.time_objective.0, c.time_objective.1
+    );
+    out.push_str("| target | paper | fitted | relative residual |\n|---|---|---|---|\n");
+    for t in &c.time {
+        let _ = writeln!(
+            out,
+            "| {} | {:.2} | {:.2} | {:+.1}% |",
+            t.what,
+            t.paper,
+            t.fitted,
+            100.0 * t.relative
+        );
+    }
+    out.push_str("\n## 2. S(q): episode success when every answer is right with probability q\n\n| q | S(q) % |\n|---|---|\n");
+    for (q, s) in &c.s_of_q {
+        let _ = writeln!(out, "| {q:.3} | {:.1} |", 100.0 * s);
+    }
+    let _ = writeln!(
+        out,
+        "\n## 3. Success (p_floor, p_ceil, tau_tokens)\n\nLeast squares of S(mean p(t)) against the sweep's SR: {:.5} (fractions squared) after {} evaluations. Then the fitted model ran the sweep on every instance: the simulated column is the residual that counts.\n",
+        c.success_objective.0, c.success_objective.1
+    );
+    out.push_str("| budget | tokens/step | mean p(t) | predicted SR % | simulated SR % | paper SR % | paper 95% CI | inside |\n|---|---|---|---|---|---|---|---|\n");
+    for l in &c.success {
+        let _ = writeln!(
+            out,
+            "| {} | {:.0} | {:.3} | {:.1} | {:.0} | {:.0} | [{:.1}, {:.1}] | {} |",
+            l.budget,
+            l.tokens_per_step,
+            l.q,
+            l.predicted_sr,
+            l.simulated_sr,
+            l.paper_sr,
+            l.paper_ci.0,
+            l.paper_ci.1,
+            if l.inside { "yes" } else { "no" }
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let (x, v, evals) = nelder_mead(
+            |x| (x[0] - 1.5).powi(2) + 3.0 * (x[1] + 0.5).powi(2) + 2.0,
+            &[0.0, 0.0],
+            &[1.0, 1.0],
+            500,
+            1e-12,
+        );
+        assert!((x[0] - 1.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4, "{x:?}");
+        assert!((v - 2.0).abs() < 1e-8);
+        assert!(evals <= 500);
+        // Rosenbrock: the classic curved valley.
+        let (x, _, _) = nelder_mead(
+            |x| 100.0 * (x[1] - x[0] * x[0]).powi(2) + (1.0 - x[0]).powi(2),
+            &[-1.2, 1.0],
+            &[0.5, 0.5],
+            5000,
+            1e-14,
+        );
+        assert!((x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3, "{x:?}");
+    }
+
+    #[test]
+    fn s_interpolates_and_clamps() {
+        let g = [(0.5, 0.0), (0.7, 0.1), (0.9, 0.5)];
+        assert_eq!(s_at(&g, 0.4), 0.0);
+        assert!((s_at(&g, 0.8) - 0.3).abs() < 1e-12);
+        assert_eq!(s_at(&g, 1.0), 0.5);
+    }
+
+    #[test]
+    fn paper_methods_have_no_deadline_cut_and_a_fixed_overhead() {
+        let m = paper_method("fixed-300").unwrap();
+        assert!(!m.deadline_cut && !m.budget.live_overhead);
+        assert!(paper_method("nope").is_err());
+    }
+}
