@@ -448,8 +448,10 @@ pub fn calibrate(o: &CalibrateOptions, mut progress: impl FnMut(&str)) -> Result
     let s_method = Arc::new(paper_method("fixed-100").map_err(EvalError::Options)?);
     let mut s_of_q = Vec::new();
     let (q_from, q_to, q_step) = o.q_grid;
-    let mut q = q_from;
-    while q <= q_to + 1e-9 {
+    let points = ((q_to - q_from) / q_step + 1e-9).floor() as usize + 1;
+    for k in 0..points {
+        // By index, clamped: accumulated steps must not leave [0, 1].
+        let q = (q_from + k as f64 * q_step).clamp(0.0, 1.0);
         let params = ModelParams {
             p_floor: q,
             p_ceil: q,
@@ -467,7 +469,6 @@ pub fn calibrate(o: &CalibrateOptions, mut progress: impl FnMut(&str)) -> Result
         let sr = wins as f64 / n.max(1) as f64;
         progress(&format!("S({q:.3}) = {:.1}% over {n} episodes", 100.0 * sr));
         s_of_q.push((q, sr));
-        q += q_step;
     }
 
     // 3. The success curve: least squares of S(mean p(t_b)) against the sweep.
