@@ -48,7 +48,7 @@ pub use dialect::{ChatAnswer, Dialect, Endpoint, Sampling, ThinkEnd};
 pub use error::{
     ApiError, ErrorCode, OracleError, Phase, ProbeError, ServeError, StreamErrorForm, ThinkError,
 };
-pub use oracle::{Oracle, OracleReply};
+pub use oracle::{Oracle, OracleReply, PlanStep};
 pub use session::{
     BudgetEnforcement, ChatParts, Cutter, EndedBy, EventKind, ServerConfig, Session, StopReason,
     ThinkEvent, ThinkOutcome, ThinkRequest, ThinkTimings, TokenSource,

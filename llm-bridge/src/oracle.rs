@@ -1,5 +1,6 @@
-//! The oracle the synthetic server asks for the right action. The executive implements
-//! it with the simulator's planner on the state the prompt describes.
+//! The oracle the synthetic server asks for the right action (closed-loop prompts) or the
+//! right plan (open-loop plan requests, see [`PLAN_MARKER`]). The executive implements it
+//! with the simulator's planner on the state the prompt describes.
 
 pub use crate::error::OracleError;
 
@@ -12,10 +13,46 @@ pub struct OracleReply {
     pub valid_actions: Vec<String>,
 }
 
+/// One step of the oracle's plan.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PlanStep {
+    /// The action a perfect planner takes at this point of its plan.
+    pub action: String,
+    /// The valid actions of the state the plan predicts at this point (the state the
+    /// action is taken in): a wrong plan line that is still a valid action at that point
+    /// is drawn from these.
+    pub valid_actions: Vec<String>,
+}
+
 /// Tells the right action for a prompt (the user part, before the thinking block).
 pub trait Oracle: Send + Sync {
     /// Reads the observation in `prompt` and returns the best and the valid actions.
     fn consult(&self, prompt: &str) -> Result<OracleReply, OracleError>;
+
+    /// The whole plan from the state `prompt` describes to the goal, each step with the
+    /// valid actions of the state the plan predicts there (empty at the goal). The
+    /// default, for oracles that cannot plan ahead, is the one step [`Oracle::consult`]
+    /// gives.
+    fn plan(&self, prompt: &str) -> Result<Vec<PlanStep>, OracleError> {
+        let r = self.consult(prompt)?;
+        Ok(vec![PlanStep {
+            action: r.best_action,
+            valid_actions: r.valid_actions,
+        }])
+    }
+}
+
+/// The marker of an open-loop plan request: a user part that contains it (the executive's
+/// plan instruction says "... a line `Plan:` ...", with the backticks) asks for the whole
+/// plan, one action per line after a line `Plan:`, instead of one `Action:` line.
+pub const PLAN_MARKER: &str = "`Plan:`";
+
+/// The line that opens the plan in an answer (and the answer prefix of a plan request).
+pub const PLAN_PREFIX: &str = "Plan:";
+
+/// Whether the user part of a prompt asks for a whole plan (it contains [`PLAN_MARKER`]).
+pub fn is_plan_request(user: &str) -> bool {
+    user.contains(PLAN_MARKER)
 }
 
 /// The valid actions listed in a Robotouille-style prompt: the lines after a line
@@ -74,5 +111,7 @@ mod tests {
         );
         assert_eq!(parse_action("Action:  `move(x)` "), Some("move(x)"));
         assert_eq!(parse_action("no"), None);
+        assert!(is_plan_request("x\nReply with a line `Plan:`, then ..."));
+        assert!(!is_plan_request("Reply with one line `Action: <action>`."));
     }
 }

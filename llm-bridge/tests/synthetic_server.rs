@@ -567,6 +567,85 @@ fn virtual_model_matches_the_server() {
         natural > 5 && budget > 5,
         "natural {natural}, budget {budget}"
     );
+    // Open-loop plan requests: the whole plan in the answer, thinking or not.
+    let mut plans = 0;
+    for step in 0..12u32 {
+        let thinking = step % 3 != 0;
+        let tpl = if thinking {
+            Template::ChatMl
+        } else {
+            Template::Plain
+        };
+        let user = common::plan_message(step, 3 + step % 5);
+        let mut req = ThinkRequest::new(tpl.apply(None, &user, &Delimiters::default()), 40);
+        req.thinking = thinking;
+        req.c_output = 200;
+        req.answer_prefix = "Plan:".into();
+        req.sampling.seed = Some(u64::from(step));
+        let real = session.think(&req).expect("server plan");
+        let virt = model.think(&req, None).expect("virtual plan").outcome;
+        assert_eq!(
+            (&virt.answer, virt.answer_tokens, virt.thinking_tokens),
+            (&real.answer, real.answer_tokens, real.thinking_tokens),
+            "plan step {step}"
+        );
+        // The answer opens with `Plan:` once, then one line per planned action.
+        assert!(real.answer.starts_with("Plan:\n"), "{:?}", real.answer);
+        assert!(!real.answer[5..].contains("Plan:"), "{:?}", real.answer);
+        assert_eq!(real.answer.lines().count() as u32, 1 + 3 + step % 5);
+        plans += 1;
+    }
+    assert_eq!(plans, 12);
+}
+
+/// A plan request to the server: with p = 1 the answer is the oracle's plan line for
+/// line; with the default model some lines are replaced, the same ones on every request.
+#[test]
+fn a_plan_request_gets_the_oracle_plan_corrupted_per_action() {
+    let perfect = server(|c| {
+        c.tokens_per_s = 0.0;
+        c.p_floor = 1.0;
+        c.p_ceil = 1.0;
+    });
+    let user = common::plan_message(0, 24);
+    let oracle: Vec<String> = user
+        .lines()
+        .filter_map(|l| l.strip_prefix("Planner: "))
+        .map(str::to_string)
+        .collect();
+    let req = {
+        let mut r = ThinkRequest::new(
+            Template::Plain.apply(None, &user, &Delimiters::default()),
+            1,
+        );
+        r.thinking = false;
+        r.c_output = 400;
+        r.answer_prefix = "Plan:".into();
+        r
+    };
+    let lines = |answer: &str| -> Vec<String> {
+        answer
+            .lines()
+            .skip(1)
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    let out = target(&perfect).session().think(&req).unwrap();
+    assert_eq!(lines(&out.answer), oracle);
+    assert_eq!(perfect.stats().log[0].right, Some(true));
+    let noisy = server(|c| c.tokens_per_s = 0.0);
+    let mut session = target(&noisy).session();
+    let a = lines(&session.think(&req).unwrap().answer);
+    let b = lines(&session.think(&req).unwrap().answer);
+    assert_eq!(a, b, "deterministic");
+    assert_eq!(a.len(), oracle.len());
+    let replaced = a.iter().zip(&oracle).filter(|(x, y)| x != y).count();
+    assert!(
+        replaced > 0 && replaced < a.len(),
+        "{replaced} of {} replaced",
+        a.len()
+    );
+    assert_eq!(noisy.stats().log[0].right, Some(false));
 }
 
 /// A cut of a virtual thought keeps the tokens due before it and asks for the answer

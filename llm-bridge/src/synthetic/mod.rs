@@ -12,7 +12,10 @@
 //! thought. If that contains the end delimiter, the request is an *answer request* (the
 //! portable method's second request) and the thinking tokens it carries decide the
 //! answer's correctness; otherwise the request continues the thought. A prompt without
-//! `<think>` is answered at once, as by a model that did not think.
+//! `<think>` is answered at once, as by a model that did not think. A user part with the
+//! plan marker ([`crate::oracle::PLAN_MARKER`]) is an open-loop plan request: the answer
+//! is the oracle's whole plan, one action per line after `Plan:`, each action corrupted
+//! by the same error model as a single answer.
 
 mod http;
 pub(crate) mod model;
@@ -21,7 +24,7 @@ mod virtual_model;
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
 use crate::error::{ApiError, ErrorCode, ServeError};
-use crate::oracle::{Oracle, OracleReply, valid_actions_block};
+use crate::oracle::{Oracle, OracleReply, PLAN_PREFIX, is_plan_request, valid_actions_block};
 use crate::template::Delimiters;
 use model::{Choice, count_think_tokens, fnv, plan_step, think_token};
 use parking_lot::Mutex;
@@ -508,6 +511,23 @@ fn answer_tokens(action: &str) -> Vec<String> {
     v
 }
 
+/// A plan answer: `Plan:`, a newline, then one line per action (its first word without,
+/// every further word with a leading space, one token each), each ended by a newline.
+fn plan_answer_tokens<'a>(actions: impl Iterator<Item = &'a str>) -> Vec<String> {
+    let mut v = vec![PLAN_PREFIX.to_string(), "\n".to_string()];
+    for a in actions {
+        for (i, w) in a.split(' ').filter(|w| !w.is_empty()).enumerate() {
+            v.push(if i == 0 {
+                w.to_string()
+            } else {
+                format!(" {w}")
+            });
+        }
+        v.push("\n".into());
+    }
+    v
+}
+
 fn sleep_until(t: Instant, sh: &Shared) -> bool {
     loop {
         if sh.shutdown.load(Ordering::Acquire) {
@@ -615,7 +635,7 @@ fn read_chat(
     };
     let (after, opens) = match (cont, last_assistant) {
         (true, Some(a)) => {
-            let opens = a.trim_end().ends_with("Action:");
+            let opens = a.trim_end().ends_with("Action:") || a.trim_end().ends_with(PLAN_PREFIX);
             match a.find(&d.think_start) {
                 Some(i) => (Some(a[i + d.think_start.len()..].to_string()), opens),
                 None => (None, opens),
@@ -1019,8 +1039,15 @@ fn plan_request(
         Some(i) => (&prompt[..i], Some(&prompt[i + d.think_start.len()..])),
         None => (prompt, None),
     };
-    let strip_action =
-        after.is_some_and(|t| t.contains(&d.think_end)) && prompt.trim_end().ends_with("Action:");
+    // A request that already opens the answer (`ThinkRequest::answer_prefix`): an answer
+    // request ending in `Action:`, or a plan request (not thinking) ending in `Plan:`.
+    let answering = after.is_some_and(|t| t.contains(&d.think_end));
+    let strip_action = if is_plan_request(user) {
+        let thinking = after.is_some() && !answering;
+        !thinking && prompt.trim_end().ends_with(PLAN_PREFIX)
+    } else {
+        answering && prompt.trim_end().ends_with("Action:")
+    };
     plan_parts(
         cfg,
         oracle,
@@ -1034,7 +1061,9 @@ fn plan_request(
 
 /// Draws everything the model will emit for a user part and what follows the thinking
 /// start (`None`: no thinking block; with the end delimiter: an answer request).
-/// `opens_answer`: the request already opened the answer line (`Action:`).
+/// `opens_answer`: the request already opened the answer line (`Action:`, or `Plan:` for
+/// a plan request). A user part with [`crate::oracle::PLAN_MARKER`] asks for the whole plan: the oracle's
+/// plan, each action kept with the probability of a right answer (see SYNTHETIC.md).
 fn plan_parts(
     cfg: &SyntheticConfig,
     oracle: &dyn Oracle,
@@ -1046,7 +1075,12 @@ fn plan_parts(
 ) -> Result<Gen, crate::OracleError> {
     let d = &cfg.delimiters;
     let base = fnv(user.as_bytes()) ^ cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
-    let reply = oracle.consult(user)?;
+    // A plan request asks the oracle for the whole plan, any other for the next action.
+    let (reply, oracle_plan) = if is_plan_request(user) {
+        (None, Some(oracle.plan(user)?))
+    } else {
+        (Some(oracle.consult(user)?), None)
+    };
     let plan = plan_step(cfg, base, user);
     let mut g = Gen {
         mode: "plain",
@@ -1079,15 +1113,29 @@ fn plan_parts(
         }
         None => {}
     }
-    let choice = model::choose(
-        cfg,
-        base,
-        g.thinking_for_answer,
-        &reply.best_action,
-        &reply.valid_actions,
-    );
-    g.right = matches!(choice, Choice::Right(_));
-    let mut answer = answer_tokens(choice.action());
+    let mut answer = match (reply, oracle_plan) {
+        (Some(reply), _) => {
+            let choice = model::choose(
+                cfg,
+                base,
+                g.thinking_for_answer,
+                &reply.best_action,
+                &reply.valid_actions,
+            );
+            g.right = matches!(choice, Choice::Right(_));
+            answer_tokens(choice.action())
+        }
+        (None, steps) => {
+            let choices = model::choose_plan(
+                cfg,
+                base,
+                g.thinking_for_answer,
+                steps.as_deref().unwrap_or_default(),
+            );
+            g.right = choices.iter().all(|c| matches!(c, Choice::Right(_)));
+            plan_answer_tokens(choices.iter().map(Choice::action))
+        }
+    };
     // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
     // only the rest of it.
     if opens_answer && g.mode != "think" {

@@ -177,6 +177,27 @@ pub(crate) fn choose(
     Choice::WrongValid(others[r.below(others.len())].clone())
 }
 
+/// What the model answers to a plan request after `t` thinking tokens: every step of the
+/// oracle's plan drawn as one answer ([`choose`]) with its own seed, so each action is
+/// kept with probability p(t) and otherwise replaced by an invalid string (share
+/// `invalid_share`) or by another valid action of the state the plan predicts there. The
+/// later steps stay the oracle's: the model gets no feedback.
+pub(crate) fn choose_plan(
+    cfg: &SyntheticConfig,
+    base: u64,
+    t: u32,
+    steps: &[crate::oracle::PlanStep],
+) -> Vec<Choice> {
+    steps
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let seed = base ^ (i as u64 + 1).wrapping_mul(0x9FB2_1C65_1E98_DF25);
+            choose(cfg, seed, t, &s.action, &s.valid_actions)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -215,6 +236,72 @@ mod tests {
             (free - target).abs() / target < 0.1,
             "mean {free} target {target}"
         );
+    }
+
+    fn plan_of(n: usize) -> Vec<crate::oracle::PlanStep> {
+        (0..n)
+            .map(|i| crate::oracle::PlanStep {
+                action: format!("step{i}"),
+                valid_actions: vec![format!("step{i}"), format!("other{i}"), "wait".into()],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_perfect_model_answers_the_oracle_plan_exactly() {
+        let cfg = SyntheticConfig {
+            p_floor: 1.0,
+            p_ceil: 1.0,
+            ..SyntheticConfig::default()
+        };
+        let plan = plan_of(40);
+        for base in 0..50u64 {
+            let c = choose_plan(&cfg, base, 0, &plan);
+            let actions: Vec<&str> = c.iter().map(Choice::action).collect();
+            let oracle: Vec<&str> = plan.iter().map(|s| s.action.as_str()).collect();
+            assert_eq!(actions, oracle);
+            assert!(c.iter().all(|c| matches!(c, Choice::Right(_))));
+        }
+    }
+
+    #[test]
+    fn plan_actions_are_replaced_per_step_deterministically() {
+        let cfg = SyntheticConfig::default();
+        let plan = plan_of(400);
+        let c = choose_plan(&cfg, 7, 0, &plan);
+        assert_eq!(c, choose_plan(&cfg, 7, 0, &plan), "deterministic");
+        assert_ne!(c, choose_plan(&cfg, 8, 0, &plan), "seeded");
+        assert_eq!(c.len(), plan.len());
+        let kept = c.iter().filter(|c| matches!(c, Choice::Right(_))).count() as f64;
+        let p = p_correct(&cfg, 0);
+        assert!((kept / 400.0 - p).abs() < 0.08, "kept {kept} of 400, p {p}");
+        let (mut valid, mut invalid) = (0, 0);
+        for (choice, step) in c.iter().zip(&plan) {
+            match choice {
+                Choice::Right(a) => assert_eq!(a, &step.action),
+                // Another valid action of the state the plan predicts at that step.
+                Choice::WrongValid(a) => {
+                    assert!(step.valid_actions.contains(a) && a != &step.action);
+                    valid += 1;
+                }
+                Choice::Invalid(a) => {
+                    assert!(!step.valid_actions.contains(a));
+                    invalid += 1;
+                }
+            }
+        }
+        assert!(
+            valid > invalid && invalid > 0,
+            "{valid} valid, {invalid} invalid"
+        );
+        // More thinking keeps more of the plan.
+        let kept_after = |t: u32| {
+            choose_plan(&cfg, 7, t, &plan)
+                .iter()
+                .filter(|c| matches!(c, Choice::Right(_)))
+                .count()
+        };
+        assert!(kept_after(4000) > kept_after(0));
     }
 
     #[test]

@@ -4,7 +4,7 @@
 
 use pace_llm_bridge::oracle::valid_actions_block;
 use pace_llm_bridge::{
-    Delimiters, Dialect, Endpoint, EventKind, Oracle, OracleError, OracleReply, Phase,
+    Delimiters, Dialect, Endpoint, EventKind, Oracle, OracleError, OracleReply, Phase, PlanStep,
     ServerConfig, Session, StopReason, Template, ThinkError, ThinkRequest, TokenSource,
 };
 use std::time::{Duration, Instant};
@@ -34,6 +34,50 @@ impl Oracle for TestOracle {
             valid_actions: valid,
         })
     }
+
+    /// The plan: every `Planner:` line in order; the valid actions at each step are the
+    /// prompt's list, with that step's action added when it is not in it.
+    fn plan(&self, prompt: &str) -> Result<Vec<PlanStep>, OracleError> {
+        let valid = valid_actions_block(prompt);
+        let steps: Vec<PlanStep> = prompt
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix("Planner:"))
+            .map(|a| {
+                let action = a.trim().to_string();
+                let mut valid_actions = valid.clone();
+                if !valid_actions.contains(&action) {
+                    valid_actions.push(action.clone());
+                }
+                PlanStep {
+                    action,
+                    valid_actions,
+                }
+            })
+            .collect();
+        if steps.is_empty() {
+            return Err(OracleError("no Planner: line".into()));
+        }
+        Ok(steps)
+    }
+}
+
+/// A plan request in that format: `steps` planner lines and the plan instruction.
+pub fn plan_message(step: u32, steps: u32) -> String {
+    let mut s = format!("Step {step}. You are a robot in a kitchen.\n");
+    let actions = [
+        "move(robot1, table1, stove1)",
+        "pick(robot1, lettuce1)",
+        "cut(robot1, lettuce1, board1)",
+        "place(robot1, lettuce1, table2)",
+    ];
+    for i in 0..steps {
+        s.push_str(&format!(
+            "Planner: {}\n",
+            actions[(i as usize + step as usize) % 4]
+        ));
+    }
+    s.push_str("Valid Actions:\nmove(robot1, table1, stove1)\npick(robot1, lettuce1)\ncut(robot1, lettuce1, board1)\n\nReply with the complete plan: a line `Plan:`, then one action per line.");
+    s
 }
 
 /// A user message in that format.
