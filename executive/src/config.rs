@@ -11,22 +11,28 @@
 //! allocation = { kind = "fixed", tokens = 256 }
 //! ```
 //!
-//! Presets: `io`, `io-think`, `react`, `react-think`, `react-think-hb512` (serial),
-//! `pace` (= `adaptive`), `pace-a`, `pace-b`, `pace-c`, `pace-hard`, `pace-soft`,
+//! Presets: `io`, `io-think` (open loop: one request for the whole plan), `io-step`,
+//! `io-think-step`, `react`, `react-think`, `react-think-hb512` (serial), `pace` (= `adaptive`), `pace-a`, `pace-b`, `pace-c`, `pace-hard`, `pace-soft`,
 //! `pace-none`, `fixed-100`, `fixed-300`, `fixed-600`, `fixed-N`, `proportional`,
 //! `adaptive`. The A/B/C choices are explained in `executive/METHODS.md`.
 
 use crate::budget::{Allocation, BudgetParams, Grant, Tier};
 use serde::{Deserialize, Serialize};
 
-/// Whether thinking overlaps acting.
+/// Whether thinking overlaps acting, or happens once for the whole episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Schedule {
-    /// Think, then act, then think (IO, ReAct baselines).
+    /// Think, then act, then think (ReAct baselines, `io-step`).
     Serial,
     /// Think about action i while action i-1 runs (PACE).
     Pipelined,
+    /// Open loop (the paper's IO baselines): one request at the start returns the
+    /// complete plan, whose actions then run in order with no further request and no
+    /// feedback; the episode ends when the plan runs out (`plan exhausted`), an action is
+    /// not valid in the actual state (`plan invalid`), the goal holds or the step limit
+    /// is reached.
+    OpenLoop,
 }
 
 /// How the budget is enforced.
@@ -65,7 +71,8 @@ pub struct MethodConfig {
     pub base: Option<String>,
     /// Name shown in summaries. Default `pace`.
     pub name: String,
-    /// Serial or pipelined. Default pipelined.
+    /// Serial, pipelined or open-loop (`serial`, `pipelined`, `open-loop`). Default
+    /// pipelined.
     pub schedule: Schedule,
     /// Whether the model thinks before answering. Default true.
     pub thinking: bool,
@@ -81,6 +88,9 @@ pub struct MethodConfig {
     pub max_exhausted: u32,
     /// Step limit as a multiple of the task's optimal steps (Robotouille: 1.5).
     pub step_limit_factor: f64,
+    /// Open loop: the answer cap (`max_tokens`) of the plan request, tokens. Default 2048
+    /// (the longest oracle plan of the 10 tasks is about 60 actions of 5 to 9 tokens).
+    pub max_plan_tokens: u32,
     /// The Dynamic Budget Allocator's parameters (paper defaults).
     pub budget: BudgetParams,
 }
@@ -98,6 +108,7 @@ impl Default for MethodConfig {
             max_tries_per_step: 5,
             max_exhausted: 3,
             step_limit_factor: 1.5,
+            max_plan_tokens: 2048,
             budget: BudgetParams::default(),
         }
     }
@@ -107,6 +118,8 @@ impl Default for MethodConfig {
 pub const PRESETS: &[&str] = &[
     "io",
     "io-think",
+    "io-step",
+    "io-think-step",
     "react",
     "react-think",
     "react-think-hb512",
@@ -144,8 +157,18 @@ impl MethodConfig {
         };
         let b = BudgetParams::default();
         let cfg = match name {
-            "io" => serial(false, false),
-            "io-think" => serial(true, false),
+            // The paper's IO baselines: the whole plan in one request, no feedback.
+            "io" => Self {
+                schedule: Schedule::OpenLoop,
+                ..serial(false, false)
+            },
+            "io-think" => Self {
+                schedule: Schedule::OpenLoop,
+                ..serial(true, false)
+            },
+            // Closed-loop variants: one action per request, no history.
+            "io-step" => serial(false, false),
+            "io-think-step" => serial(true, false),
             "react" => serial(false, true),
             "react-think" => serial(true, true),
             "react-think-hb512" => Self {
@@ -243,6 +266,11 @@ impl MethodConfig {
         self.schedule == Schedule::Pipelined
     }
 
+    /// Whether one request at the start gives the whole plan (no later request).
+    pub fn open_loop(&self) -> bool {
+        self.schedule == Schedule::OpenLoop
+    }
+
     /// The hard cap the bridge truncates a thought at under `grant`: none without
     /// thinking, the grant's hard budget under hard control, else `max_think_tokens`
     /// (which also caps the hard budget).
@@ -303,6 +331,33 @@ mod tests {
             MethodConfig::preset("pace").unwrap(),
             MethodConfig::default()
         );
+        // IO as the paper runs it is open loop; the `-step` variants are closed loop.
+        for (name, open, thinking) in [
+            ("io", true, false),
+            ("io-think", true, true),
+            ("io-step", false, false),
+            ("io-think-step", false, true),
+        ] {
+            let c = MethodConfig::preset(name).unwrap();
+            assert_eq!((c.open_loop(), c.thinking), (open, thinking), "{name}");
+            assert!(!c.pipelined() && !c.history, "{name}");
+            assert_eq!(c.control, Control::None, "{name}");
+        }
+        assert!(!MethodConfig::preset("react").unwrap().open_loop());
+    }
+
+    #[test]
+    fn the_schedule_is_named_in_toml() {
+        let c = MethodConfig::from_toml("base = \"io\"").unwrap();
+        assert_eq!(c.schedule, Schedule::OpenLoop);
+        let text = toml::to_string(&c).unwrap();
+        assert!(text.contains("schedule = \"open-loop\""), "{text}");
+        assert!(text.contains("max_plan_tokens = 2048"), "{text}");
+        let closed = MethodConfig::from_toml("base = \"io\"\nschedule = \"serial\"").unwrap();
+        assert_eq!(closed.schedule, Schedule::Serial);
+        let c = MethodConfig::from_toml("schedule = \"open-loop\"\nmax_plan_tokens = 512").unwrap();
+        assert!(c.open_loop() && c.max_plan_tokens == 512);
+        assert!(MethodConfig::from_toml("schedule = \"open\"").is_err());
     }
 
     #[test]

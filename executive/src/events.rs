@@ -50,6 +50,9 @@ wire_enum! {
         Misprediction = 4 => "misprediction",
         /// The last proposal was not a valid action: think again with the feedback.
         RetryInvalid = 5 => "retry_invalid",
+        /// Open-loop methods: the next action of the plan the first request returned,
+        /// answered without a request (no thinking, no budget).
+        PlanNext = 6 => "plan_next",
         /// The episode is over: stop thinking, exit.
         Stop = 9 => "stop",
     }
@@ -76,6 +79,12 @@ wire_enum! {
         Invalid = 2 => "rejected",
         /// The session failed (detail: the error).
         ServerError = 3 => "server_error",
+        /// Open loop: the plan's next action is not a valid action in the job's state
+        /// (detail: the action text), or the plan answer had no action line (detail: why).
+        /// No retry, no feedback: the episode ends (`plan invalid`).
+        PlanInvalid = 4 => "plan_invalid",
+        /// Open loop: the plan has no action left; the episode ends (`plan exhausted`).
+        PlanExhausted = 5 => "plan_exhausted",
     }
 }
 
@@ -209,6 +218,11 @@ wire_enum! {
         ActuatorFault = 8 => "actuator fault",
         /// The robot's world no longer matches the model.
         WorldDiverged = 9 => "world diverged",
+        /// Open loop: every action of the plan ran and the goal does not hold.
+        PlanExhausted = 10 => "plan exhausted",
+        /// Open loop: the plan's next action is not valid in the actual state (detail: the
+        /// action text), or the plan had no action at all (detail: why).
+        PlanInvalid = 11 => "plan invalid",
     }
 }
 
@@ -512,6 +526,27 @@ mod tests {
         assert_round_trips(Tier::ALL, Tier::code, Tier::as_str);
         let e = GapCause::try_from(99).unwrap_err();
         assert_eq!(e.to_string(), "unknown GapCause code 99");
+    }
+
+    /// Every end reason, grant reason and proposal kind (a trace record kind) is
+    /// documented in TRACE.md, as the trace spells it.
+    #[test]
+    fn every_end_grant_and_proposal_value_is_documented() {
+        let trace_md = include_str!("../TRACE.md");
+        let documented = |name: &str| trace_md.contains(&format!("`{name}`"));
+        for r in EndReason::ALL {
+            assert!(documented(r.as_str()), "TRACE.md lacks end reason {r}");
+        }
+        for r in GrantReason::ALL {
+            assert!(documented(r.as_str()), "TRACE.md lacks grant reason {r}");
+        }
+        for k in ProposalKind::ALL {
+            assert!(
+                trace_md.contains(&format!("| `{}` |", k.as_str())),
+                "TRACE.md has no row for record kind {k}"
+            );
+        }
+        assert_eq!(EndReason::ALL.len(), 11);
     }
 
     #[test]

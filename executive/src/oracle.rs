@@ -5,15 +5,22 @@
 //! builder writes it; a prompt that is a bare `observation_text` also works), parses it
 //! back into a state with [`Problem::parse_observation`], asks one long-lived
 //! [`FastPlanner`] (behind a mutex, so plans found once are remembered) for the next
-//! action and returns its text together with the valid action texts of that state.
+//! action and returns its text together with the valid action texts of that state. For a
+//! plan request it follows the same planner from that state to the goal, predicting each
+//! state on the way, and returns every action with the valid actions of the state it is
+//! taken in ([`Oracle::plan`]).
 
-use pace_llm_bridge::{Oracle, OracleError, OracleReply};
+use pace_llm_bridge::{Oracle, OracleError, OracleReply, PlanStep};
 use pace_sim::Problem;
 use pace_sim::plan::FastPlanner;
 use parking_lot::Mutex;
 
 /// The marker line that opens the observation block in an executive prompt.
 pub const OBSERVATION_MARKER: &str = "Observation:";
+
+/// The longest plan the oracle gives (the planner is not guaranteed to reach the goal;
+/// the longest Robotouille step limit is 96).
+pub const MAX_PLAN_STEPS: usize = 256;
 
 /// The simulator's planner as the synthetic server's oracle.
 #[derive(Debug)]
@@ -91,6 +98,30 @@ impl Oracle for RobotouilleOracle {
             valid_actions,
         })
     }
+
+    fn plan(&self, prompt: &str) -> Result<Vec<PlanStep>, OracleError> {
+        let p = self.problem;
+        let mut state = p
+            .parse_observation(observation_block(prompt))
+            .map_err(|e| OracleError(format!("cannot parse the observation: {e}")))?;
+        let mut planner = self.planner.lock();
+        let mut steps = Vec::new();
+        while steps.len() < MAX_PLAN_STEPS {
+            let Some(a) = planner
+                .next_action(&state)
+                .map_err(|e| OracleError(format!("planner: {e}")))?
+            else {
+                break;
+            };
+            steps.push(PlanStep {
+                action: p.action_text(&a),
+                valid_actions: p.valid_action_texts(&state),
+            });
+            p.step(&mut state, &a)
+                .map_err(|e| OracleError(format!("planner step: {e}")))?;
+        }
+        Ok(steps)
+    }
 }
 
 #[cfg(test)]
@@ -117,6 +148,29 @@ mod tests {
             assert!(steps < 40, "planner does not converge");
         }
         assert_eq!(steps, 7, "this instance's optimum");
+    }
+
+    #[test]
+    fn the_plan_is_the_planner_s_path_to_the_goal_with_the_valid_actions_on_it() {
+        let oracle = RobotouilleOracle::load("synchronous/3_burger", 84).unwrap();
+        let p = oracle.problem();
+        let s0 = p.initial_state();
+        let prompt = format!("Observation:\n{}\n\nValid Actions:\n", p.state_text(&s0));
+        let plan = oracle.plan(&prompt).unwrap();
+        let fast = pace_sim::plan::fast_plan(p, &s0, &Default::default()).unwrap();
+        assert_eq!(plan.len(), fast.actions.len());
+        let mut s = s0;
+        for (step, a) in plan.iter().zip(&fast.actions) {
+            assert_eq!(step.action, p.action_text(a));
+            assert_eq!(step.valid_actions, p.valid_action_texts(&s));
+            assert!(step.valid_actions.contains(&step.action));
+            p.step(&mut s, a).unwrap();
+        }
+        assert!(p.is_goal(&s));
+        // At the goal the plan is empty.
+        let done = format!("Observation:\n{}\n\nValid Actions:\n", p.state_text(&s));
+        assert!(oracle.plan(&done).unwrap().is_empty());
+        assert!(oracle.plan("Observation:\nGarbage line\n").is_err());
     }
 
     #[test]

@@ -6,6 +6,11 @@
 //! any; the observation block exactly as `pace-sim` renders it, opened by a line
 //! `Observation:` (the synthetic server's oracle reads this block); the valid actions;
 //! the soft-budget tier text; the answer format `Action: <one valid action>`.
+//!
+//! Open-loop methods ask once for the whole plan instead ([`PromptParts::plan`]): the same
+//! parts, with [`PLAN_INSTRUCTION`] as the answer format (its `` `Plan:` `` is the
+//! synthetic model's [`pace_llm_bridge::oracle::PLAN_MARKER`]), and [`parse_plan`] reads
+//! the answer into action texts, which are checked only when each is executed.
 
 use pace_sim::{Action, Problem, State};
 
@@ -36,10 +41,19 @@ pub struct PromptParts<'a> {
     pub feedback: Option<&'a str>,
     /// The soft-budget tier text, if the method states the budget.
     pub budget_text: Option<&'a str>,
+    /// Ask for the complete plan to the goal ([`PLAN_INSTRUCTION`]) instead of one action.
+    pub plan: bool,
 }
 
 /// The system message.
 pub const SYSTEM: &str = "You control a robot in a kitchen. Each turn you choose exactly one next action from the list of valid actions, so that the robot reaches the goal in as few actions as possible.";
+
+/// The system message of a plan request (open-loop methods).
+pub const SYSTEM_PLAN: &str = "You control a robot in a kitchen. You write the complete plan of actions that takes the robot from the current state to the goal in as few actions as possible, each action chosen from the actions that are valid in the state the actions before it lead to.";
+
+/// The answer format of a plan request. It contains the plan marker `` `Plan:` `` the
+/// synthetic model recognises plan requests by.
+pub const PLAN_INSTRUCTION: &str = "Reply with the complete plan from this observation to the goal: a line `Plan:`, then one action per line, in the order the robot is to take them, each written exactly in the syntax of the valid actions. The valid actions above are those of the current state; each later action must be valid in the state the actions before it lead to.";
 
 /// Builds the user message.
 pub fn user_message(p: &PromptParts<'_>) -> String {
@@ -80,9 +94,13 @@ pub fn user_message(p: &PromptParts<'_>) -> String {
         s.push_str(b);
         s.push('\n');
     }
-    s.push_str(
-        "Reply with one line `Action: <action>`, the action copied exactly from the valid actions.",
-    );
+    if p.plan {
+        s.push_str(PLAN_INSTRUCTION);
+    } else {
+        s.push_str(
+            "Reply with one line `Action: <action>`, the action copied exactly from the valid actions.",
+        );
+    }
     s
 }
 
@@ -108,6 +126,85 @@ pub fn parse_answer(problem: &Problem, state: &State, answer: &str) -> Result<Ac
         .map_err(|e| AnswerError::Invalid(e.feedback()))
 }
 
+/// Why a plan answer gave no plan.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlanError {
+    /// No line of the answer is an action.
+    #[error(
+        "the answer has no plan: after a line `Plan:`, write one valid action per line, in order."
+    )]
+    NoActions,
+}
+
+/// Parses a plan answer into its action texts, in order: the lines after the last
+/// `Plan:` (the whole answer if there is none; text after `Plan:` on its own line counts
+/// as a line). Each line is trimmed and loses an enumeration (`1.`, `2)`, `3:`, `Step 4:`),
+/// a bullet (`-`, `*`, `+`), an `Action:` prefix, surrounding backticks or quotes and a
+/// trailing `.`, `,` or `;`. Blank lines are skipped, and so is commentary: a line that
+/// names no object of the problem and is no action of the domain (e.g. `Here is the
+/// plan`). Every other line is an action text, valid or not: validity is checked only
+/// when the action is due, against the actual state. No action line is an error.
+pub fn parse_plan(
+    problem: &Problem,
+    state: &State,
+    answer: &str,
+) -> Result<Vec<String>, PlanError> {
+    let prefix = pace_llm_bridge::oracle::PLAN_PREFIX;
+    let body = match answer.rfind(prefix) {
+        Some(i) => &answer[i + prefix.len()..],
+        None => answer,
+    };
+    let actions: Vec<String> = body
+        .lines()
+        .filter_map(plan_line)
+        .filter(|t| is_action_like(problem, state, t))
+        .map(str::to_string)
+        .collect();
+    if actions.is_empty() {
+        return Err(PlanError::NoActions);
+    }
+    Ok(actions)
+}
+
+/// A plan line without its enumeration, bullet, `Action:` prefix and quotes (`None` if
+/// nothing is left).
+fn plan_line(line: &str) -> Option<&str> {
+    let mut t = line.trim();
+    if let Some(rest) = t.strip_prefix(['-', '*', '+', '\u{2022}']) {
+        t = rest.trim_start();
+    }
+    // `Step 3:` / `step 3.`
+    if t.len() > 4 && t.is_char_boundary(4) && t[..4].eq_ignore_ascii_case("step") {
+        let rest = t[4..].trim_start();
+        let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+        if digits > 0 && rest[digits..].starts_with([':', '.', ')']) {
+            t = rest[digits + 1..].trim_start();
+        }
+    }
+    // `1.` / `2)` / `3:`
+    let digits = t.bytes().take_while(u8::is_ascii_digit).count();
+    if digits > 0 && t[digits..].starts_with(['.', ')', ':']) {
+        t = t[digits + 1..].trim_start();
+    }
+    if let Some(rest) = t.strip_prefix("Action:") {
+        t = rest.trim_start();
+    }
+    let t = t
+        .trim_matches(|c: char| c == '`' || c == '"' || c == '\'' || c.is_whitespace())
+        .trim_end_matches(['.', ',', ';'])
+        .trim();
+    (!t.is_empty()).then_some(t)
+}
+
+/// Whether `text` reads as an action (valid now or not): it names an object of the
+/// problem, or it is one of the domain's actions.
+fn is_action_like(problem: &Problem, state: &State, text: &str) -> bool {
+    text.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .any(|w| !w.is_empty() && problem.object_by_name(&w.to_ascii_lowercase()).is_some())
+        || problem.parse_action_tolerant(state, text).is_ok()
+        || problem.parse_action_any(state, text).is_ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,6 +226,7 @@ mod tests {
             history: Some(&h),
             feedback: Some("The action 'fly' is not valid. Please provide a valid action."),
             budget_text: Some("Thinking budget: about 50 tokens."),
+            plan: false,
         });
         assert!(msg.contains(" ...\nAction taken: "));
         assert!(msg.contains("rejected: The action 'fly'"));
@@ -147,5 +245,118 @@ mod tests {
         assert_eq!(parse_answer(&p, &s, "no idea"), Err(AnswerError::NoAction));
         let e = parse_answer(&p, &s, "Action: fly away").unwrap_err();
         assert!(e.to_string().contains("not valid"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod plan_tests {
+    use super::*;
+
+    fn problem() -> (Problem, State) {
+        let p = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+        let s = p.initial_state();
+        (p, s)
+    }
+
+    #[test]
+    fn a_plan_prompt_asks_for_the_whole_plan_and_keeps_what_the_oracle_reads() {
+        let (p, s) = problem();
+        let obs = p.state_text(&s);
+        let valid = p.valid_action_texts(&s);
+        let msg = user_message(&PromptParts {
+            goal: p.goal_description(),
+            observation: &obs,
+            valid_actions: &valid,
+            history: None,
+            feedback: None,
+            budget_text: None,
+            plan: true,
+        });
+        assert!(msg.ends_with(PLAN_INSTRUCTION));
+        assert!(!msg.contains("`Action: <action>`"));
+        assert!(pace_llm_bridge::oracle::is_plan_request(&msg));
+        assert!(PLAN_INSTRUCTION.contains(pace_llm_bridge::oracle::PLAN_MARKER));
+        // The observation and the valid actions are there for the oracle.
+        let back = p
+            .parse_observation(crate::oracle::observation_block(&msg))
+            .unwrap();
+        assert!(back.same_observable(&s));
+        assert_eq!(pace_llm_bridge::oracle::valid_actions_block(&msg), valid);
+        // A closed-loop prompt is no plan request.
+        let one = user_message(&PromptParts {
+            goal: p.goal_description(),
+            observation: &obs,
+            valid_actions: &valid,
+            history: None,
+            feedback: None,
+            budget_text: None,
+            plan: false,
+        });
+        assert!(!pace_llm_bridge::oracle::is_plan_request(&one));
+    }
+
+    #[test]
+    fn a_plan_answer_is_read_line_by_line() {
+        let (p, s) = problem();
+        let v = p.valid_action_texts(&s);
+        let plain = format!("Plan:\n{}\n{}\n", v[0], v[1]);
+        assert_eq!(
+            parse_plan(&p, &s, &plain).unwrap(),
+            vec![v[0].clone(), v[1].clone()]
+        );
+        // Numbering, bullets, blank lines, quotes and an `Action:` prefix are tolerated.
+        let sloppy = format!(
+            "Sure.\nPlan:\n\n1. {}\n2) `{}`\n\n- Action: {}.\n  * Step 4: {}\n",
+            v[0], v[1], v[2], v[0]
+        );
+        assert_eq!(
+            parse_plan(&p, &s, &sloppy).unwrap(),
+            vec![v[0].clone(), v[1].clone(), v[2].clone(), v[0].clone()]
+        );
+        // Commentary lines are skipped; action lines are kept whether or not they are
+        // valid now (later actions are valid only later; an invalid one ends the episode
+        // when it is due).
+        let later = "Stack bread2 on table1 using robot1";
+        let with_prose = format!(
+            "Plan:\nHere is my plan.\n{}\njuggle(robot1, nothing3)\n{later}\nThis reaches the goal.\n",
+            v[0]
+        );
+        assert_eq!(
+            parse_plan(&p, &s, &with_prose).unwrap(),
+            vec![
+                v[0].clone(),
+                "juggle(robot1, nothing3)".into(),
+                later.into()
+            ]
+        );
+        // The text after the last `Plan:` is the plan; one on the same line counts.
+        let inline = format!("Plan: {}\n", v[1]);
+        assert_eq!(parse_plan(&p, &s, &inline).unwrap(), vec![v[1].clone()]);
+        let twice = format!("Plan:\n{}\nPlan:\n{}\n", v[0], v[1]);
+        assert_eq!(parse_plan(&p, &s, &twice).unwrap(), vec![v[1].clone()]);
+        // Without `Plan:` every line is read.
+        assert_eq!(parse_plan(&p, &s, &v[2]).unwrap(), vec![v[2].clone()]);
+        // `Do nothing` names no object but is an action.
+        assert!(v.iter().any(|a| a == "Do nothing"));
+        assert_eq!(
+            parse_plan(&p, &s, "Plan:\nDo nothing").unwrap(),
+            vec!["Do nothing"]
+        );
+    }
+
+    #[test]
+    fn a_plan_without_an_action_line_is_an_error_with_feedback() {
+        let (p, s) = problem();
+        for answer in [
+            "",
+            "Plan:\n",
+            "Plan:\n\n\n",
+            "Plan:\nI am not sure.\n- \n3.\n",
+            "no idea",
+        ] {
+            let e = parse_plan(&p, &s, answer).unwrap_err();
+            assert_eq!(e, PlanError::NoActions, "{answer:?}");
+            assert!(e.to_string().contains("`Plan:`"), "{e}");
+        }
     }
 }

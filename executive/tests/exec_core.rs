@@ -18,6 +18,8 @@ use pace_executive::events::{
     ThinkPlan, ThoughtEnd,
 };
 use pace_executive::run::exec::{ExecConfig, ExecCore, ExecIo, ExecOutcome};
+use pace_executive::run::reasoner::{ReasonConfig, ReasonCore};
+use pace_llm_bridge::{Dialect, ServerConfig, Template, ThinkEnd, ThinkOutcome};
 use pace_sim::{Problem, State};
 
 /// What the scripted reasoner answers to a plan.
@@ -41,6 +43,38 @@ struct TestIo {
     events: Vec<ExecEvent>,
     due: VecDeque<(MonoTime, Proposal)>,
     gaps: VecDeque<Gap>,
+    /// Open-loop methods: the real reasoning core, whose one request gets this answer.
+    open: Option<OpenLoop>,
+}
+
+/// The reasoning side of an open-loop method: the real [`ReasonCore`] (it keeps the
+/// plan), the plan answer its one request gets, and after how long.
+struct OpenLoop {
+    core: ReasonCore,
+    answer: String,
+    delay: Nanos,
+    requests: u32,
+}
+
+impl OpenLoop {
+    fn propose(&mut self, plan: &ThinkPlan, state: &State) -> (MonoTime, Proposal) {
+        if let Some(p) = self.core.without_request(plan, state, plan.issued) {
+            return (plan.issued, p);
+        }
+        self.requests += 1;
+        let (req, _) = self.core.request(plan, state);
+        assert!(
+            pace_llm_bridge::oracle::is_plan_request(&req.prompt),
+            "the one request asks for the plan"
+        );
+        let mut o = ThinkOutcome::empty(&req, ThinkEnd::Portable);
+        o.answer = self.answer.clone();
+        let mut p = Proposal::for_plan(plan, ProposalKind::ServerError, plan.issued);
+        self.core.conclude(plan, state, Ok(o), &mut p);
+        p.ended = plan.issued + self.delay;
+        p.thinking_end = p.ended;
+        (p.ended, p)
+    }
 }
 
 impl ExecIo for TestIo {
@@ -57,6 +91,11 @@ impl ExecIo for TestIo {
     fn plan(&mut self, plan: &ThinkPlan, state: &State) -> Result<(), String> {
         self.plans.push(*plan);
         if plan.reason == GrantReason::Stop {
+            return Ok(());
+        }
+        if let Some(open) = &mut self.open {
+            let due = open.propose(plan, state);
+            self.due.push_back(due);
             return Ok(());
         }
         let (kind, delay, action) = match (self.script)(plan) {
@@ -145,8 +184,26 @@ impl Episode {
             events: Vec::new(),
             due: VecDeque::new(),
             gaps: VecDeque::new(),
+            open: None,
         };
         ExecCore::new(&self.cfg, act, self.clock.clone(), io)
+    }
+
+    /// A core for an open-loop method whose one request answers `answer` after `delay`.
+    fn open_core(&self, answer: &str, delay: Nanos) -> Core<'_> {
+        let mut core = self.core(|p| panic!("no scripted answer for {p:?}"));
+        core.io_mut().open = Some(OpenLoop {
+            core: ReasonCore::new(ReasonConfig {
+                problem: self.cfg.problem.clone(),
+                method: self.cfg.method.clone(),
+                server: ServerConfig::new("http://127.0.0.1:9", Dialect::Vllm),
+                template: Template::ChatMl,
+            }),
+            answer: answer.into(),
+            delay,
+            requests: 0,
+        });
+        core
     }
 
     /// Runs cycles until the core ends or `max_cycles` pass; `stop_at` requests a stop
@@ -178,6 +235,7 @@ impl Episode {
                 events: Vec::new(),
                 due: VecDeque::new(),
                 gaps: VecDeque::new(),
+                open: None,
             },
         );
         (out, io)
@@ -428,4 +486,154 @@ fn the_time_limit_ends_the_episode_at_the_limit() {
     let ended = out.records.last().unwrap().event.end.unwrap();
     assert!(ended >= t0 + ms(100), "{ended:?}");
     assert!(ended <= t0 + ms(100) + PERIOD + PERIOD, "{ended:?}");
+}
+
+/// The planner's plan for the test instance, as action texts (7 actions).
+fn oracle_plan(ep: &Episode) -> Vec<String> {
+    let p = &ep.cfg.problem;
+    pace_sim::plan::fast_plan(p, &p.initial_state(), &Default::default())
+        .unwrap()
+        .actions
+        .iter()
+        .map(|a| p.action_text(a))
+        .collect()
+}
+
+fn plan_answer(actions: &[String]) -> String {
+    let mut s = "Plan:\n".to_string();
+    for (i, a) in actions.iter().enumerate() {
+        s.push_str(&format!("{}. {a}\n", i + 1));
+    }
+    s
+}
+
+/// What every open-loop episode shares: one request, its time on the first step only,
+/// and `plan_next` grants without thinking or budget for every later step.
+fn assert_open_loop(out: &ExecOutcome, io: &TestIo, think: Nanos) {
+    assert_eq!(io.open.as_ref().map(|o| o.requests), Some(1), "one request");
+    let plans: Vec<&ThinkPlan> = io
+        .plans
+        .iter()
+        .filter(|p| p.reason != GrantReason::Stop)
+        .collect();
+    assert_eq!(plans[0].reason, GrantReason::First);
+    for p in &plans[1..] {
+        assert_eq!(p.reason, GrantReason::PlanNext, "{p:?}");
+        assert!(!p.think && p.soft == 0 && p.hard_cap == 0 && p.tier.is_none());
+        assert!(p.cut_at.is_none() && p.action_end.is_none());
+    }
+    for (i, r) in out.records.iter().enumerate() {
+        let want = if i == 0 { think } else { Nanos::ZERO };
+        assert_eq!(r.event.think, want, "think time of step {i}");
+        if i > 0 {
+            // Dispatched as soon as the last action ended: no thinking in between.
+            let prev = out.records[i - 1].event.end.unwrap();
+            assert!(r.event.start.saturating_since(prev) <= PERIOD, "step {i}");
+            assert_eq!(r.event.thought_end, ThoughtEnd::NoThinking);
+        }
+    }
+}
+
+#[test]
+fn an_open_loop_plan_that_is_right_reaches_the_goal() {
+    let ep = Episode::new("io", 100);
+    let plan = oracle_plan(&ep);
+    let core = ep.open_core(&plan_answer(&plan), ms(40));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::Goal, "{:?}", out.end);
+    assert!(out.success);
+    let ran: Vec<String> = (0..out.records.len())
+        .filter_map(|i| out.action_text_of(i))
+        .collect();
+    assert_eq!(ran, plan);
+    assert_open_loop(&out, &io, ms(40));
+    assert!(steps(&io).iter().all(|(_, o)| *o == StepOutcome::Succeeded));
+}
+
+#[test]
+fn an_open_loop_plan_that_runs_out_ends_the_episode_plan_exhausted() {
+    let ep = Episode::new("io-think", 100);
+    let plan = oracle_plan(&ep);
+    let core = ep.open_core(&plan_answer(&plan[..3]), ms(90));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::PlanExhausted, "{:?}", out.end);
+    assert_eq!(out.end.detail, None);
+    assert!(!out.success);
+    assert_eq!(out.records.len(), 3);
+    assert_open_loop(&out, &io, ms(90));
+    // The one request thinks (io-think); the step after the plan asked and got nothing.
+    assert!(io.plans[0].think && io.plans[0].hard_cap > 0);
+    let asked: Vec<GrantReason> = io
+        .plans
+        .iter()
+        .filter(|p| p.step == 3)
+        .map(|p| p.reason)
+        .collect();
+    assert_eq!(asked, [GrantReason::PlanNext, GrantReason::Stop]);
+    assert!(
+        matches!(io.events.last(), Some(ExecEvent::End(e)) if e.reason == EndReason::PlanExhausted)
+    );
+}
+
+#[test]
+fn an_open_loop_action_not_valid_in_the_actual_state_ends_the_episode_without_retry() {
+    let ep = Episode::new("io", 100);
+    let plan = oracle_plan(&ep);
+    // An invalid string as the third action: two steps run, then the episode ends.
+    let mut bad = plan.clone();
+    bad[2] = "juggle(robot1, nothing3)".into();
+    let core = ep.open_core(&plan_answer(&bad), ms(40));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::PlanInvalid, "{:?}", out.end);
+    assert_eq!(out.end.detail.as_deref(), Some("juggle(robot1, nothing3)"));
+    assert_eq!((out.records.len(), out.invalid), (2, 1));
+    assert_open_loop(&out, &io, ms(40));
+    assert!(
+        io.plans
+            .iter()
+            .all(|p| p.reason != GrantReason::RetryInvalid)
+    );
+    assert!(matches!(io.events.last(), Some(ExecEvent::End(e))
+        if e.reason == EndReason::PlanInvalid && e.detail.as_str() == "juggle(robot1, nothing3)"));
+    // A valid action of the plan's own prediction that the actual state does not allow:
+    // the second action skipped, the third is due in a state where it is not valid.
+    let skipped = [plan[0].clone(), plan[2].clone(), plan[3].clone()];
+    let core = ep.open_core(&plan_answer(&skipped), ms(40));
+    let (out, _) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::PlanInvalid, "{:?}", out.end);
+    assert_eq!(out.end.detail.as_deref(), Some(plan[2].as_str()));
+    assert_eq!(out.records.len(), 1);
+}
+
+#[test]
+fn an_open_loop_plan_with_no_action_line_ends_before_the_first_step() {
+    let ep = Episode::new("io", 100);
+    let core = ep.open_core("I am sorry, I cannot plan this.", ms(40));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::PlanInvalid, "{:?}", out.end);
+    assert!(
+        out.end.detail.as_deref().unwrap().contains("`Plan:`"),
+        "{:?}",
+        out.end
+    );
+    assert!(out.records.is_empty());
+    // Its thinking is the episode's thinking all the same.
+    assert_eq!(out.unaccepted_think, ms(40));
+    assert_eq!(io.open.as_ref().unwrap().requests, 1);
+}
+
+#[test]
+fn an_open_loop_plan_longer_than_the_step_limit_stops_at_the_limit() {
+    let ep = Episode::new("io", 4);
+    let plan = oracle_plan(&ep);
+    let core = ep.open_core(&plan_answer(&plan), ms(40));
+    let (out, io) = ep.run(core, 100_000, None);
+    assert_eq!(out.end.reason, EndReason::StepLimit, "{:?}", out.end);
+    assert_eq!(out.records.len(), 4);
+    assert_open_loop(&out, &io, ms(40));
+    // The plan's rest stays on the reasoning side, unproposed.
+    assert_eq!(
+        io.open.as_ref().unwrap().core.plan_left().count(),
+        plan.len() - 4
+    );
 }

@@ -1,8 +1,8 @@
 //! No allocation on the execution thread after start-up: a counting global allocator
 //! counts every allocation the execution thread makes between the end of its start-up
 //! and its last cycle, over whole episodes (pipelined thinking, deadline cuts, a failed
-//! action and the misprediction it causes, invalid proposals) against the synthetic
-//! server and the simulated actuator.
+//! action and the misprediction it causes, invalid proposals, and open-loop episodes
+//! whose plan ends them) against the synthetic server and the simulated actuator.
 //!
 //! The one allocation that remains is upstream: iceoryx2 0.10 allocates a small shared
 //! state per loaned sample (`Publisher::loan_uninit` -> `ChunkMutSharedState::new`), so
@@ -41,16 +41,21 @@ fn hook(p: ExecPhase) {
 fn the_execution_thread_allocates_only_inside_iceoryx2_publication() {
     let mut steps = 0;
     let mut mispredictions = 0;
-    for (task, seed) in [
-        ("synchronous/0_cheese_sandwich", 42),
-        ("synchronous/3_burger", 84),
+    let mut open_loop_ends = Vec::new();
+    for (task, seed, method) in [
+        ("synchronous/0_cheese_sandwich", 42, "pace"),
+        ("synchronous/3_burger", 84, "pace"),
+        // Open loop: the plan lives on the reasoning side; its end (plan invalid, with
+        // the action text as detail, or plan exhausted) allocates nothing here either.
+        ("synchronous/0_cheese_sandwich", 42, "io-think"),
+        ("synchronous/3_burger", 84, "io"),
     ] {
         let problem = Problem::load_instance(task, Some(seed)).unwrap();
         let scale = 0.01;
         let (_server, server_cfg) = synthetic_server(&problem, seed, 150.0, scale).unwrap();
         let mut spec = RunSpec::new(
             Arc::new(problem),
-            MethodConfig::preset("pace").unwrap(),
+            MethodConfig::preset(method).unwrap(),
             server_cfg,
         );
         spec.time_scale = scale;
@@ -60,7 +65,17 @@ fn the_execution_thread_allocates_only_inside_iceoryx2_publication() {
         let s = run_episode(&spec).expect("episode");
         steps += s.steps;
         mispredictions += s.mispredictions;
+        if method != "pace" {
+            open_loop_ends.push(s.end);
+        }
     }
+    use pace_executive::events::EndReason;
+    assert!(
+        open_loop_ends
+            .iter()
+            .all(|e| matches!(e, EndReason::PlanInvalid | EndReason::PlanExhausted)),
+        "{open_loop_ends:?}"
+    );
     assert!(steps >= 10, "too short to mean anything: {steps} steps");
     assert!(mispredictions >= 1, "the failed step should mispredict");
     let allocs = ALLOCATIONS.load(Ordering::Relaxed);

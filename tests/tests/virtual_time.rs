@@ -175,3 +175,189 @@ fn a_misprediction_is_dropped_re_planned_and_attributed_in_the_trace() {
         Some("misprediction")
     );
 }
+
+/// A few instances of each of the 10 synchronous tasks' kinds (first, middle, last).
+fn open_loop_instances() -> Vec<(String, u64)> {
+    let tasks: Vec<String> = pace_sim::tasks()
+        .into_iter()
+        .filter(|t| t.category == "synchronous")
+        .map(|t| t.task)
+        .collect();
+    [(0, 42), (3, 84), (6, 126), (9, 168)]
+        .into_iter()
+        .map(|(i, seed)| (tasks[i].clone(), seed))
+        .collect()
+}
+
+/// The paper's IO baselines are open loop (METHODS.md): one request returns the whole
+/// plan, its actions run in order without another request, only step 0 thinks, and the
+/// episode ends at the goal, the step limit, the plan's end or its first invalid action.
+/// Read from the virtual-time trace of `io` and `io-think` over a few instances.
+#[test]
+fn open_loop_io_runs_the_one_plan_in_virtual_time() {
+    let mut ends = Vec::new();
+    for method in ["io", "io-think"] {
+        for (task, seed) in open_loop_instances() {
+            let what = format!("{method} {task} {seed}");
+            let trace = std::env::temp_dir().join(format!(
+                "pace-virtual-io-{}-{method}-{seed}.jsonl",
+                std::process::id()
+            ));
+            let mut a = virtual_run(method);
+            a.task = task.clone();
+            a.seed = seed;
+            a.trace = Some(trace.clone());
+            let s = episode::run(&a).unwrap_or_else(|e| panic!("{what}: {e}"));
+            let recs = pace_tests::take_trace(&trace);
+            let of = |kind: &str| -> Vec<&serde_json::Value> {
+                recs.iter().filter(|r| r["kind"] == kind).collect()
+            };
+            // One request: the first grant; every later one is the plan's next action.
+            let grants: Vec<_> = of("grant")
+                .into_iter()
+                .filter(|g| g["reason"] != "stop")
+                .collect();
+            assert_eq!(grants[0]["reason"], "first", "{what}");
+            assert_eq!(grants[0]["think"], method == "io-think", "{what}");
+            assert!(
+                grants[1..]
+                    .iter()
+                    .all(|g| g["reason"] == GrantReason::PlanNext.as_str() && g["think"] == false),
+                "{what}: {grants:?}"
+            );
+            // The steps are the plan's actions in order, each the answer of its job.
+            let answers: Vec<_> = recs
+                .iter()
+                .filter(|r| r["kind"] == "proposal")
+                .map(|r| (r["job"].clone(), r["answer"].clone()))
+                .collect();
+            let dispatched: Vec<_> = of("dispatch")
+                .iter()
+                .map(|d| (d["job"].clone(), d["action"].clone()))
+                .collect();
+            assert_eq!(dispatched, answers, "{what}");
+            assert_eq!(dispatched.len(), s.records.len(), "{what}");
+            // Thinking only on step 0 (the one request); the summary's thinking is it.
+            for (i, r) in s.records.iter().enumerate() {
+                if i == 0 {
+                    assert!(r.think_s > 0.0, "{what}: {r:?}");
+                } else {
+                    assert_eq!((r.think_s, r.tokens), (0.0, 0), "{what} step {i}");
+                }
+            }
+            let request_think = of("proposal")
+                .first()
+                .or(of("plan_invalid").first())
+                .map(|p| p["think_s"].as_f64().unwrap())
+                .unwrap();
+            assert!((s.think_s - request_think).abs() < 1e-6, "{what}");
+            if method == "io-think" {
+                assert!(s.records.first().is_none_or(|r| r.tokens > 0), "{what}");
+            }
+            // A typed open-loop end, with the record that explains it.
+            match s.end {
+                EndReason::PlanInvalid => {
+                    let bad = of("plan_invalid");
+                    assert_eq!(bad.len(), 1, "{what}");
+                    assert_eq!(s.end_detail.as_deref(), bad[0]["detail"].as_str(), "{what}");
+                    assert!(!s.end_detail.as_deref().unwrap_or("").is_empty());
+                }
+                EndReason::PlanExhausted => assert_eq!(of("plan_exhausted").len(), 1, "{what}"),
+                EndReason::Goal | EndReason::StepLimit => {}
+                other => panic!("{what}: end {other}"),
+            }
+            assert_eq!(of("episode_end")[0]["end"], s.end.as_str(), "{what}");
+            ends.push((what, s.end, s.steps));
+        }
+    }
+    // With the uncalibrated model most plans go wrong early.
+    assert!(
+        ends.iter()
+            .any(|(_, e, _)| matches!(e, EndReason::PlanInvalid | EndReason::PlanExhausted)),
+        "{ends:?}"
+    );
+}
+
+/// With a perfect model (p = 1) the one plan is the oracle's, and it reaches the goal.
+#[test]
+fn a_perfect_open_loop_plan_reaches_the_goal_in_virtual_time() {
+    use pace_executive::config::MethodConfig;
+    use pace_executive::oracle::RobotouilleOracle;
+    use pace_executive::run::RunSpec;
+    use pace_executive::run::virtual_time::{VirtualSetup, run_virtual};
+    use std::sync::Arc;
+    for (task, seed) in open_loop_instances() {
+        let problem = pace_sim::Problem::load_instance(&task, Some(seed)).unwrap();
+        let mut spec = RunSpec::new(
+            Arc::new(problem.clone()),
+            MethodConfig::preset("io").unwrap(),
+            pace_llm_bridge::ServerConfig::new(
+                "http://virtual.invalid",
+                pace_llm_bridge::Dialect::Vllm,
+            ),
+        );
+        spec.time_scale = 1.0;
+        let model = pace_llm_bridge::synthetic::SyntheticConfig {
+            p_floor: 1.0,
+            p_ceil: 1.0,
+            ..episode::synthetic_config(seed, 150.0, 1.0)
+        };
+        let setup = VirtualSetup {
+            model,
+            oracle: Arc::new(RobotouilleOracle::new(problem.clone())),
+            faults: Default::default(),
+        };
+        let s = run_virtual(&spec, setup).expect("virtual run");
+        let plan =
+            pace_sim::plan::fast_plan(&problem, &problem.initial_state(), &Default::default())
+                .unwrap();
+        let want: Vec<String> = plan
+            .actions
+            .iter()
+            .map(|a| problem.action_text(a))
+            .collect();
+        assert_eq!(actions(&s), want, "{task} {seed}");
+        assert_eq!((s.end, s.success), (EndReason::Goal, true), "{task} {seed}");
+        assert!(s.records[1..].iter().all(|r| r.think_s == 0.0));
+    }
+}
+
+/// `io` in real time (threads, iceoryx2, the synthetic server over loopback) reaches a
+/// typed open-loop end and takes the virtual run's steps (no decision hinges on timing:
+/// one request, no deadline).
+#[test]
+fn open_loop_io_in_real_time_takes_the_virtual_run_s_steps() {
+    for (task, seed) in open_loop_instances().into_iter().take(2) {
+        let mut a = EpisodeOptions {
+            method: "io".into(),
+            task: task.clone(),
+            seed,
+            time_scale: 0.01,
+            ..EpisodeOptions::default()
+        };
+        let r = episode::run(&a).expect("real-time run");
+        a.clock = "virtual".into();
+        let v = episode::run(&a).expect("virtual run");
+        assert!(
+            matches!(
+                r.end,
+                EndReason::PlanInvalid
+                    | EndReason::PlanExhausted
+                    | EndReason::Goal
+                    | EndReason::StepLimit
+            ),
+            "{task} {seed}: {:?} {:?}",
+            r.end,
+            r.end_detail
+        );
+        assert_eq!(actions(&r), actions(&v), "{task} {seed}");
+        assert_eq!(
+            (r.end, &r.end_detail),
+            (v.end, &v.end_detail),
+            "{task} {seed}"
+        );
+        assert_eq!(r.decode_errors, 0);
+        assert!(r.records.iter().skip(1).all(|x| x.think_s == 0.0), "{r:?}");
+        assert!(r.records.first().is_none_or(|x| x.think_s > 0.0));
+    }
+}

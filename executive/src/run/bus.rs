@@ -42,8 +42,10 @@ pub use crate::events::{ACTION_BYTES, TEXT_BYTES};
 
 /// Version of these messages; readers count other versions as decode errors. 2: typed
 /// plans (effective hard cap, tier, think flag), cuts that name their job, proposals
-/// without the budget echo.
-pub const BUS_VERSION: u32 = 3;
+/// without the budget echo. 3: the grant's overhead and the proposal's first-token wait.
+/// 4: open-loop plans (grant reason `plan_next`, proposal kinds `plan_invalid` and
+/// `plan_exhausted`, end reasons `plan exhausted` and `plan invalid`; same layouts).
+pub const BUS_VERSION: u32 = 4;
 /// Bytes reserved for an encoded `pace-sim` state in a grant.
 pub const STATE_BYTES: usize = 8192;
 
@@ -1025,6 +1027,27 @@ mod tests {
         assert_eq!(StepMsg::encode(&end).decode(), Ok(end));
         let start = ExecEvent::Start { at: MonoTime(1) };
         assert_eq!(StepMsg::encode(&start).decode(), Ok(start));
+        // The open-loop codes (BUS_VERSION 4).
+        let next = ThinkPlan {
+            reason: GrantReason::PlanNext,
+            ..p
+        };
+        assert_eq!(GrantMsg::encode(&next).decode(), Ok(next));
+        for kind in [ProposalKind::PlanInvalid, ProposalKind::PlanExhausted] {
+            let mut q = Proposal::for_plan(&next, kind, MonoTime(4_100));
+            q.detail = fixed_text("Move robot1 from table3 to table9");
+            assert_eq!(ProposalMsg::encode(&q).decode(), Ok(q));
+        }
+        for reason in [EndReason::PlanInvalid, EndReason::PlanExhausted] {
+            let end = ExecEvent::End(EpisodeEnd {
+                reason,
+                steps: 4,
+                at: MonoTime(99),
+                world: 0xabc,
+                detail: fixed_text("Move robot1 from table3 to table9"),
+            });
+            assert_eq!(StepMsg::encode(&end).decode(), Ok(end));
+        }
     }
 
     #[test]

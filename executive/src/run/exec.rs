@@ -7,6 +7,12 @@
 //! allocator test in `tests/tests/exec_no_alloc.rs` proves it. It never waits for the
 //! reasoning thread: proposals and watchdog records are taken with non-blocking
 //! receives, grants are published (the readers' buffers overflow safely).
+//!
+//! Open-loop methods: after the first grant every grant is `plan_next` (no thinking, no
+//! budget); the reasoning side, which holds the plan, answers it at once. A
+//! `plan_invalid` or `plan_exhausted` answer ends the episode (no retry, no feedback);
+//! the ending's detail (the action text) is kept in a fixed-size text until
+//! [`ExecCore::finish`], so ending allocates nothing either.
 
 use core::ops::ControlFlow;
 use iceoryx2_bb_container::string::String as _;
@@ -25,8 +31,8 @@ use super::bus::{self, Bus, BusError, GrantMsg, ProposalMsg, StepMsg, WatchdogMs
 use crate::budget::{BudgetAllocator, LiveSpeed};
 use crate::config::MethodConfig;
 use crate::events::{
-    EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId, Proposal, ProposalKind,
-    StepEvent, StepOutcome, ThinkPlan, WatchdogEvent,
+    ActionText, EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId, Proposal,
+    ProposalKind, StepEvent, StepOutcome, ThinkPlan, WatchdogEvent,
 };
 use pace_drivers::api::fixed_text;
 
@@ -197,6 +203,9 @@ pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     invalid: u32,
     server_errors: u32,
     end: Option<Ending>,
+    /// The detail of an ending decided without allocating (open loop's `plan invalid`),
+    /// moved into the [`Ending`] by [`ExecCore::finish`].
+    end_text: ActionText,
 }
 
 impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
@@ -243,6 +252,7 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
             invalid: 0,
             server_errors: 0,
             end: None,
+            end_text: ActionText::new(),
         }
     }
 
@@ -267,7 +277,8 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
         &self.act
     }
 
-    /// Whether the episode has ended (the next [`ExecCore::cycle`] breaks).
+    /// Whether the episode has ended (the next [`ExecCore::cycle`] breaks). The detail
+    /// of a `plan invalid` end is added by [`ExecCore::finish`].
     pub fn ended(&self) -> Option<&Ending> {
         self.end.as_ref()
     }
@@ -571,6 +582,15 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                         }
                     }
                 }
+                // Open loop: the plan is used up, or its next action is not valid in the
+                // actual state. No retry and no feedback: the episode ends.
+                ProposalKind::PlanExhausted => return self.end_with(EndReason::PlanExhausted),
+                ProposalKind::PlanInvalid => {
+                    self.server_errors_in_row = 0;
+                    self.invalid += 1;
+                    self.end_text = fixed_text(p.detail.as_str());
+                    return self.end_with(EndReason::PlanInvalid);
+                }
                 ProposalKind::ServerError => {
                     self.server_errors += 1;
                     self.server_errors_in_row += 1;
@@ -717,13 +737,20 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             }
             None => (None, MonoTime::ZERO),
         };
-        let reason = self.pending_reason.take().unwrap_or(if next_step == 0 {
-            GrantReason::First
-        } else if m.pipelined() {
-            GrantReason::Pipelined
+        // Open loop: after the first step, the plan's next action (no request).
+        let plan_next = m.open_loop() && next_step > 0;
+        let pending = self.pending_reason.take();
+        let reason = if plan_next {
+            GrantReason::PlanNext
         } else {
-            GrantReason::Serial
-        });
+            pending.unwrap_or(if next_step == 0 {
+                GrantReason::First
+            } else if m.pipelined() {
+                GrantReason::Pipelined
+            } else {
+                GrantReason::Serial
+            })
+        };
         let g = match (reason, window) {
             (GrantReason::First, _) => self.alloc.first(self.live),
             (_, Some(w)) => self.alloc.next(w, self.live),
@@ -747,10 +774,10 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             job: JobId(self.next_job),
             step: next_step,
             reason,
-            soft: g.soft,
-            hard_cap: m.hard_cap(&g),
-            tier: m.prompt_tier(&g),
-            think: m.thinking,
+            soft: if plan_next { 0 } else { g.soft },
+            hard_cap: if plan_next { 0 } else { m.hard_cap(&g) },
+            tier: if plan_next { None } else { m.prompt_tier(&g) },
+            think: m.thinking && !plan_next,
             cut_at,
             action_end: window.map(|_| action_end),
             alpha: g.alpha,
@@ -812,10 +839,13 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
     /// reports the end, stops the reasoning side; returns the outcome (the core keeps
     /// its io, which has the last events and the stop plan).
     pub fn finish(&mut self, cycle: CycleStats) -> ExecOutcome {
-        let end = self
+        let mut end = self
             .end
             .take()
             .unwrap_or(Ending::plain(EndReason::Interrupted));
+        if end.detail.is_none() && !self.end_text.is_empty() {
+            end.detail = Some(self.end_text.as_str().to_string());
+        }
         let cancel_error = self.cancel_running();
         if let Some(e) = &cancel_error {
             tracing::warn!("{e}");

@@ -4,6 +4,13 @@
 //! It validates the answer against the state it thought about (the model gets the
 //! rejection as feedback on the retry) and remembers its last thoughts, so a grant names
 //! the job whose reasoning is the prompt's history instead of carrying the text.
+//!
+//! Open-loop methods (`Schedule::OpenLoop`): the first grant's request asks for the whole
+//! plan; the reasoning side parses it and keeps the action texts not yet proposed (the
+//! plan lives here, never on the execution thread). Every later grant (`plan_next`) is
+//! answered at once, without a request, with the next action resolved against the
+//! grant's state ([`ReasonCore::without_request`]): valid, `plan_invalid` or, when the
+//! plan is used up, `plan_exhausted`.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -86,6 +93,8 @@ pub struct ReasonCore {
     delims: Delimiters,
     history: VecDeque<(JobId, History)>,
     last_invalid: Option<(u32, String)>,
+    /// Open loop: the plan's actions not proposed yet, in order.
+    plan_left: VecDeque<String>,
 }
 
 impl ReasonCore {
@@ -96,6 +105,52 @@ impl ReasonCore {
             delims: Delimiters::default(),
             history: VecDeque::with_capacity(HISTORY_KEPT),
             last_invalid: None,
+            plan_left: VecDeque::new(),
+        }
+    }
+
+    /// The answer to `plan` that needs no request, given at `at`: for an open-loop
+    /// method's `plan_next` grant, the plan's next action resolved against `state` (no
+    /// thinking, no tokens, zero think time), or `plan_exhausted` when none is left.
+    /// `None`: the plan needs a request ([`ReasonCore::request`]).
+    pub fn without_request(
+        &mut self,
+        plan: &ThinkPlan,
+        state: &State,
+        at: MonoTime,
+    ) -> Option<Proposal> {
+        if plan.reason != GrantReason::PlanNext {
+            return None;
+        }
+        let mut out = Proposal::for_plan(plan, ProposalKind::PlanExhausted, at);
+        out.end = ThoughtEnd::NoThinking;
+        self.next_plan_action(state, &mut out);
+        Some(out)
+    }
+
+    /// The open-loop plan's actions not proposed yet.
+    pub fn plan_left(&self) -> impl ExactSizeIterator<Item = &str> {
+        self.plan_left.iter().map(String::as_str)
+    }
+
+    /// Takes the plan's next action into `out`, checked against `state` only now.
+    fn next_plan_action(&mut self, state: &State, out: &mut Proposal) {
+        let p = &*self.cfg.problem;
+        let Some(text) = self.plan_left.pop_front() else {
+            out.kind = ProposalKind::PlanExhausted;
+            return;
+        };
+        out.answer = fixed_text(&text);
+        match p.parse_action_tolerant(state, &text) {
+            Ok(a) => {
+                out.kind = ProposalKind::Valid;
+                out.action_id = action_id(p, &a).0;
+            }
+            // Open loop: no feedback, no retry; the action text is the episode's detail.
+            Err(_) => {
+                out.kind = ProposalKind::PlanInvalid;
+                out.detail = fixed_text(&text);
+            }
         }
     }
 
@@ -114,6 +169,22 @@ impl ReasonCore {
             request(&self.cfg, state, plan, hist, feedback, &self.delims),
             feedback.is_some(),
         )
+    }
+
+    /// Open loop: reads the plan answer of the first request, keeps its actions and
+    /// proposes the first; a plan with no action line is `plan_invalid` (detail: why).
+    fn conclude_plan(&mut self, state: &State, answer: &str, out: &mut Proposal) {
+        match prompt::parse_plan(&self.cfg.problem, state, answer) {
+            Ok(actions) => {
+                self.plan_left = actions.into();
+                self.next_plan_action(state, out);
+            }
+            Err(e) => {
+                self.plan_left.clear();
+                out.kind = ProposalKind::PlanInvalid;
+                out.detail = fixed_text(&e.to_string());
+            }
+        }
     }
 
     /// Fills `out` (started at `out.started`) from the session's result for `plan` on
@@ -142,6 +213,9 @@ impl ReasonCore {
                 out.thinking_end =
                     out.started + Nanos::from_secs_f64(o.timings.thinking_ms.max(0.0) / 1000.0);
                 out.answer = fixed_text(&o.answer);
+                if self.cfg.method.open_loop() {
+                    return self.conclude_plan(state, &o.answer, out);
+                }
                 match prompt::parse_answer(p, state, &o.answer) {
                     Ok(a) => {
                         out.kind = ProposalKind::Valid;
@@ -159,6 +233,10 @@ impl ReasonCore {
                     }
                     Err(e) => self.reject(plan, out, e.to_string()),
                 }
+            }
+            // An empty plan: no action line (open loop, no retry).
+            Err(ThinkError::EmptyAnswer) if self.cfg.method.open_loop() => {
+                self.conclude_plan(state, "", out);
             }
             // The model's fault, not the server's: feedback, like any invalid answer.
             Err(ThinkError::EmptyAnswer) => {
@@ -230,7 +308,6 @@ pub fn run(
         if plan.reason == GrantReason::Stop {
             break;
         }
-        stats.thoughts += 1;
         let started = Instant::now();
         let mut out = Proposal::for_plan(&plan, ProposalKind::ServerError, clock.at(started));
         let state = match p.decode_state(grant.state_bytes()) {
@@ -246,6 +323,15 @@ pub fn run(
                 continue;
             }
         };
+        // Open loop: the plan's next action, at once and without a request.
+        if let Some(now) = core.without_request(&plan, &state, clock.at(started)) {
+            if !proposals.publish(&now) {
+                stats.publish_failures += 1;
+            }
+            let _ = wake.notify();
+            continue;
+        }
+        stats.thoughts += 1;
         let (req, feedback) = core.request(&plan, &state);
         out.feedback = feedback;
 
@@ -343,6 +429,8 @@ fn request(
     let obs = p.state_text(state);
     let valid = p.valid_action_texts(state);
     let budget_text = plan.budget_text();
+    // Open loop: the one request asks for the whole plan.
+    let whole_plan = cfg.method.open_loop();
     let user = prompt::user_message(&PromptParts {
         goal: p.goal_description(),
         observation: &obs,
@@ -350,7 +438,13 @@ fn request(
         history,
         feedback,
         budget_text: budget_text.as_deref(),
+        plan: whole_plan,
     });
+    let system = if whole_plan {
+        prompt::SYSTEM_PLAN
+    } else {
+        prompt::SYSTEM
+    };
     // A plan without thinking gets no thinking block at all.
     let tpl = if plan.think {
         cfg.template
@@ -358,13 +452,8 @@ fn request(
         Template::Plain
     };
     // Both endpoints: the templated prompt (completions) and the messages (chat).
-    let mut req = ThinkRequest::from_template(
-        tpl,
-        Some(prompt::SYSTEM),
-        &user,
-        delims,
-        plan.hard_cap.max(1),
-    );
+    let mut req =
+        ThinkRequest::from_template(tpl, Some(system), &user, delims, plan.hard_cap.max(1));
     req.thinking = plan.think && tpl.thinks() && plan.hard_cap > 0;
     req.soft_budget = plan.soft;
     req.c_output = cfg.method.budget.c_output;
@@ -372,8 +461,14 @@ fn request(
     // No stop sequence: a model may open its answer with a newline (SmolLM2 does); the
     // answer is bounded by c_output and parsed from its `Action:` line.
     req.answer_stop = Vec::new();
-    // Open the answer line for the model: even a small model then names an action.
-    req.answer_prefix = "Action:".into();
+    // Open the answer line for the model: even a small model then names an action (or,
+    // open loop, starts the plan, which needs room for many lines).
+    if whole_plan {
+        req.answer_prefix = pace_llm_bridge::oracle::PLAN_PREFIX.into();
+        req.c_output = cfg.method.max_plan_tokens.max(1);
+    } else {
+        req.answer_prefix = "Action:".into();
+    }
     // The watchdog cuts at the deadline (see watchdog.rs); the bridge's own deadline
     // stays unset so that every deadline cut is measured the same way.
     req.deadline = None;
@@ -563,5 +658,87 @@ mod tests {
         );
         assert_eq!(out.kind, ProposalKind::ServerError);
         assert!(out.detail.as_str().contains("bad"));
+    }
+
+    #[test]
+    fn an_open_loop_core_asks_once_for_the_plan_and_proposes_it_action_by_action() {
+        let (closed, state) = core();
+        let mut cfg = closed.cfg.clone();
+        cfg.method = MethodConfig::preset("io-think").unwrap();
+        let mut core = ReasonCore::new(cfg);
+        let p = core.cfg.problem.clone();
+        let first = plan(1, 0, GrantReason::First);
+        assert!(core.without_request(&first, &state, MonoTime(5)).is_none());
+        let (req, _) = core.request(&first, &state);
+        assert!(req.prompt.contains(prompt::PLAN_INSTRUCTION));
+        assert!(req.prompt.contains(prompt::SYSTEM_PLAN));
+        assert_eq!(req.answer_prefix, "Plan:");
+        assert_eq!(req.c_output, 2048);
+        // The plan: two valid actions of the plan's path, one the model made up.
+        let a0 = first_valid(&core, &state);
+        let mut s1 = state.clone();
+        p.step(&mut s1, &p.parse_action(&state, &a0).unwrap())
+            .unwrap();
+        let a1 = p.valid_action_texts(&s1)[0].clone();
+        let answer = format!("Plan:\n1. {a0}\n2. {a1}\n3. juggle(robot1, nothing3)\n4. {a0}\n");
+        let mut out = Proposal::for_plan(&first, ProposalKind::ServerError, MonoTime(10));
+        core.conclude(
+            &first,
+            &state,
+            Ok(outcome(&answer, "zebra", StopReason::Natural)),
+            &mut out,
+        );
+        assert_eq!(out.kind, ProposalKind::Valid);
+        assert_eq!(out.answer.as_str(), a0);
+        assert_eq!(
+            out.action_id,
+            action_id(&p, &p.parse_action(&state, &a0).unwrap()).0
+        );
+        assert_eq!(core.plan_left().count(), 3);
+        // Later grants: at once, no thinking, checked against the grant's state.
+        let next = |job| ThinkPlan {
+            reason: GrantReason::PlanNext,
+            ..plan(job, 1, GrantReason::PlanNext)
+        };
+        let q = core.without_request(&next(2), &s1, MonoTime(20)).unwrap();
+        assert_eq!(
+            (q.kind, q.answer.as_str()),
+            (ProposalKind::Valid, a1.as_str())
+        );
+        assert_eq!(
+            (q.started, q.ended, q.tokens),
+            (MonoTime(20), MonoTime(20), 0)
+        );
+        assert_eq!(q.end, ThoughtEnd::NoThinking);
+        let q = core.without_request(&next(3), &s1, MonoTime(30)).unwrap();
+        assert_eq!(q.kind, ProposalKind::PlanInvalid);
+        assert_eq!(q.detail.as_str(), "juggle(robot1, nothing3)");
+        // Valid in the initial state, not in this one: invalid now.
+        let q = core.without_request(&next(4), &s1, MonoTime(40)).unwrap();
+        assert_eq!(q.kind, ProposalKind::PlanInvalid, "{}", q.answer.as_str());
+        let q = core.without_request(&next(5), &s1, MonoTime(50)).unwrap();
+        assert_eq!(q.kind, ProposalKind::PlanExhausted);
+        // An answer with no action line, or none at all: plan_invalid with the reason.
+        for result in [
+            Ok(outcome("Plan:\nNo idea.\n", "", StopReason::Natural)),
+            Err(ThinkError::EmptyAnswer),
+        ] {
+            let mut out = Proposal::for_plan(&first, ProposalKind::Valid, MonoTime(1));
+            core.conclude(&first, &state, result, &mut out);
+            assert_eq!(out.kind, ProposalKind::PlanInvalid);
+            assert!(
+                out.detail.as_str().contains("`Plan:`"),
+                "{}",
+                out.detail.as_str()
+            );
+            assert_eq!(core.plan_left().count(), 0);
+        }
+        // Any other grant needs a request.
+        let (mut closed, _) = self::core();
+        assert!(
+            closed
+                .without_request(&plan(7, 1, GrantReason::Serial), &state, MonoTime(1))
+                .is_none()
+        );
     }
 }

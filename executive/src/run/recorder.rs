@@ -155,7 +155,7 @@ impl TraceFormat {
 
     /// A `grant` record.
     pub fn plan(&mut self, g: &ThinkPlan) -> Record {
-        if g.reason == GrantReason::Serial {
+        if matches!(g.reason, GrantReason::Serial | GrantReason::PlanNext) {
             self.pipelined = false;
         }
         if self.budgets.len() >= PLANS_KEPT {
@@ -179,7 +179,8 @@ impl TraceFormat {
             "tokens": p.tokens, "t_s": self.tb.at(p.at)}))
     }
 
-    /// A `proposal`, `rejected` or `server_error` record.
+    /// A `proposal`, `rejected`, `server_error`, `plan_invalid` or `plan_exhausted`
+    /// record.
     pub fn proposal(&mut self, p: &Proposal) -> Record {
         let (soft, hard) = self.budgets.remove(&p.job).unwrap_or_default();
         plain(json!({

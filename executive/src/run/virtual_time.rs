@@ -18,6 +18,10 @@
 //!
 //! Decisions that do not hinge on sub-millisecond timing come out the same as in real
 //! time (`tests/tests/virtual_time.rs` checks a fixed budget and a serial baseline).
+//!
+//! A plan the reasoning core answers without a request (an open-loop method's next plan
+//! action) is answered at the instant the reasoning side takes it: no model call, zero
+//! think time, and the execution core runs again at that instant.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -275,8 +279,11 @@ impl Scheduler<'_> {
         let Some((plan, state)) = self.waiting.take() else {
             return;
         };
-        let (req, feedback) = self.reasoner.request(&plan, &state);
         let started = self.now();
+        if let Some(p) = self.reasoner.without_request(&plan, &state, started) {
+            return self.deliver(p);
+        }
+        let (req, feedback) = self.reasoner.request(&plan, &state);
         let thought = self.model.compute(&req, None);
         self.in_flight = Some(InFlight {
             plan,
@@ -376,6 +383,12 @@ impl Scheduler<'_> {
             Err(e) => Err(e),
         };
         self.reasoner.conclude(&f.plan, &f.state, result, &mut p);
+        self.deliver(p);
+    }
+
+    /// A proposal goes to the trace, the watchdog and the execution core, and the
+    /// reasoning side takes the next plan.
+    fn deliver(&mut self, p: Proposal) {
         self.record(|fmt| fmt.proposal(&p));
         let mut out = Vec::new();
         self.watchdog.on_proposal(&p, &mut |e| out.push(e));
@@ -384,9 +397,12 @@ impl Scheduler<'_> {
         self.start_waiting();
     }
 
-    /// The next instant anything happens, if anything will.
+    /// The next instant anything happens, if anything will (now, when a proposal waits
+    /// for the execution core).
     fn next_event(&self) -> Option<MonoTime> {
+        let waiting = !self.core.io().proposals.is_empty();
         [
+            waiting.then(|| self.now()),
             self.in_flight.as_ref().map(InFlight::done_at),
             self.core.running_until(),
             self.watchdog_wake,

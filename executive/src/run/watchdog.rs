@@ -235,6 +235,8 @@ impl WatchdogCore {
         match p.kind {
             ProposalKind::Invalid => s.invalid = true,
             ProposalKind::ServerError => s.error = true,
+            // Open loop: the episode ends; no step follows to have a gap.
+            ProposalKind::PlanInvalid | ProposalKind::PlanExhausted => {}
             ProposalKind::Valid => {
                 let Some(deadline) = s.action_end.filter(|d| p.ended > *d) else {
                     return;
