@@ -1,6 +1,7 @@
 //! The execution core on a mock clock: every decision of the execution thread, checked
 //! deterministically, with the simulated actuator on the same clock and a scripted
-//! reasoner in place of the bridge.
+//! reasoner in place of the bridge. Open-loop methods run with the real reasoning core
+//! (`ReasonCore`, which keeps the plan) and a scripted plan answer to its one request.
 
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -456,3 +456,44 @@ fn chat_thoughts_feed_the_per_request_overhead_estimate() {
     assert_eq!(snap.waits, 2, "{snap:?}");
     assert!(snap.overhead_s >= 0.3, "{snap:?}");
 }
+
+/// An open-loop plan request over the chat endpoint: with p = 1 the answer is the
+/// oracle's plan line for line, thinking or not, on every dialect's request shape.
+#[test]
+fn a_chat_plan_request_gets_the_whole_plan() {
+    let s = short_thinker(|c| {
+        c.p_floor = 1.0;
+        c.p_ceil = 1.0;
+    });
+    let user = common::plan_message(2, 6);
+    let oracle: Vec<&str> = user
+        .lines()
+        .filter_map(|l| l.strip_prefix("Planner: "))
+        .collect();
+    for d in DIALECTS {
+        for thinking in [false, true] {
+            let tpl = if thinking {
+                Template::ChatMl
+            } else {
+                Template::Plain
+            };
+            let mut req =
+                ThinkRequest::from_template(tpl, None, &user, &Delimiters::default(), 200);
+            req.thinking = thinking;
+            req.c_output = 200;
+            req.answer_prefix = "Plan:".into();
+            let out = session(&s, d, |_| {})
+                .think(&req)
+                .unwrap_or_else(|e| panic!("{d:?} thinking {thinking}: {e}"));
+            // The plan follows the last `Plan:` (a dialect that cannot continue the
+            // assistant's message gets the model's own `Plan:` line).
+            let after = &out.answer[out.answer.rfind("Plan:").unwrap() + 5..];
+            let lines: Vec<&str> = after
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            assert_eq!(lines, oracle, "{d:?} thinking {thinking}: {:?}", out.answer);
+        }
+    }
+}

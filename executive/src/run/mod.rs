@@ -144,7 +144,7 @@ pub struct Summary {
     pub gap_misses: u32,
     /// Mispredictions.
     pub mispredictions: u32,
-    /// Rejected (invalid) proposals.
+    /// Rejected (invalid) proposals, and an open-loop plan's action that was not valid.
     pub invalid: u32,
     /// Execution-loop wake-up latency percentiles, microseconds.
     pub jitter_us: Jitter,
@@ -184,7 +184,8 @@ pub struct Summary {
     pub instance: String,
     /// Why the episode ended.
     pub end: EndReason,
-    /// What went wrong, for the ends that are faults (server errors, actuator, world).
+    /// What went wrong, for the ends that are faults (server errors, actuator, world),
+    /// and the action text of a `plan invalid` end.
     pub end_detail: Option<String>,
     /// Per-step records.
     pub records: Vec<StepRecord>,

@@ -218,7 +218,8 @@ pub struct RequestRecord {
     pub planned_thinking: u32,
     /// Thinking tokens the answer was based on (answer / finished think requests).
     pub thinking_received: Option<u32>,
-    /// `Some(true)` if the answer was the oracle's best action.
+    /// `Some(true)` if the answer was the oracle's best action (a plan: every line was
+    /// the oracle's).
     pub right: Option<bool>,
     /// The client went away before the end.
     pub aborted: bool,
