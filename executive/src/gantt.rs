@@ -714,6 +714,7 @@ mod tests {
             instance: "synchronous/0_cheese_sandwich seed 42".into(),
             end: EndReason::Goal,
             end_detail: None,
+            model: None,
             records,
         }
     }
