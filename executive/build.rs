@@ -19,9 +19,12 @@ fn main() {
     println!("cargo:rustc-env=PACE_COMMIT={commit}{dirty}");
     // Rebuild the stamp when HEAD or a branch moves (and when this script changes).
     println!("cargo:rerun-if-changed=build.rs");
-    for dir in [git(&["rev-parse", "--git-dir"]), git(&["rev-parse", "--git-common-dir"])]
-        .into_iter()
-        .flatten()
+    for dir in [
+        git(&["rev-parse", "--git-dir"]),
+        git(&["rev-parse", "--git-common-dir"]),
+    ]
+    .into_iter()
+    .flatten()
     {
         for f in ["HEAD", "refs/heads", "packed-refs", "index"] {
             let p = std::path::Path::new(&dir).join(f);

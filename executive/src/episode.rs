@@ -174,8 +174,8 @@ pub fn synthetic_server_with(
     time_scale: f64,
 ) -> Result<(SyntheticServer, ServerConfig), String> {
     let oracle = Arc::new(RobotouilleOracle::new(problem.clone()));
-    let server =
-        SyntheticServer::start(params.config(seed, time_scale), oracle).map_err(|e| e.to_string())?;
+    let server = SyntheticServer::start(params.config(seed, time_scale), oracle)
+        .map_err(|e| e.to_string())?;
     let c = ServerConfig::new(server.url(), Dialect::Vllm);
     Ok((server, c))
 }
@@ -190,7 +190,9 @@ pub fn model_params(profile: &str, tokens_per_s: f64) -> Result<ModelParams, Str
         tokens_per_s,
         ..p.params()
     };
-    params.validate().map_err(|e| format!("--synthetic-tokens-per-s: {e}"))?;
+    params
+        .validate()
+        .map_err(|e| format!("--synthetic-tokens-per-s: {e}"))?;
     Ok(params)
 }
 

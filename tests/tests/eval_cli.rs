@@ -43,8 +43,18 @@ fn outputs_resume_and_shared_configurations() {
     let d = tmp("resume");
     let out = d.to_str().unwrap();
     let args = [
-        "eval", "--suite", "main", "--methods", "pace,react", "--tasks", "0,3", "--seeds",
-        "42,84", "--out", out, "--quiet",
+        "eval",
+        "--suite",
+        "main",
+        "--methods",
+        "pace,react",
+        "--tasks",
+        "0,3",
+        "--seeds",
+        "42,84",
+        "--out",
+        out,
+        "--quiet",
     ];
     assert_eq!(pace(&args), 0);
     let first = lines(&d);
@@ -62,7 +72,10 @@ fn outputs_resume_and_shared_configurations() {
     }
     let md = std::fs::read_to_string(d.join("table-main.md")).unwrap();
     assert!(md.contains("| PACE (default) | 4 |"), "{md}");
-    assert!(md.contains("| ↳ paper | 100 | 10 | [5.8, 16.2] | 38.33 ± 9.4"), "{md}");
+    assert!(
+        md.contains("| ↳ paper | 100 | 10 | [5.8, 16.2] | 38.33 ± 9.4"),
+        "{md}"
+    );
     assert!(md.contains("property of the"), "the simulation label: {md}");
     let stats = std::fs::read_to_string(d.join("stats.md")).unwrap();
     assert!(stats.contains("| pace vs react | 4 |"), "{stats}");
@@ -85,7 +98,15 @@ fn outputs_resume_and_shared_configurations() {
 
     // `pace-b` is `pace` under another name: it shares the stored episodes.
     let args_b = [
-        "eval", "--methods", "pace,pace-b", "--tasks", "0,3", "--seeds", "42,84", "--out", out,
+        "eval",
+        "--methods",
+        "pace,pace-b",
+        "--tasks",
+        "0,3",
+        "--seeds",
+        "42,84",
+        "--out",
+        out,
         "--quiet",
     ];
     assert_eq!(pace(&args_b), 0);
@@ -100,12 +121,25 @@ fn outputs_resume_and_shared_configurations() {
     assert_eq!(pace(&args), 0);
     let again = lines(&d);
     assert_eq!(again.len(), 8);
-    assert_eq!(again[7]["metrics"], first[7]["metrics"], "virtual time is deterministic");
+    assert_eq!(
+        again[7]["metrics"], first[7]["metrics"],
+        "virtual time is deterministic"
+    );
 
     // Another model profile into the same folder is refused, naming the difference.
     let demo = [
-        "eval", "--methods", "pace", "--tasks", "0", "--seeds", "42", "--profile", "demo",
-        "--out", out, "--quiet",
+        "eval",
+        "--methods",
+        "pace",
+        "--tasks",
+        "0",
+        "--seeds",
+        "42",
+        "--profile",
+        "demo",
+        "--out",
+        out,
+        "--quiet",
     ];
     assert_eq!(pace(&demo), 1);
     assert_eq!(lines(&d).len(), 8, "nothing mixed in");
@@ -133,7 +167,9 @@ fn unknown_names_are_refused_before_anything_runs() {
 fn ctrl_c_leaves_a_valid_resumable_file() {
     let d = tmp("sigint");
     let out = d.to_str().unwrap().to_string();
-    let args = ["eval", "--suite", "sweep", "--jobs", "1", "--out", &out, "--quiet"];
+    let args = [
+        "eval", "--suite", "sweep", "--jobs", "1", "--out", &out, "--quiet",
+    ];
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "child_pace_cli", "--ignored", "--nocapture"])
         .args(["--test-threads", "1"])
@@ -170,7 +206,16 @@ fn ctrl_c_leaves_a_valid_resumable_file() {
     let stored = lines(&d);
     assert!(stored.len() < 900, "stopped early: {}", stored.len());
     // Resume: only the missing episodes run; the table then covers all 900.
-    let code = pace(&["eval", "--suite", "sweep", "--methods", "fixed-30", "--out", &out, "--quiet"]);
+    let code = pace(&[
+        "eval",
+        "--suite",
+        "sweep",
+        "--methods",
+        "fixed-30",
+        "--out",
+        &out,
+        "--quiet",
+    ]);
     assert_eq!(code, 0);
     let done = lines(&d);
     assert!(done.len() >= 100 && done.len() <= stored.len() + 100);

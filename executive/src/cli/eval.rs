@@ -306,7 +306,10 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
         return Err(format!("--q-grid {}: expected FROM:TO:STEP", a.q_grid));
     };
     if !(0.0..=1.0).contains(&from) || !(from..=1.0).contains(&to) || step <= 0.0 {
-        return Err(format!("--q-grid {}: need 0 <= FROM <= TO <= 1 and STEP > 0", a.q_grid));
+        return Err(format!(
+            "--q-grid {}: need 0 <= FROM <= TO <= 1 and STEP > 0",
+            a.q_grid
+        ));
     }
     if a.time_seeds == 0 || a.replicas == 0 {
         return Err("--time-seeds and --replicas must be >= 1".into());
@@ -326,7 +329,8 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
         workers,
         start,
     };
-    let c = calibrate(&o, |line| eprintln!("pace eval calibrate: {line}")).map_err(|e| e.to_string())?;
+    let c = calibrate(&o, |line| eprintln!("pace eval calibrate: {line}"))
+        .map_err(|e| e.to_string())?;
     let md = report_md(&c);
     let write = |name: &str, text: &str| {
         let p = a.out.join(name);

@@ -13,7 +13,9 @@
 //!    right with probability q (a grid of q, every instance, several model seeds); then
 //!    each sweep level's per-step correctness is the mean of p(t) over the thinking
 //!    tokens t its steps actually received (measured in fit 1's runs), and the fit
-//!    minimises sum_b (S(mean p(t_b)) - SR_b)^2 over the levels b. The fitted model is
+//!    minimises sum_b (S(mean p(t_b)) - SR_b)^2 + (S(mean p(t_b)) - C(b))^2 over the
+//!    levels b, where SR_b are the published rates and C the paper's fitted curve
+//!    (SR_max 15%, lambda 0.001, SR_min 0). The fitted model is
 //!    then run on the sweep (every instance) and its simulated success rates are the
 //!    residuals reported, beside the paper's 95% Wilson intervals.
 //!
@@ -256,17 +258,24 @@ pub struct Calibration {
 
 fn instances(seeds_per_task: usize) -> Result<Vec<Arc<Problem>>, EvalError> {
     let mut out = Vec::new();
-    for (task, seeds) in super::suite::instances("synchronous", &[], &[]).map_err(EvalError::Options)? {
+    for (task, seeds) in
+        super::suite::instances("synchronous", &[], &[]).map_err(EvalError::Options)?
+    {
         for s in seeds.into_iter().take(seeds_per_task) {
             out.push(Arc::new(
-                Problem::load_instance(&task, Some(s)).map_err(|e| EvalError::Options(e.to_string()))?,
+                Problem::load_instance(&task, Some(s))
+                    .map_err(|e| EvalError::Options(e.to_string()))?,
             ));
         }
     }
     Ok(out)
 }
 
-fn jobs_for(methods: &[Arc<MethodConfig>], problems: &[Arc<Problem>], offset: u64) -> Vec<BatchJob> {
+fn jobs_for(
+    methods: &[Arc<MethodConfig>],
+    problems: &[Arc<Problem>],
+    offset: u64,
+) -> Vec<BatchJob> {
     let mut v = Vec::new();
     for m in methods {
         for p in problems {
@@ -297,7 +306,11 @@ fn per_step(sums: &[Summary]) -> (f64, f64, Vec<u32>) {
         .flat_map(|s| s.records.iter().map(|r| r.tokens))
         .collect();
     let n = f64::from(steps.max(1));
-    (think / n, tokens.iter().map(|&t| f64::from(t)).sum::<f64>() / n, tokens)
+    (
+        think / n,
+        tokens.iter().map(|&t| f64::from(t)).sum::<f64>() / n,
+        tokens,
+    )
 }
 
 fn time_figures(
@@ -311,7 +324,9 @@ fn time_figures(
         .map(|b| paper_method(&format!("fixed-{b}")).map(Arc::new))
         .collect::<Result<_, _>>()
         .map_err(EvalError::Options)?;
-    methods.push(Arc::new(paper_method("pace-soft").map_err(EvalError::Options)?));
+    methods.push(Arc::new(
+        paper_method("pace-soft").map_err(EvalError::Options)?,
+    ));
     let jobs = jobs_for(&methods, problems, 0);
     let sums = run_batch(&jobs, params, workers)?;
     *episodes += sums.len();
@@ -326,7 +341,11 @@ fn time_figures(
     Ok(TimeFigures {
         sweep,
         soft_think_per_step,
-        soft_hiding: if think > 0.0 { 100.0 * hidden / think } else { 0.0 },
+        soft_hiding: if think > 0.0 {
+            100.0 * hidden / think
+        } else {
+            0.0
+        },
     })
 }
 
@@ -390,7 +409,10 @@ fn p_of(params: &ModelParams, t: u32) -> f64 {
 }
 
 /// Runs the calibration.
-pub fn calibrate(o: &CalibrateOptions, mut progress: impl FnMut(&str)) -> Result<Calibration, EvalError> {
+pub fn calibrate(
+    o: &CalibrateOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<Calibration, EvalError> {
     let started = std::time::Instant::now();
     let mut episodes = 0usize;
     let quick = instances(o.time_seeds)?;
@@ -501,11 +523,22 @@ pub fn calibrate(o: &CalibrateOptions, mut progress: impl FnMut(&str)) -> Result
         logit((start.p_ceil - start.p_floor) / (1.0 - start.p_floor).max(1e-6)),
         start.tau_tokens.ln(),
     ];
+    // Both the published rates and the paper's fitted curve through them: the rates alone
+    // are noisy at n = 100 (5% at 450 tokens after 8% at 300), the curve is the paper's
+    // own reading of them.
+    let fit = paper::SWEEP_FIT;
+    let curve: Vec<f64> = paper::SWEEP
+        .iter()
+        .map(|(b, _)| {
+            let sr_max = (fit.sr_max.0 + fit.sr_max.1) / 200.0;
+            fit.sr_min / 100.0 + sr_max * (1.0 - (-fit.lambda * f64::from(*b)).exp())
+        })
+        .collect();
     let objective = |x: &[f64]| -> f64 {
         predict(&with_success(x))
             .iter()
-            .zip(&targets)
-            .map(|((_, s), t)| (s - t).powi(2))
+            .zip(targets.iter().zip(&curve))
+            .map(|((_, s), (t, c))| (s - t).powi(2) + (s - c).powi(2))
             .sum()
     };
     // A few starts: the profile in q is flat where S(q) is.
@@ -595,7 +628,7 @@ pub fn report_md(c: &Calibration) -> String {
     }
     let _ = writeln!(
         out,
-        "\n## 3. Success (p_floor, p_ceil, tau_tokens)\n\nLeast squares of S(mean p(t)) against the sweep's SR: {:.5} (fractions squared) after {} evaluations. Then the fitted model ran the sweep on every instance: the simulated column is the residual that counts.\n",
+        "\n## 3. Success (p_floor, p_ceil, tau_tokens)\n\nLeast squares of S(mean p(t)) against the sweep's SR and the paper's fitted curve: {:.5} (fractions squared) after {} evaluations. Then the fitted model ran the sweep on every instance: the simulated column is the residual that counts.\n",
         c.success_objective.0, c.success_objective.1
     );
     out.push_str("| budget | tokens/step | mean p(t) | predicted SR % | simulated SR % | paper SR % | paper 95% CI | inside |\n|---|---|---|---|---|---|---|---|\n");
@@ -630,7 +663,10 @@ mod tests {
             500,
             1e-12,
         );
-        assert!((x[0] - 1.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4, "{x:?}");
+        assert!(
+            (x[0] - 1.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4,
+            "{x:?}"
+        );
         assert!((v - 2.0).abs() < 1e-8);
         assert!(evals <= 500);
         // Rosenbrock: the classic curved valley.
@@ -641,7 +677,10 @@ mod tests {
             5000,
             1e-14,
         );
-        assert!((x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3, "{x:?}");
+        assert!(
+            (x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3,
+            "{x:?}"
+        );
     }
 
     #[test]

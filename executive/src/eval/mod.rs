@@ -5,11 +5,11 @@
 //!   curve fit.
 //! - [`plot`]: the Pareto plot (success vs pipeline time) as SVG and PNG.
 
-pub mod plot;
-pub mod stats;
-pub mod paper;
-pub mod store;
-pub mod runner;
-pub mod suite;
-pub mod report;
 pub mod calibrate;
+pub mod paper;
+pub mod plot;
+pub mod report;
+pub mod runner;
+pub mod stats;
+pub mod store;
+pub mod suite;

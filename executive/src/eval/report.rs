@@ -252,7 +252,13 @@ pub struct EvalSummary {
 }
 
 /// Builds the report of `plan` from `store`.
-pub fn build(plan: &EvalPlan, suites: &[Suite], store: &Store, run: &RunReport, command: &str) -> EvalSummary {
+pub fn build(
+    plan: &EvalPlan,
+    suites: &[Suite],
+    store: &Store,
+    run: &RunReport,
+    command: &str,
+) -> EvalSummary {
     let rows: BTreeMap<(String, String, u64), &EpisodeRow> =
         store.rows().iter().map(|r| (r.key(), r)).collect();
     let entry = |name: &str| plan.methods.iter().find(|m| m.name == name);
@@ -302,7 +308,10 @@ pub fn build(plan: &EvalPlan, suites: &[Suite], store: &Store, run: &RunReport, 
             paired.push(x);
         }
     }
-    let sweep_fit = suites.contains(&Suite::Sweep).then(|| sweep_fit(&tables)).flatten();
+    let sweep_fit = suites
+        .contains(&Suite::Sweep)
+        .then(|| sweep_fit(&tables))
+        .flatten();
     let mut commits: Vec<String> = store.rows().iter().map(|r| r.commit.clone()).collect();
     commits.sort();
     commits.dedup();
@@ -374,9 +383,13 @@ fn pair(
         n,
         delta_sr: rate(&sa) - rate(&sb),
         delta_time_s,
-        wilcoxon: stats::wilcoxon_signed_rank(&ta, &tb)
-            .ok()
-            .map(|w| (w.statistic, w.p_value, format!("{:?}", w.method).to_lowercase())),
+        wilcoxon: stats::wilcoxon_signed_rank(&ta, &tb).ok().map(|w| {
+            (
+                w.statistic,
+                w.p_value,
+                format!("{:?}", w.method).to_lowercase(),
+            )
+        }),
         mcnemar: stats::mcnemar_paired(&sa, &sb)
             .ok()
             .map(|m| (m.b, m.c, m.p_value)),
@@ -402,7 +415,9 @@ fn sweep_fit(tables: &[SuiteTable]) -> Option<SweepFitReport> {
         .map(|(b, r)| (f64::from(*b), r.sr / 100.0))
         .collect();
     Some(SweepFitReport {
-        free: stats::fit_budget_curve(&points).ok().map(|f| fit_summary(&f)),
+        free: stats::fit_budget_curve(&points)
+            .ok()
+            .map(|f| fit_summary(&f)),
         zero_floor: stats::fit_budget_curve_zero_floor(&points)
             .ok()
             .map(|f| fit_summary(&f)),
@@ -429,25 +444,26 @@ fn model_line(s: &EvalSummary) -> String {
     } else {
         "Budgets: `executive` (the presets as `pace run` runs them: the watchdog also cuts at the action's deadline, live overhead).\n\n"
     };
-    budgets.to_string() + &match (&s.run.model, &s.run.server) {
-        (Some(m), _) => format!(
-            "Model: synthetic, profile `{}`; clock {}, time scale {}.\n\n{SIMULATED}\n",
-            m.profile, s.run.clock, s.run.time_scale
-        ),
-        (None, Some(srv)) => format!(
-            "Model: real server {} ({}, {} endpoint{}); clock {}, time scale {}.\n",
-            srv.url,
-            srv.dialect,
-            srv.endpoint,
-            srv.model
-                .as_deref()
-                .map(|m| format!(", model {m}"))
-                .unwrap_or_default(),
-            s.run.clock,
-            s.run.time_scale
-        ),
-        (None, None) => String::new(),
-    }
+    budgets.to_string()
+        + &match (&s.run.model, &s.run.server) {
+            (Some(m), _) => format!(
+                "Model: synthetic, profile `{}`; clock {}, time scale {}.\n\n{SIMULATED}\n",
+                m.profile, s.run.clock, s.run.time_scale
+            ),
+            (None, Some(srv)) => format!(
+                "Model: real server {} ({}, {} endpoint{}); clock {}, time scale {}.\n",
+                srv.url,
+                srv.dialect,
+                srv.endpoint,
+                srv.model
+                    .as_deref()
+                    .map(|m| format!(", model {m}"))
+                    .unwrap_or_default(),
+                s.run.clock,
+                s.run.time_scale
+            ),
+            (None, None) => String::new(),
+        }
 }
 
 /// `table-<suite>.md`.
@@ -463,7 +479,9 @@ pub fn table_md(s: &EvalSummary, t: &SuiteTable) -> String {
                     format!(
                         "{:.1}{}",
                         p.steps.0,
-                        p.steps_sd.map(|sd| format!(" ± {sd:.1}")).unwrap_or_default()
+                        p.steps_sd
+                            .map(|sd| format!(" ± {sd:.1}"))
+                            .unwrap_or_default()
                     ),
                     format!("{:.1}", p.pipeline_s.0),
                 ),
@@ -508,11 +526,12 @@ pub fn table_md(s: &EvalSummary, t: &SuiteTable) -> String {
                 out,
                 "| ↳ paper | 100 | {:.0} | {} | {:.2}{} | {:.2} | {} | {:.2} | – | {} | {:.1} | – |",
                 p.sr,
-                p.ci
-                    .map(|(a, b)| format!("[{a:.1}, {b:.1}]"))
+                p.ci.map(|(a, b)| format!("[{a:.1}, {b:.1}]"))
                     .unwrap_or_else(|| "–".into()),
                 p.steps,
-                p.steps_sd.map(|sd| format!(" ± {sd:.1}")).unwrap_or_default(),
+                p.steps_sd
+                    .map(|sd| format!(" ± {sd:.1}"))
+                    .unwrap_or_default(),
                 p.think_s,
                 opt(p.exec_s, 2),
                 p.pipeline_s,
@@ -672,7 +691,9 @@ pub fn sweep_md(s: &EvalSummary, f: &SweepFitReport) -> String {
 golden-section search). b90 = ln(10) / lambda, the budget reaching 90% of SR_max.\n\n",
         model_line(s)
     );
-    out.push_str("| fit | SR_min % | SR_max % | lambda | b90 tokens | RMSE % |\n|---|---|---|---|---|---|\n");
+    out.push_str(
+        "| fit | SR_min % | SR_max % | lambda | b90 tokens | RMSE % |\n|---|---|---|---|---|---|\n",
+    );
     let line = |out: &mut String, name: &str, x: &Option<FitSummary>| {
         if let Some(x) = x {
             let _ = writeln!(
@@ -710,7 +731,11 @@ golden-section search). b90 = ln(10) / lambda, the budget reaching 90% of SR_max
             ),
             None => ("–".into(), "–".into()),
         };
-        let _ = writeln!(out, "| {b:.0} | {:.0} | {fit} | {res} | {paper_sr} |", 100.0 * sr);
+        let _ = writeln!(
+            out,
+            "| {b:.0} | {:.0} | {fit} | {res} | {paper_sr} |",
+            100.0 * sr
+        );
     }
     out
 }
@@ -760,7 +785,11 @@ earlier invocations (`episodes.jsonl`).\n",
 worker-seconds in all.\n",
         s.wall_s, s.episode_wall_s
     );
-    let _ = writeln!(out, "Commits of the stored episodes: {}\n", s.commits.join(", "));
+    let _ = writeln!(
+        out,
+        "Commits of the stored episodes: {}\n",
+        s.commits.join(", ")
+    );
     out.push_str("Files:\n");
     for f in files {
         let _ = writeln!(out, "- `{f}`");
@@ -819,11 +848,16 @@ pub fn write_all(dir: &Path, s: &EvalSummary, suites: &[Suite]) -> Result<Vec<St
     let points = pareto_points(s);
     if !points.is_empty() {
         let title = "Success rate vs pipeline time";
-        super::plot::write_pareto(&points, title, &dir.join("pareto.svg"), &dir.join("pareto.png"))
-            .map_err(|e| EvalError::Write {
-                path: dir.join("pareto.svg"),
-                source: std::io::Error::other(e.to_string()),
-            })?;
+        super::plot::write_pareto(
+            &points,
+            title,
+            &dir.join("pareto.svg"),
+            &dir.join("pareto.png"),
+        )
+        .map_err(|e| EvalError::Write {
+            path: dir.join("pareto.svg"),
+            source: std::io::Error::other(e.to_string()),
+        })?;
         files.push("pareto.svg".into());
         files.push("pareto.png".into());
     }

@@ -107,15 +107,12 @@ impl EvalPlan {
             clock: self.clock.name().into(),
             time_scale: self.time_scale,
             model: self.model.clone(),
-            server: self
-                .server
-                .as_ref()
-                .map(|s| super::store::ServerIdentity {
-                    url: s.base_url.clone(),
-                    dialect: format!("{:?}", s.dialect).to_ascii_lowercase(),
-                    model: s.model.clone(),
-                    endpoint: format!("{:?}", s.endpoint).to_ascii_lowercase(),
-                }),
+            server: self.server.as_ref().map(|s| super::store::ServerIdentity {
+                url: s.base_url.clone(),
+                dialect: format!("{:?}", s.dialect).to_ascii_lowercase(),
+                model: s.model.clone(),
+                endpoint: format!("{:?}", s.endpoint).to_ascii_lowercase(),
+            }),
         }
     }
 
@@ -307,16 +304,21 @@ pub fn execute(plan: &EvalPlan, store: &mut Store) -> Result<RunReport, EvalErro
             }
             s.model = plan.model.clone();
             if job.chart {
-                let short = job.task.split_once('/').map(|(_, n)| n).unwrap_or(&job.task);
+                let short = job
+                    .task
+                    .split_once('/')
+                    .map(|(_, n)| n)
+                    .unwrap_or(&job.task);
                 let path = plan
                     .out
                     .join("gantt")
                     .join(format!("{}_{short}_{}.svg", m.name, job.seed));
-                std::fs::write(&path, crate::gantt::svg(&s))
-                    .map_err(|source| EvalError::Write {
+                std::fs::write(&path, crate::gantt::svg(&s)).map_err(|source| {
+                    EvalError::Write {
                         path: path.clone(),
                         source,
-                    })?;
+                    }
+                })?;
                 report.charts.push(path);
             }
             let (_, method_config) = method_hash(&m.config);

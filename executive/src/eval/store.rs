@@ -369,7 +369,10 @@ fn parse_rows(
                 if r.v == ROW_VERSION {
                     Ok(r)
                 } else {
-                    Err(format!("record version {} (this pace writes {ROW_VERSION})", r.v))
+                    Err(format!(
+                        "record version {} (this pace writes {ROW_VERSION})",
+                        r.v
+                    ))
                 }
             });
         match parsed {
@@ -561,8 +564,12 @@ mod tests {
             .check_method("pace", "h2", &serde_json::json!({"alpha": 1.2}))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("method pace") && e.contains("alpha: 1.0 -> 1.2"), "{e}");
-        s.check_method("pace", "h1", &serde_json::json!({})).unwrap();
+        assert!(
+            e.contains("method pace") && e.contains("alpha: 1.0 -> 1.2"),
+            "{e}"
+        );
+        s.check_method("pace", "h1", &serde_json::json!({}))
+            .unwrap();
         drop(s);
         let mut other = identity();
         other.model.as_mut().unwrap().p_ceil = 0.5;

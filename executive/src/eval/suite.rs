@@ -188,7 +188,10 @@ mod tests {
         }
         assert_eq!(Suite::parse_list("all").unwrap().len(), 5);
         let e = Suite::parse_list("mian").unwrap_err();
-        assert!(e.contains("unknown suite mian") && e.contains("sweep"), "{e}");
+        assert!(
+            e.contains("unknown suite mian") && e.contains("sweep"),
+            "{e}"
+        );
         assert_eq!(label(Suite::Main, "pace-c"), "PACE-C (precision-optimised)");
         assert_eq!(label(Suite::Sweep, "fixed-450"), "450");
     }
@@ -198,7 +201,12 @@ mod tests {
         let all = instances("synchronous", &[], &[]).unwrap();
         assert_eq!(all.len(), 10);
         assert!(all.iter().all(|(_, s)| s.len() == 10));
-        let one = instances("synchronous", &["3".into(), "0_cheese_sandwich".into()], &[42]).unwrap();
+        let one = instances(
+            "synchronous",
+            &["3".into(), "0_cheese_sandwich".into()],
+            &[42],
+        )
+        .unwrap();
         assert_eq!(
             one,
             vec![
@@ -207,7 +215,10 @@ mod tests {
             ]
         );
         let e = instances("synchronous", &["pizza".into()], &[]).unwrap_err();
-        assert!(e.contains("unknown synchronous task pizza") && e.contains("3_burger"), "{e}");
+        assert!(
+            e.contains("unknown synchronous task pizza") && e.contains("3_burger"),
+            "{e}"
+        );
         let e = instances("synchronous", &[], &[43]).unwrap_err();
         assert!(e.contains("seed 43"), "{e}");
         assert!(instances("sync", &[], &[]).is_err());

@@ -763,13 +763,14 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                 None => self.alloc.first(self.live),
             },
         };
-        let cut_at = (window.is_some() && m.control.hard() && m.deadline_cut && m.thinking).then(|| {
-            let margin = self.scale.wall(g.answer_margin_s);
-            // At least b_min tokens of thought, even when the window is already short.
-            let min_think = self.scale.wall(f64::from(m.budget.b_min) / g.v.max(1e-9));
-            let planned = MonoTime(action_end.0.saturating_sub(margin.0));
-            planned.max(now + min_think)
-        });
+        let cut_at =
+            (window.is_some() && m.control.hard() && m.deadline_cut && m.thinking).then(|| {
+                let margin = self.scale.wall(g.answer_margin_s);
+                // At least b_min tokens of thought, even when the window is already short.
+                let min_think = self.scale.wall(f64::from(m.budget.b_min) / g.v.max(1e-9));
+                let planned = MonoTime(action_end.0.saturating_sub(margin.0));
+                planned.max(now + min_think)
+            });
         let plan = ThinkPlan {
             job: JobId(self.next_job),
             step: next_step,

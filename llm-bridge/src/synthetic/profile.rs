@@ -90,6 +90,12 @@ impl Profile {
             // Fitted by `pace eval calibrate` (SYNTHETIC.md, "Calibration").
             Profile::Paper => ModelParams {
                 profile: "paper".into(),
+                ttft_base_s: 0.8584,
+                soft_compliance: 0.3016,
+                soft_noise_sigma: 0.03877,
+                p_floor: 0.2789,
+                p_ceil: 0.5116,
+                tau_tokens: 163.3,
                 ..demo
             },
         }
