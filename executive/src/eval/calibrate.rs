@@ -235,9 +235,22 @@ pub struct SuccessLevel {
     pub inside: bool,
 }
 
+/// A check of the answers without thinking (`p_direct`).
+#[derive(Debug, Clone, Serialize)]
+pub struct DirectCheck {
+    /// What.
+    pub what: String,
+    /// The paper's value.
+    pub paper: f64,
+    /// The fitted model's, every instance.
+    pub simulated: f64,
+}
+
 /// The calibration's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
+    /// `p_direct` (fitted to ReAct's rate) checked on ReAct and IO.
+    pub direct: Vec<DirectCheck>,
     /// The fitted parameters.
     pub params: ModelParams,
     /// Time fit: targets and residuals.
@@ -403,6 +416,17 @@ fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
     grid[grid.len() - 1].1
 }
 
+/// The smallest q with S(q) = `target` on the measured grid (linear between points).
+fn s_inverse(grid: &[(f64, f64)], target: f64) -> f64 {
+    for w in grid.windows(2) {
+        let ((q0, s0), (q1, s1)) = (w[0], w[1]);
+        if s0 <= target && target <= s1 && s1 > s0 {
+            return q0 + (q1 - q0) * (target - s0) / (s1 - s0);
+        }
+    }
+    grid.last().map(|(q, _)| *q).unwrap_or(0.0)
+}
+
 fn p_of(params: &ModelParams, t: u32) -> f64 {
     params.p_floor
         + (params.p_ceil - params.p_floor) * (1.0 - (-f64::from(t) / params.tau_tokens).exp())
@@ -477,6 +501,7 @@ pub fn calibrate(
         let params = ModelParams {
             p_floor: q,
             p_ceil: q,
+            p_direct: Some(q),
             ..timed.clone()
         };
         let mut wins = 0usize;
@@ -550,7 +575,12 @@ pub fn calibrate(
         }
     }
     let (xs, success_obj, success_evals) = best;
-    let fitted = with_success(&xs);
+    // 3b. Answers without thinking (ReAct, IO): the q at which S(q) is ReAct's rate.
+    let react = paper::MAIN[2].1.sr / 100.0;
+    let fitted = ModelParams {
+        p_direct: Some(s_inverse(&s_of_q, react)),
+        ..with_success(&xs)
+    };
 
     // 4. Verification: the fitted model on the sweep, every instance.
     let sweep_methods: Vec<Arc<MethodConfig>> = SWEEP_LEVELS
@@ -581,7 +611,32 @@ pub fn calibrate(
             inside: sim >= ci.0 - 1e-9 && sim <= ci.1 + 1e-9,
         });
     }
+    let direct: Vec<Arc<MethodConfig>> = ["react", "io"]
+        .iter()
+        .map(|m| paper_method(m).map(Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(EvalError::Options)?;
+    let d = run_batch(&jobs_for(&direct, &all, 0), &fitted, o.workers)?;
+    episodes += d.len();
+    let rate = |x: &[Summary]| {
+        100.0 * x.iter().filter(|s| s.success).count() as f64 / x.len().max(1) as f64
+    };
+    let steps =
+        |x: &[Summary]| x.iter().map(|s| f64::from(s.steps)).sum::<f64>() / x.len().max(1) as f64;
+    let direct_check = vec![
+        DirectCheck {
+            what: "ReAct SR %".into(),
+            paper: paper::MAIN[2].1.sr,
+            simulated: rate(&d[..n]),
+        },
+        DirectCheck {
+            what: "IO steps".into(),
+            paper: paper::MAIN[0].1.steps,
+            simulated: steps(&d[n..]),
+        },
+    ];
     Ok(Calibration {
+        direct: direct_check,
         params: fitted,
         time,
         time_objective: (time_obj, time_evals),
@@ -647,6 +702,10 @@ pub fn report_md(c: &Calibration) -> String {
             if l.inside { "yes" } else { "no" }
         );
     }
+    out.push_str("\n## 4. Answers without thinking (p_direct)\n\np_direct is the q at which S(q) equals ReAct's 5%. Checked on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n");
+    for d in &c.direct {
+        let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
+    }
     out
 }
 
@@ -681,6 +740,14 @@ mod tests {
             (x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3,
             "{x:?}"
         );
+    }
+
+    #[test]
+    fn s_inverts_where_it_crosses() {
+        let g = [(0.5, 0.0), (0.7, 0.1), (0.9, 0.5)];
+        assert!((s_inverse(&g, 0.05) - 0.6).abs() < 1e-12);
+        assert!((s_inverse(&g, 0.3) - 0.8).abs() < 1e-12);
+        assert_eq!(s_inverse(&g, 0.9), 0.9);
     }
 
     #[test]

@@ -107,6 +107,9 @@ pub struct SyntheticConfig {
     pub p_ceil: f64,
     /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
     pub tau_tokens: f64,
+    /// Probability of the right answer of a request that does not think at all (a
+    /// non-thinking mode, as Qwen3's; `None`: `p_floor`, as after 0 thinking tokens).
+    pub p_direct: Option<f64>,
     /// Share of wrong answers that are invalid strings (the rest: another valid action).
     pub invalid_share: f64,
     /// Model id reported by `/v1/models`.
@@ -141,6 +144,7 @@ impl Default for SyntheticConfig {
             p_floor: 0.35,
             p_ceil: 0.97,
             tau_tokens: 600.0,
+            p_direct: None,
             invalid_share: 0.25,
             model_name: "pace-synthetic".into(),
             delimiters: Delimiters::default(),
@@ -1116,10 +1120,12 @@ fn plan_parts(
         }
         None => {}
     }
+    let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer);
     let mut answer = match (reply, oracle_plan) {
         (Some(reply), _) => {
-            let choice = model::choose(
+            let choice = model::choose_with(
                 cfg,
+                p,
                 base,
                 g.thinking_for_answer,
                 &reply.best_action,
@@ -1131,6 +1137,7 @@ fn plan_parts(
         (None, steps) => {
             let choices = model::choose_plan(
                 cfg,
+                p,
                 base,
                 g.thinking_for_answer,
                 steps.as_deref().unwrap_or_default(),

@@ -152,6 +152,7 @@ impl Choice {
     }
 }
 
+#[cfg(test)]
 pub(crate) fn choose(
     cfg: &SyntheticConfig,
     base: u64,
@@ -159,8 +160,30 @@ pub(crate) fn choose(
     best: &str,
     valid: &[String],
 ) -> Choice {
+    choose_with(cfg, p_correct(cfg, t), base, t, best, valid)
+}
+
+/// The probability of the right answer: `p_direct` for a request that does not think
+/// (no thinking block at all; a thinking-mode answer after 0 tokens is `p_floor`), else
+/// p(t).
+pub(crate) fn p_answer(cfg: &SyntheticConfig, thinking: bool, t: u32) -> f64 {
+    match cfg.p_direct {
+        Some(p) if !thinking => p,
+        _ => p_correct(cfg, t),
+    }
+}
+
+/// [`choose`] with the probability of the right answer given.
+pub(crate) fn choose_with(
+    cfg: &SyntheticConfig,
+    p: f64,
+    base: u64,
+    t: u32,
+    best: &str,
+    valid: &[String],
+) -> Choice {
     let mut r = Rng::new(base ^ u64::from(t).wrapping_mul(0xD6E8_FEB8_6659_FD93) ^ 0xa45e);
-    if r.unit() < p_correct(cfg, t) {
+    if r.unit() < p {
         return Choice::Right(best.to_string());
     }
     let others: Vec<&String> = valid.iter().filter(|a| a.as_str() != best).collect();
@@ -184,6 +207,7 @@ pub(crate) fn choose(
 /// later steps stay the oracle's: the model gets no feedback.
 pub(crate) fn choose_plan(
     cfg: &SyntheticConfig,
+    p: f64,
     base: u64,
     t: u32,
     steps: &[crate::oracle::PlanStep],
@@ -193,7 +217,7 @@ pub(crate) fn choose_plan(
         .enumerate()
         .map(|(i, s)| {
             let seed = base ^ (i as u64 + 1).wrapping_mul(0x9FB2_1C65_1E98_DF25);
-            choose(cfg, seed, t, &s.action, &s.valid_actions)
+            choose_with(cfg, p, seed, t, &s.action, &s.valid_actions)
         })
         .collect()
 }
@@ -256,7 +280,7 @@ mod tests {
         };
         let plan = plan_of(40);
         for base in 0..50u64 {
-            let c = choose_plan(&cfg, base, 0, &plan);
+            let c = choose_plan(&cfg, 1.0, base, 0, &plan);
             let actions: Vec<&str> = c.iter().map(Choice::action).collect();
             let oracle: Vec<&str> = plan.iter().map(|s| s.action.as_str()).collect();
             assert_eq!(actions, oracle);
@@ -265,12 +289,33 @@ mod tests {
     }
 
     #[test]
+    fn a_request_without_thinking_uses_p_direct() {
+        let cfg = SyntheticConfig {
+            p_direct: Some(0.9),
+            ..SyntheticConfig::default()
+        };
+        assert_eq!(p_answer(&cfg, false, 0), 0.9);
+        assert_eq!(p_answer(&cfg, true, 0), cfg.p_floor);
+        assert_eq!(p_answer(&cfg, true, 500), p_correct(&cfg, 500));
+        let unset = SyntheticConfig::default();
+        assert_eq!(p_answer(&unset, false, 0), unset.p_floor);
+    }
+
+    #[test]
     fn plan_actions_are_replaced_per_step_deterministically() {
         let cfg = SyntheticConfig::default();
         let plan = plan_of(400);
-        let c = choose_plan(&cfg, 7, 0, &plan);
-        assert_eq!(c, choose_plan(&cfg, 7, 0, &plan), "deterministic");
-        assert_ne!(c, choose_plan(&cfg, 8, 0, &plan), "seeded");
+        let c = choose_plan(&cfg, p_correct(&cfg, 0), 7, 0, &plan);
+        assert_eq!(
+            c,
+            choose_plan(&cfg, p_correct(&cfg, 0), 7, 0, &plan),
+            "deterministic"
+        );
+        assert_ne!(
+            c,
+            choose_plan(&cfg, p_correct(&cfg, 0), 8, 0, &plan),
+            "seeded"
+        );
         assert_eq!(c.len(), plan.len());
         let kept = c.iter().filter(|c| matches!(c, Choice::Right(_))).count() as f64;
         let p = p_correct(&cfg, 0);
@@ -296,7 +341,7 @@ mod tests {
         );
         // More thinking keeps more of the plan.
         let kept_after = |t: u32| {
-            choose_plan(&cfg, 7, t, &plan)
+            choose_plan(&cfg, p_correct(&cfg, t), 7, t, &plan)
                 .iter()
                 .filter(|c| matches!(c, Choice::Right(_)))
                 .count()

@@ -39,6 +39,9 @@ pub struct ModelParams {
     pub p_ceil: f64,
     /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
     pub tau_tokens: f64,
+    /// Probability of the right action of a request that does not think (`None`: as
+    /// `p_floor`).
+    pub p_direct: Option<f64>,
     /// Share of wrong answers that are invalid strings.
     pub invalid_share: f64,
 }
@@ -90,9 +93,9 @@ impl Profile {
             // Fitted by `pace eval calibrate` (SYNTHETIC.md, "Calibration").
             Profile::Paper => ModelParams {
                 profile: "paper".into(),
-                ttft_base_s: 0.8584,
-                soft_compliance: 0.3016,
-                soft_noise_sigma: 0.03877,
+                ttft_base_s: 0.824,
+                soft_compliance: 0.376,
+                soft_noise_sigma: 0.049,
                 p_floor: 0.2789,
                 p_ceil: 0.5116,
                 tau_tokens: 163.3,
@@ -123,6 +126,7 @@ impl ModelParams {
             p_floor: cfg.p_floor,
             p_ceil: cfg.p_ceil,
             tau_tokens: cfg.tau_tokens,
+            p_direct: cfg.p_direct,
             invalid_share: cfg.invalid_share,
         }
     }
@@ -142,6 +146,7 @@ impl ModelParams {
             p_floor: self.p_floor,
             p_ceil: self.p_ceil,
             tau_tokens: self.tau_tokens,
+            p_direct: self.p_direct,
             invalid_share: self.invalid_share,
             ..SyntheticConfig::default()
         }
@@ -170,6 +175,11 @@ impl ModelParams {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} must lie in [0, 1] (got {v})"));
             }
+        }
+        if let Some(p) = self.p_direct
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!("p_direct must lie in [0, 1] (got {p})"));
         }
         for (name, v) in [
             ("ttft_base_s", self.ttft_base_s),
