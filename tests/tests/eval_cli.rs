@@ -221,3 +221,58 @@ fn ctrl_c_leaves_a_valid_resumable_file() {
     assert!(done.len() >= 100 && done.len() <= stored.len() + 100);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn real_time_episodes_and_gantt_charts() {
+    let d = tmp("real");
+    let out = d.to_str().unwrap();
+    let args = [
+        "eval",
+        "--clock",
+        "real",
+        "--time-scale",
+        "0.005",
+        "--methods",
+        "pace,react",
+        "--tasks",
+        "0",
+        "--seeds",
+        "42",
+        "--gantt",
+        "1",
+        "--out",
+        out,
+        "--quiet",
+    ];
+    assert_eq!(pace(&args), 0);
+    let rows = lines(&d);
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert_eq!(r["run"]["clock"], "real");
+        assert_eq!(r["run"]["time_scale"], 0.005);
+        // Real time measures the execution thread's wake-ups.
+        assert!(r["metrics"]["jitter_p99_us"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    for m in ["pace", "react"] {
+        let chart = d
+            .join("gantt")
+            .join(format!("{m}_0_cheese_sandwich_42.svg"));
+        let svg = std::fs::read_to_string(&chart).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("<title>"), "{m}");
+    }
+    // The same folder in virtual time is another configuration.
+    let virt = [
+        "eval",
+        "--methods",
+        "pace",
+        "--tasks",
+        "0",
+        "--seeds",
+        "42",
+        "--out",
+        out,
+        "--quiet",
+    ];
+    assert_eq!(pace(&virt), 1);
+    std::fs::remove_dir_all(&d).unwrap();
+}
