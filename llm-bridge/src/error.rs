@@ -323,8 +323,8 @@ pub enum ServeError {
     /// A parameter is out of range.
     #[error("invalid synthetic-model parameter: {0}")]
     InvalidConfig(String),
-    /// Spawning the accept thread failed.
-    #[error("cannot spawn server thread: {0}")]
+    /// Starting the server's thread or its runtime failed.
+    #[error("cannot start the server thread: {0}")]
     Spawn(std::io::Error),
 }
 

@@ -4,14 +4,13 @@
 
 mod common;
 
-use common::{Target, TestOracle, user_message};
+use common::{Target, server, user_message};
 use pace_llm_bridge::synthetic::{Faults, ReasoningField, SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{
     BudgetEnforcement, ChatAnswer, Delimiters, Dialect, EndedBy, Endpoint, Phase, ServerConfig,
     Session, StopReason, Template, ThinkEnd, ThinkError, ThinkRequest, TokenSource,
 };
 use serde_json::Value;
-use std::sync::Arc;
 use std::time::Duration;
 
 const DIALECTS: [Dialect; 4] = [
@@ -20,16 +19,6 @@ const DIALECTS: [Dialect; 4] = [
     Dialect::LlamaCpp,
     Dialect::SgLang,
 ];
-
-fn server(f: impl FnOnce(&mut SyntheticConfig)) -> SyntheticServer {
-    let mut cfg = SyntheticConfig {
-        tokens_per_s: 400.0,
-        ttft_base: Duration::from_millis(5),
-        ..SyntheticConfig::default()
-    };
-    f(&mut cfg);
-    SyntheticServer::start(cfg, Arc::new(TestOracle)).expect("start")
-}
 
 fn target(s: &SyntheticServer, dialect: Dialect) -> Target {
     Target {

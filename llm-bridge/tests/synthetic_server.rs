@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Target, TestOracle, user_message};
+use common::{Target, TestOracle, server, user_message};
 use pace_llm_bridge::synthetic::{SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{
     Delimiters, Dialect, Phase, ServerConfig, Session, StopReason, Template, ThinkEnd, ThinkError,
@@ -12,16 +12,6 @@ use pace_llm_bridge::{
 };
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-fn server(f: impl FnOnce(&mut SyntheticConfig)) -> SyntheticServer {
-    let mut cfg = SyntheticConfig {
-        tokens_per_s: 400.0,
-        ttft_base: Duration::from_millis(5),
-        ..SyntheticConfig::default()
-    };
-    f(&mut cfg);
-    SyntheticServer::start(cfg, Arc::new(TestOracle)).expect("start")
-}
 
 fn target(s: &SyntheticServer) -> Target {
     Target {

@@ -28,13 +28,14 @@ pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 use crate::error::{ApiError, ErrorCode, ServeError};
 use crate::oracle::{Oracle, OracleReply, PLAN_PREFIX, is_plan_request, valid_actions_block};
 use crate::template::Delimiters;
+use http::Out;
 use model::{Choice, count_think_tokens, fnv, plan_step, think_token};
 use parking_lot::Mutex;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
-use std::io::{BufReader, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::io::Write;
+use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
@@ -265,7 +266,10 @@ struct Shared {
 pub struct SyntheticServer {
     addr: SocketAddr,
     shared: Arc<Shared>,
-    accept: Option<JoinHandle<()>>,
+    /// Wakes the accept loop to end it.
+    stop: Arc<tokio::sync::Notify>,
+    /// The thread of the server's runtime (accepting and serving connections).
+    thread: Option<JoinHandle<()>>,
 }
 
 impl std::fmt::Debug for SyntheticServer {
@@ -277,17 +281,25 @@ impl std::fmt::Debug for SyntheticServer {
 }
 
 impl SyntheticServer {
-    /// Binds `cfg.addr` and serves on background threads.
+    /// Binds `cfg.addr` and serves on background threads: hyper on a current-thread
+    /// tokio runtime for the connections, a thread per completions request for the model.
     pub fn start(cfg: SyntheticConfig, oracle: Arc<dyn Oracle>) -> Result<Self, ServeError> {
         cfg.validate()?;
-        let listener = TcpListener::bind(&cfg.addr).map_err(|source| ServeError::Bind {
+        let bind_err = |source| ServeError::Bind {
             addr: cfg.addr.clone(),
             source,
-        })?;
-        let addr = listener.local_addr().map_err(|source| ServeError::Bind {
-            addr: cfg.addr.clone(),
-            source,
-        })?;
+        };
+        let listener = TcpListener::bind(&cfg.addr).map_err(bind_err)?;
+        let addr = listener.local_addr().map_err(bind_err)?;
+        listener.set_nonblocking(true).map_err(bind_err)?;
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(ServeError::Spawn)?;
+        let listener = {
+            let _in_runtime = runtime.enter();
+            tokio::net::TcpListener::from_std(listener).map_err(bind_err)?
+        };
         let shared = Arc::new(Shared {
             faults: Mutex::new(cfg.faults.clone()),
             cfg,
@@ -298,14 +310,18 @@ impl SyntheticServer {
             next_id: AtomicU64::new(1),
         });
         let sh = shared.clone();
-        let accept = std::thread::Builder::new()
-            .name("pace-synth-accept".into())
-            .spawn(move || accept_loop(listener, sh))
+        let stop = Arc::new(tokio::sync::Notify::new());
+        let stop2 = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("pace-synth-http".into())
+            // Dropping the runtime when `serve` returns closes every open connection.
+            .spawn(move || runtime.block_on(http::serve(listener, sh, stop2)))
             .map_err(ServeError::Spawn)?;
         Ok(Self {
             addr,
             shared,
-            accept: Some(accept),
+            stop,
+            thread: Some(thread),
         })
     }
 
@@ -337,17 +353,17 @@ impl SyntheticServer {
 
     /// Blocks until the server stops (for `pace serve-synthetic`).
     pub fn wait(mut self) {
-        if let Some(h) = self.accept.take() {
+        if let Some(h) = self.thread.take() {
             let _ = h.join();
         }
     }
 
-    /// Stops accepting and ends running streams.
+    /// Stops accepting, closes every connection and ends running streams (abruptly, mid
+    /// chunked body).
     pub fn stop(&mut self) {
         self.shared.shutdown.store(true, Ordering::Release);
-        // Unblock accept().
-        let _ = TcpStream::connect_timeout(&self.addr, Duration::from_millis(200));
-        if let Some(h) = self.accept.take() {
+        self.stop.notify_one();
+        if let Some(h) = self.thread.take() {
             let _ = h.join();
         }
     }
@@ -359,110 +375,10 @@ impl Drop for SyntheticServer {
     }
 }
 
-fn accept_loop(listener: TcpListener, sh: Arc<Shared>) {
-    for conn in listener.incoming() {
-        if sh.shutdown.load(Ordering::Acquire) {
-            break;
-        }
-        let Ok(conn) = conn else { continue };
-        let sh = sh.clone();
-        let _ = std::thread::Builder::new()
-            .name("pace-synth-conn".into())
-            .spawn(move || connection(conn, sh));
-    }
-}
-
-fn connection(conn: TcpStream, sh: Arc<Shared>) {
-    let _ = conn.set_nodelay(true);
-    let _ = conn.set_read_timeout(Some(Duration::from_millis(250)));
-    let Ok(mut w) = conn.try_clone() else { return };
-    let mut r = BufReader::new(conn);
-    loop {
-        if sh.shutdown.load(Ordering::Acquire) {
-            return;
-        }
-        let req = match http::read_request(&mut r) {
-            Ok(Some(req)) => req,
-            Ok(None) => return,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
-                if r.buffer().is_empty() {
-                    continue; // idle keep-alive connection
-                }
-                return;
-            }
-            Err(e) => {
-                let body =
-                    json!({"error": {"message": e.to_string(), "type": "invalid_request_error"}})
-                        .to_string();
-                let _ = http::write_json(&mut w, 400, &body, false, "");
-                return;
-            }
-        };
-        sh.stats.requests.fetch_add(1, Ordering::Relaxed);
-        let keep = req.keep_alive;
-        if let Some(key) = &sh.cfg.api_key
-            && req.authorization.as_deref() != Some(format!("Bearer {key}").as_str())
-        {
-            let ok = http::write_json(
-                &mut w,
-                401,
-                r#"{"error":{"message":"missing or wrong API key"}}"#,
-                keep,
-                "",
-            )
-            .is_ok();
-            if !ok || !keep {
-                return;
-            }
-            continue;
-        }
-        let ok = match (
-            req.method.as_str(),
-            req.path.split('?').next().unwrap_or(""),
-        ) {
-            ("GET", "/health") => {
-                http::write_json(&mut w, 200, r#"{"status":"ok"}"#, keep, "").is_ok()
-            }
-            ("GET", "/v1/models") => {
-                let body = json!({"object": "list", "data": [{"id": sh.cfg.model_name, "object": "model", "owned_by": "pace"}]}).to_string();
-                http::write_json(&mut w, 200, &body, keep, "").is_ok()
-            }
-            ("POST", "/v1/completions") => completions(&sh, &mut w, &req.body, keep, false),
-            ("POST", "/v1/chat/completions") => completions(&sh, &mut w, &req.body, keep, true),
-            (_, "/health" | "/v1/models" | "/v1/completions" | "/v1/chat/completions") => {
-                http::write_json(
-                    &mut w,
-                    405,
-                    r#"{"error":{"message":"method not allowed"}}"#,
-                    keep,
-                    "",
-                )
-                .is_ok()
-            }
-            _ => http::write_json(
-                &mut w,
-                404,
-                r#"{"error":{"message":"not found"}}"#,
-                keep,
-                "",
-            )
-            .is_ok(),
-        };
-        if !ok || !keep {
-            return;
-        }
-    }
-}
-
-fn error_json(w: &mut TcpStream, status: u16, msg: &str, keep: bool) -> bool {
+fn error_json(out: &Out, status: u16, msg: &str) {
     let body = json!({"error": {"message": msg, "type": "invalid_request_error", "code": status}})
         .to_string();
-    http::write_json(w, status, &body, keep, "").is_ok()
+    out.json(status, body, None);
 }
 
 /// The error a prompt the oracle cannot read gets (HTTP 400, `invalid_request_error`),
@@ -654,28 +570,26 @@ fn read_chat(
     Ok((user_part, after, opens, key))
 }
 
-fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bool) -> bool {
+/// Generates the response to one completions request (on the request's own thread) and
+/// writes it to `out`; returns when the response is complete or the client has gone.
+fn completions(sh: &Shared, out: &Out, body: &[u8], chat: bool) {
     let t_req = Instant::now();
     let faults = sh.faults.lock().clone();
     let v: Value = match serde_json::from_slice(body) {
         Ok(v) => v,
-        Err(e) => return error_json(w, 400, &format!("body is not JSON: {e}"), keep),
+        Err(e) => return error_json(out, 400, &format!("body is not JSON: {e}")),
     };
     if let Some(status) = faults.http_status {
-        let extra = if status == 429 {
-            "Retry-After: 1\r\n"
-        } else {
-            ""
-        };
         let body =
             json!({"error": {"message": format!("injected fault: HTTP {status}"), "code": status}})
                 .to_string();
-        return http::write_json(w, status, &body, keep, extra).is_ok();
+        out.json(status, body, (status == 429).then_some(1));
+        return;
     }
     let chat_read = if chat {
         match read_chat(&sh.cfg, &v) {
             Ok(r) => Some(r),
-            Err(e) => return error_json(w, 400, &e, keep),
+            Err(e) => return error_json(out, 400, &e),
         }
     } else {
         None
@@ -686,7 +600,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
         (None, Value::Array(a)) if a.len() == 1 && a[0].is_string() => {
             a[0].as_str().unwrap_or("").to_string()
         }
-        _ => return error_json(w, 400, "prompt must be a string", keep),
+        _ => return error_json(out, 400, "prompt must be a string"),
     };
     // vLLM: max_tokens defaults to 16 on /v1/completions; the chat endpoint's default is
     // the rest of the context.
@@ -732,7 +646,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
     let g = match planned {
         Ok(g) => g,
         // The oracle reads the prompt: what it cannot read is the request's fault.
-        Err(e) => return error_json(w, 400, &unreadable_prompt(&e).message, keep),
+        Err(e) => return error_json(out, 400, &unreadable_prompt(&e).message),
     };
 
     let prompt_tokens = (prompt.len() / 4).max(1) as u32;
@@ -768,15 +682,14 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
         finish: String::new(),
     };
 
-    if stream && http::start_sse(w, keep).is_err() {
-        return false;
+    if stream && !out.start_sse() {
+        return;
     }
     let first_at = t_req + ttft;
     let mut out_text = String::new();
     let mut emitted_bytes = 0usize;
     let mut n: u32 = 0;
     let mut ev = Vec::with_capacity(512);
-    let mut scratch = Vec::with_capacity(512);
     let mut finish = "stop";
     let mut alive = true;
     let max_stop = stops.iter().map(String::len).max().unwrap_or(0);
@@ -856,25 +769,24 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
                 }
             }
             if faults.malformed_after == Some(n) {
-                let _ = http::write_chunk(w, b"data: {oops\n\n", &mut scratch);
+                if out.chunk(b"data: {oops\n\n") {
+                    out.end();
+                }
                 record.finish = "fault:malformed".into();
-                let _ = http::end_chunked(w);
                 log(sh, record);
-                return false;
+                return;
             }
             if faults.end_without_done_after == Some(n) {
                 record.finish = "fault:no_done".into();
-                let ok = http::end_chunked(w).is_ok();
+                out.end();
                 log(sh, record);
-                return ok && keep;
+                return;
             }
             if faults.drop_after == Some(n) {
                 record.finish = "fault:drop".into();
-                let _ = w.write_all(b"5\r\ndata:"); // an incomplete chunk, then close
-                let _ = w.flush();
-                let _ = w.shutdown(std::net::Shutdown::Both);
+                out.drop_mid_chunk(); // an incomplete chunk, then the socket is shut
                 log(sh, record);
-                return false;
+                return;
             }
         }
         n += 1;
@@ -906,7 +818,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
                 pend.clear();
                 pend_n = 0;
             }
-            if !ev.is_empty() && http::write_chunk(w, &ev, &mut scratch).is_err() {
+            if !out.chunk(&ev) {
                 alive = false;
                 break;
             }
@@ -921,7 +833,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
                 let _ = write!(ev, r#","usage":{}"#, usage(n));
             }
             ev.extend_from_slice(b"}\n\n");
-            if http::write_chunk(w, &ev, &mut scratch).is_err() {
+            if !out.chunk(&ev) {
                 alive = false;
                 break;
             }
@@ -940,7 +852,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
         record.finish = "client_disconnected".into();
         sh.stats.aborted.fetch_add(1, Ordering::Relaxed);
         log(sh, record);
-        return false;
+        return;
     }
     record.finish = finish.into();
     // Think mode: the answer starts after the thought, "\n", the end delimiter and "\n\n".
@@ -972,10 +884,9 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
             ev.extend_from_slice(b"\n\n");
         }
         ev.extend_from_slice(b"data: [DONE]\n\n");
-        if http::write_chunk(w, &ev, &mut scratch).is_err() || http::end_chunked(w).is_err() {
-            return false;
+        if out.chunk(&ev) {
+            out.end();
         }
-        keep
     } else if chat {
         let text_of = |k: Kind| -> String {
             (0..n)
@@ -994,7 +905,7 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
             "usage": serde_json::from_str::<Value>(&usage(n)).unwrap_or(Value::Null),
         })
         .to_string();
-        http::write_json(w, 200, &body, keep, "").is_ok() && keep
+        out.json(200, body, None);
     } else if stream {
         ev.clear();
         let _ = write!(
@@ -1014,17 +925,16 @@ fn completions(sh: &Shared, w: &mut TcpStream, body: &[u8], keep: bool, chat: bo
             ev.extend_from_slice(b"\n\n");
         }
         ev.extend_from_slice(b"data: [DONE]\n\n");
-        if http::write_chunk(w, &ev, &mut scratch).is_err() || http::end_chunked(w).is_err() {
-            return false;
+        if out.chunk(&ev) {
+            out.end();
         }
-        keep
     } else {
         let body = format!(
             r#"{{"id":"{id}","object":"text_completion","created":{created},"model":{model_json},"choices":[{{"index":0,"text":{},"logprobs":null,"finish_reason":"{finish}"}}],"usage":{}}}"#,
             serde_json::to_string(&out_text).unwrap_or_else(|_| "\"\"".into()),
             usage(n)
         );
-        http::write_json(w, 200, &body, keep, "").is_ok() && keep
+        out.json(200, body, None);
     }
 }
 

@@ -3,10 +3,12 @@
 #![allow(dead_code)]
 
 use pace_llm_bridge::oracle::valid_actions_block;
+use pace_llm_bridge::synthetic::{SyntheticConfig, SyntheticServer};
 use pace_llm_bridge::{
     Delimiters, Dialect, Endpoint, EventKind, Oracle, OracleError, OracleReply, Phase, PlanStep,
     ServerConfig, Session, StopReason, Template, ThinkError, ThinkRequest, TokenSource,
 };
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// A test oracle for a small observation format of our own: the prompt lists the valid
@@ -59,6 +61,18 @@ impl Oracle for TestOracle {
         }
         Ok(steps)
     }
+}
+
+/// An in-process synthetic server for the suites: 400 tokens/s, 5 ms base time to first
+/// token, the [`TestOracle`]; `f` adjusts the config.
+pub fn server(f: impl FnOnce(&mut SyntheticConfig)) -> SyntheticServer {
+    let mut cfg = SyntheticConfig {
+        tokens_per_s: 400.0,
+        ttft_base: Duration::from_millis(5),
+        ..SyntheticConfig::default()
+    };
+    f(&mut cfg);
+    SyntheticServer::start(cfg, Arc::new(TestOracle)).expect("start")
 }
 
 /// A plan request in that format: `steps` planner lines and the plan instruction.
