@@ -90,15 +90,17 @@ impl Profile {
         let demo = ModelParams::from_config("demo", &SyntheticConfig::default());
         match self {
             Profile::Demo => demo,
-            // Fitted by `pace eval calibrate` (SYNTHETIC.md, "Calibration").
+            // Fitted by `pace eval calibrate` on 2026-12-17 (SYNTHETIC.md, "Calibration";
+            // the run's report: bench/results/calibration_2026-12-17.md).
             Profile::Paper => ModelParams {
                 profile: "paper".into(),
                 ttft_base_s: 0.824,
                 soft_compliance: 0.376,
-                soft_noise_sigma: 0.049,
-                p_floor: 0.2789,
-                p_ceil: 0.5116,
-                tau_tokens: 163.3,
+                soft_noise_sigma: 0.08078734226430628,
+                p_floor: 0.3036906647110557,
+                p_ceil: 0.5231984126949611,
+                tau_tokens: 352.53020853691606,
+                p_direct: Some(0.475),
                 ..demo
             },
         }
