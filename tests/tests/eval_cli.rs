@@ -77,6 +77,12 @@ fn outputs_resume_and_shared_configurations() {
         "{md}"
     );
     assert!(md.contains("property of the"), "the simulation label: {md}");
+    let csv = std::fs::read_to_string(d.join("table-main.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 5, "header, then a measured and a paper row per method: {csv}");
+    assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{csv}");
+    assert_eq!(rows[1][3], "measured");
+    assert_eq!(rows[2][3], "paper");
     let stats = std::fs::read_to_string(d.join("stats.md")).unwrap();
     assert!(stats.contains("| pace vs react | 4 |"), "{stats}");
     let summary: serde_json::Value =

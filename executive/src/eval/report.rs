@@ -543,6 +543,27 @@ pub fn table_md(s: &EvalSummary, t: &SuiteTable) -> String {
     out
 }
 
+/// One measured CSV line.
+fn measured_csv(suite: &str, label: &str, m: &MethodStats) -> String {
+    format!(
+        "{suite},{},{label},measured,{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        m.method,
+        m.n,
+        m.sr,
+        m.ci.0,
+        m.ci.1,
+        m.steps.0,
+        m.steps.1,
+        m.think_s,
+        m.exec_s,
+        m.pipeline_s,
+        m.pipeline_model_s,
+        m.gap_s,
+        m.hiding,
+        m.tokens_per_step
+    )
+}
+
 /// `table-<suite>.csv`: one line per measured and per paper row.
 pub fn table_csv(s: &EvalSummary, t: &SuiteTable) -> String {
     let mut out = String::from(
@@ -553,25 +574,7 @@ pub fn table_csv(s: &EvalSummary, t: &SuiteTable) -> String {
     if t.suite == Suite::Complexity {
         for r in &s.per_task {
             let m = &r.measured;
-            let _ = writeln!(
-                out,
-                "complexity,{},{},measured,{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                m.method,
-                q(&r.task),
-                m.n,
-                m.sr,
-                m.ci.0,
-                m.ci.1,
-                m.steps.0,
-                m.steps.1,
-                m.think_s,
-                m.exec_s,
-                m.pipeline_s,
-                m.pipeline_model_s,
-                m.gap_s,
-                m.hiding,
-                m.tokens_per_step
-            );
+            out.push_str(&measured_csv("complexity", &q(&r.task), m));
             if let Some(p) = &r.paper {
                 let _ = writeln!(
                     out,
@@ -588,26 +591,7 @@ pub fn table_csv(s: &EvalSummary, t: &SuiteTable) -> String {
         return out;
     }
     for (m, p) in &t.rows {
-        let _ = writeln!(
-            out,
-            "{},{},{},measured,{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            t.suite.name(),
-            m.method,
-            q(&m.label),
-            m.n,
-            m.sr,
-            m.ci.0,
-            m.ci.1,
-            m.steps.0,
-            m.steps.1,
-            m.think_s,
-            m.exec_s,
-            m.pipeline_s,
-            m.pipeline_model_s,
-            m.gap_s,
-            m.hiding,
-            m.tokens_per_step
-        );
+        out.push_str(&measured_csv(t.suite.name(), &q(&m.label), m));
         if let Some(p) = p {
             let _ = writeln!(
                 out,
