@@ -79,7 +79,11 @@ fn outputs_resume_and_shared_configurations() {
     assert!(md.contains("property of the"), "the simulation label: {md}");
     let csv = std::fs::read_to_string(d.join("table-main.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 5, "header, then a measured and a paper row per method: {csv}");
+    assert_eq!(
+        rows.len(),
+        5,
+        "header, then a measured and a paper row per method: {csv}"
+    );
     assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{csv}");
     assert_eq!(rows[1][3], "measured");
     assert_eq!(rows[2][3], "paper");
@@ -131,6 +135,30 @@ fn outputs_resume_and_shared_configurations() {
         again[7]["metrics"], first[7]["metrics"],
         "virtual time is deterministic"
     );
+
+    // The paper's rows are of the synchronous dataset: none beside asynchronous episodes.
+    let a = tmp("async");
+    let args_a = [
+        "eval",
+        "--dataset",
+        "asynchronous",
+        "--methods",
+        "pace",
+        "--tasks",
+        "0",
+        "--seeds",
+        "42",
+        "--out",
+        a.to_str().unwrap(),
+        "--quiet",
+    ];
+    assert_eq!(pace(&args_a), 0);
+    let md = std::fs::read_to_string(a.join("table-main.md")).unwrap();
+    assert!(
+        md.contains("| PACE (default) | 1 |") && !md.contains("↳ paper |"),
+        "{md}"
+    );
+    std::fs::remove_dir_all(&a).unwrap();
 
     // Another model profile into the same folder is refused, naming the difference.
     let demo = [

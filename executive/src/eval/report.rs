@@ -262,6 +262,11 @@ pub fn build(
     let rows: BTreeMap<(String, String, u64), &EpisodeRow> =
         store.rows().iter().map(|r| (r.key(), r)).collect();
     let entry = |name: &str| plan.methods.iter().find(|m| m.name == name);
+    // The paper's figures are of the synchronous dataset only.
+    let synchronous = plan
+        .instances
+        .iter()
+        .all(|(t, _)| t.starts_with("synchronous/"));
     let mut tables = Vec::new();
     for &suite in suites {
         let mut t = SuiteTable {
@@ -272,7 +277,8 @@ pub fn build(
             let Some(m) = entry(&name) else { continue };
             let eps = episodes_of(&rows, m, plan);
             if let Some(s) = aggregate(m, label(suite, &name), &eps) {
-                t.rows.push((s, paper::row_for(suite.name(), &name)));
+                let paper_row = paper::row_for(suite.name(), &name).filter(|_| synchronous);
+                t.rows.push((s, paper_row));
             }
         }
         tables.push(t);
@@ -304,7 +310,7 @@ pub fn build(
         let (Some(a), Some(b)) = (entry(p.a), entry(p.b)) else {
             continue;
         };
-        if let Some(x) = pair(plan, &rows, a, b, Some(p)) {
+        if let Some(x) = pair(plan, &rows, a, b, synchronous.then_some(p)) {
             paired.push(x);
         }
     }
