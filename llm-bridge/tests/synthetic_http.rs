@@ -232,7 +232,18 @@ fn the_drop_fault_leaves_an_incomplete_chunk_and_closes_the_connection() {
         let body = &text[text.find("\r\n\r\n").expect("head") + 4..];
         assert_eq!(body.matches("data: {").count(), 3, "{text}");
         assert!(body.ends_with("\r\n5\r\ndata:"), "{text}");
-        assert_eq!(s.stats().log[0].finish, "fault:drop");
+        // The request is logged when its generator ends, which may be just after the
+        // socket was shut: wait for it (a hang guard, not a timing bound).
+        let until = Instant::now() + Duration::from_secs(20);
+        let log = loop {
+            let st = s.stats();
+            if !st.log.is_empty() {
+                break st.log;
+            }
+            assert!(Instant::now() < until, "the request was never logged");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        assert_eq!(log[0].finish, "fault:drop");
     }
 }
 

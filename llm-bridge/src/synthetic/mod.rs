@@ -350,7 +350,7 @@ impl SyntheticServer {
         StatsSnapshot {
             requests: s.requests.load(Ordering::Relaxed),
             tokens: s.tokens.load(Ordering::Relaxed),
-            aborted: s.aborted.load(Ordering::Relaxed),
+            aborted: s.aborted.load(Ordering::Acquire),
             log: s.log.lock().clone(),
         }
     }
@@ -854,8 +854,9 @@ fn completions(sh: &Shared, out: &Out, body: &[u8], chat: bool) {
     if !alive {
         record.aborted = true;
         record.finish = "client_disconnected".into();
-        sh.stats.aborted.fetch_add(1, Ordering::Relaxed);
+        // Logged before counted: a reader that sees the count finds the record.
         log(sh, record);
+        sh.stats.aborted.fetch_add(1, Ordering::Release);
         return;
     }
     record.finish = finish.into();
