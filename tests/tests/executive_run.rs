@@ -95,7 +95,9 @@ fn trace_and_gantt_are_written() {
     assert_eq!(steps as u32, s.steps);
     assert_eq!(recs.last().unwrap()["kind"], "summary");
     let svg = std::fs::read_to_string(&g).unwrap();
-    assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    // One titled bar per step.
+    assert!(svg.matches("<title>").count() as u32 >= s.steps, "{svg}");
     let _ = std::fs::remove_file(t);
     let _ = std::fs::remove_file(g);
 }
