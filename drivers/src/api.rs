@@ -68,6 +68,17 @@ pub fn exact_text<const N: usize>(s: &str) -> Result<StaticString<N>, TextError>
     })
 }
 
+/// Whether a fixed-capacity text read from another process keeps the container's
+/// invariant: a length within the capacity and only ASCII bytes other than NUL (what
+/// [`fixed_text`] and [`exact_text`] write). A `#[repr(C)]` message in shared memory
+/// holds whatever bytes its publisher wrote: a decoder must check every text with this
+/// before it hands the text on, since `as_bytes`, `as_str`, `Debug` and comparisons
+/// trust the length (a larger one reads past the field) and the bytes (`as_str` does not
+/// check UTF-8). Reads no byte past the capacity.
+pub fn text_is_valid<const N: usize>(s: &StaticString<N>) -> bool {
+    s.len() <= N && s.as_bytes().iter().all(|&b| b != 0 && b < 128)
+}
+
 /// Why a string could not be put into a fixed-capacity field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum TextError {

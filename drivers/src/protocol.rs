@@ -18,6 +18,7 @@ use iceoryx2_bb_container::string::StaticString;
 use crate::api::{
     ACTION_TEXT_CAPACITY, ActionCategory, ActionCommand, ActionId, ActuatorStatus, CancelError,
     DETAIL_CAPACITY, FailureReason, Outcome, SubmitError, TransportFailure, WorldFingerprint,
+    text_is_valid,
 };
 use crate::time::{MonoTime, Nanos};
 
@@ -100,9 +101,14 @@ impl CommandMsg {
         }
     }
 
-    /// The action command carried by an execute message.
+    /// The action command carried by an execute message. Malformed: another version,
+    /// not an execute command, an unknown category, or a text that breaks its invariant
+    /// ([`text_is_valid`]: too long for the field, or not ASCII).
     pub fn to_command(&self) -> Result<ActionCommand, TransportFailure> {
         if self.version != PROTOCOL_VERSION || self.kind != CMD_EXECUTE {
+            return Err(TransportFailure::Malformed);
+        }
+        if !text_is_valid(&self.text) {
             return Err(TransportFailure::Malformed);
         }
         let category = u8::try_from(self.category)
@@ -304,7 +310,9 @@ impl StateMsg {
         self.ack_running_step = 0;
     }
 
-    /// The status this message describes.
+    /// The status this message describes. Malformed: another version, an unknown
+    /// status, outcome or failure code, or a failure detail that breaks its invariant
+    /// ([`text_is_valid`]).
     pub fn to_status(&self) -> Result<ActuatorStatus, TransportFailure> {
         if self.version != PROTOCOL_VERSION {
             return Err(TransportFailure::Malformed);
@@ -320,6 +328,9 @@ impl StateMsg {
                 let outcome = match self.outcome {
                     OUT_SUCCEEDED => Outcome::Succeeded,
                     OUT_CANCELLED => Outcome::Cancelled,
+                    OUT_FAILED if !text_is_valid(&self.detail) => {
+                        return Err(TransportFailure::Malformed);
+                    }
                     OUT_FAILED => Outcome::Failed {
                         reason: u8::try_from(self.failure)
                             .ok()
@@ -371,6 +382,7 @@ impl StateMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iceoryx2_bb_container::string::String as _;
 
     #[test]
     fn names_are_prefixed() {
@@ -459,5 +471,89 @@ mod tests {
             msg.set_cancel_ack(4, &r);
             assert_eq!(msg.cancel_result(), r);
         }
+    }
+
+    /// Writes `len` into the length field of `s` and `byte` at `at`, as a publisher in
+    /// another process may: the field is `#[repr(C)]` (data, terminator, `u64` length
+    /// last) and every bit pattern of it is a value.
+    fn corrupt<const N: usize>(s: &mut StaticString<N>, len: u64, at: Option<(usize, u8)>) {
+        let base = (s as *mut StaticString<N>).cast::<u8>();
+        // SAFETY: the length is the last 8 bytes of the `#[repr(C)]` `StaticString<N>`
+        // (a `u64`, any value is one); `at` is inside its `N` data bytes (checked).
+        unsafe {
+            base.add(size_of::<StaticString<N>>() - 8)
+                .cast::<u64>()
+                .write_unaligned(len);
+            if let Some((i, b)) = at {
+                assert!(i < N);
+                base.add(i).write(b);
+            }
+        }
+    }
+
+    #[test]
+    fn fuzz_actuator_decode_command_text_beyond_its_capacity_is_malformed() {
+        // Found by the `actuator_decode` fuzz target: a command whose text length field
+        // exceeded the 96-byte capacity decoded, and reading the text read past it.
+        let cmd = ActionCommand::new(
+            7,
+            ActionId(0xdead),
+            "move robot1 from table1 to stove1",
+            ActionCategory::Move,
+            Nanos::from_millis(30),
+        );
+        let good = CommandMsg::execute(9, &cmd);
+        for (len, at) in [
+            (36_283_883_716_608, None),
+            (ACTION_TEXT_CAPACITY as u64 + 1, None),
+            (u64::MAX, None),
+            (4, Some((1, 0xff))),
+            (4, Some((2, 0))),
+        ] {
+            let mut bad = good;
+            corrupt(&mut bad.text, len, at);
+            assert_eq!(
+                bad.to_command(),
+                Err(TransportFailure::Malformed),
+                "{len} {at:?}"
+            );
+        }
+        // A full-capacity ASCII text is fine.
+        let mut full = good;
+        full.text = crate::api::fixed_text(&"x".repeat(ACTION_TEXT_CAPACITY));
+        assert_eq!(full.to_command().unwrap().text.len(), ACTION_TEXT_CAPACITY);
+    }
+
+    #[test]
+    fn fuzz_actuator_decode_failure_detail_beyond_its_capacity_is_malformed() {
+        // The same finding on the state side: a failed outcome's detail.
+        let mut msg = StateMsg::idle(1, Nanos::from_millis(10));
+        let failed = ActuatorStatus::Done {
+            step: 3,
+            outcome: Outcome::failed(FailureReason::Injected, "boom"),
+            start: MonoTime(10),
+            expected_end: MonoTime(20),
+            end: MonoTime(21),
+            world: WorldFingerprint(99),
+        };
+        msg.set_status(&failed);
+        assert_eq!(msg.to_status(), Ok(failed));
+        let mut bad = msg;
+        corrupt(&mut bad.detail, DETAIL_CAPACITY as u64 + 9, None);
+        assert_eq!(bad.to_status(), Err(TransportFailure::Malformed));
+        let mut bad = msg;
+        corrupt(&mut bad.detail, 4, Some((0, 0x80)));
+        assert_eq!(bad.to_status(), Err(TransportFailure::Malformed));
+        // A detail is only read for a failure: a garbage one beside a success is ignored.
+        let mut ok = msg;
+        ok.outcome = OUT_SUCCEEDED;
+        corrupt(&mut ok.detail, u64::MAX, None);
+        assert!(matches!(
+            ok.to_status(),
+            Ok(ActuatorStatus::Done {
+                outcome: Outcome::Succeeded,
+                ..
+            })
+        ));
     }
 }

@@ -95,6 +95,58 @@ impl Default for BudgetParams {
     }
 }
 
+/// A budget parameter the allocator cannot work with (found by
+/// [`BudgetParams::validate`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("budget.{field}: {reason}")]
+pub struct BadBudget {
+    /// The parameter at fault.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl BudgetParams {
+    /// Checks what [`BudgetAllocator`] needs: every rate, factor and bound a finite
+    /// number > 0 (`t_overhead_s` >= 0), and `alpha_min <= alpha_max` (the clamp would
+    /// panic otherwise).
+    pub fn validate(&self) -> Result<(), BadBudget> {
+        let positive = [
+            ("v_tokens_per_s", self.v_tokens_per_s),
+            ("alpha_init", self.alpha_init),
+            ("alpha_min", self.alpha_min),
+            ("alpha_max", self.alpha_max),
+            ("alpha_on_failure", self.alpha_on_failure),
+            ("alpha_on_success", self.alpha_on_success),
+            ("hard_ratio", self.hard_ratio),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(BadBudget {
+                    field,
+                    reason: format!("must be a finite number > 0, not {v}"),
+                });
+            }
+        }
+        if !(self.t_overhead_s.is_finite() && self.t_overhead_s >= 0.0) {
+            return Err(BadBudget {
+                field: "t_overhead_s",
+                reason: format!("must be a finite number >= 0, not {}", self.t_overhead_s),
+            });
+        }
+        if self.alpha_min > self.alpha_max {
+            return Err(BadBudget {
+                field: "alpha_min",
+                reason: format!(
+                    "{} is above alpha_max {}: alpha has no range",
+                    self.alpha_min, self.alpha_max
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 wire_enum! {
     /// The soft-budget tier told to the model in the prompt.
     pub enum Tier {
@@ -178,7 +230,9 @@ pub struct BudgetAllocator {
 }
 
 impl BudgetAllocator {
-    /// A fresh allocator (alpha = `alpha_init`, clamped).
+    /// A fresh allocator (alpha = `alpha_init`, clamped). `params` must pass
+    /// [`BudgetParams::validate`] (method files and run specs are checked with it): the
+    /// clamp panics when `alpha_min > alpha_max` or either is NaN.
     pub fn new(params: BudgetParams) -> Self {
         let alpha = params.alpha_init.clamp(params.alpha_min, params.alpha_max);
         Self { params, alpha }
@@ -410,5 +464,70 @@ mod tests {
             ..BudgetParams::default()
         });
         assert_eq!(paper.next(4.0, live(1.2)).soft, 540);
+    }
+
+    #[test]
+    fn fuzz_method_toml_alpha_min_above_alpha_max_is_refused() {
+        // Found by the `method_toml` fuzz target: a method file with alpha_min 5.25 and
+        // alpha_max 4.0 parsed, and `BudgetAllocator::new` then panicked in the clamp.
+        let p = BudgetParams {
+            alpha_min: 5.25,
+            alpha_max: 4.0,
+            ..BudgetParams::default()
+        };
+        let e = p.validate().unwrap_err();
+        assert_eq!(e.field, "alpha_min");
+        assert!(
+            e.to_string().starts_with("budget.alpha_min: 5.25 is above"),
+            "{e}"
+        );
+        for (field, bad) in [
+            (
+                "alpha_max",
+                BudgetParams {
+                    alpha_max: f64::NAN,
+                    ..BudgetParams::default()
+                },
+            ),
+            (
+                "alpha_min",
+                BudgetParams {
+                    alpha_min: 0.0,
+                    ..BudgetParams::default()
+                },
+            ),
+            (
+                "v_tokens_per_s",
+                BudgetParams {
+                    v_tokens_per_s: f64::INFINITY,
+                    ..BudgetParams::default()
+                },
+            ),
+            (
+                "hard_ratio",
+                BudgetParams {
+                    hard_ratio: -1.0,
+                    ..BudgetParams::default()
+                },
+            ),
+            (
+                "t_overhead_s",
+                BudgetParams {
+                    t_overhead_s: f64::NAN,
+                    ..BudgetParams::default()
+                },
+            ),
+        ] {
+            assert_eq!(bad.validate().unwrap_err().field, field);
+        }
+        assert_eq!(BudgetParams::default().validate(), Ok(()));
+        // Equal bounds are a fixed alpha, not an error.
+        let fixed = BudgetParams {
+            alpha_min: 1.0,
+            alpha_max: 1.0,
+            ..BudgetParams::default()
+        };
+        assert_eq!(fixed.validate(), Ok(()));
+        assert_eq!(BudgetAllocator::new(fixed).alpha(), 1.0);
     }
 }

@@ -240,7 +240,7 @@ impl MethodConfig {
     }
 
     /// Parses a TOML method file: starts from `base` (default `pace`) and applies every
-    /// field the file sets.
+    /// field the file sets. The budget parameters must pass [`BudgetParams::validate`].
     pub fn from_toml(text: &str) -> Result<Self, String> {
         let file: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let base_name = match file.get("base") {
@@ -256,6 +256,7 @@ impl MethodConfig {
             .try_into()
             .map_err(|e: toml::de::Error| e.to_string())?;
         cfg.base = Some(base_name);
+        cfg.budget.validate().map_err(|e| e.to_string())?;
         Ok(cfg)
     }
 
@@ -385,5 +386,22 @@ mod tests {
             MethodConfig::from_toml(&text).unwrap().budget,
             BudgetParams::default()
         );
+    }
+
+    #[test]
+    fn fuzz_method_toml_alpha_min_above_alpha_max_is_an_error() {
+        // Found by the `method_toml` fuzz target (its crash input, shortened): the file
+        // parsed, then the budget allocator panicked (`f64::clamp` with min > max).
+        let text = "base = \"react-think\"\ncontrol = \"hard\"\n[budget]\nalpha_min = 5.25\nalpha_max = 4.0\n";
+        let e = MethodConfig::from_toml(text).unwrap_err();
+        assert!(e.contains("budget.alpha_min"), "{e}");
+        let e = MethodConfig::from_toml("[budget]\nalpha_max = nan\n").unwrap_err();
+        assert!(e.contains("budget.alpha_max"), "{e}");
+        // Every preset's budget is valid.
+        for &p in PRESETS {
+            let name = if p == "fixed-N" { "fixed-1200" } else { p };
+            let c = MethodConfig::from_toml(&format!("base = \"{name}\"")).unwrap();
+            assert_eq!(c.budget.validate(), Ok(()), "{name}");
+        }
     }
 }

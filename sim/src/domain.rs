@@ -358,6 +358,23 @@ impl Compiler<'_> {
                     name.parse::<usize>().ok().filter(|i| *i < params.len())
                 })
                 .map_err(|m| self.invalid(&where_, m))?;
+                // The observation text is parsed back into a state: a sentence that drops
+                // or repeats an argument could not be read back.
+                let mut uses = vec![0usize; params.len()];
+                for piece in &template.pieces {
+                    if let Piece::Slot(i) = piece {
+                        uses[*i] += 1;
+                    }
+                }
+                if let Some(i) = uses.iter().position(|&n| n != 1) {
+                    return Err(self.invalid(
+                        &where_,
+                        format!(
+                            "language descriptor `{key}` (`{text}`) must name every parameter once; `{{{i}}}` appears {} times",
+                            uses[i]
+                        ),
+                    ));
+                }
                 descriptors[pos] = Some(template);
             }
             if pred_by_name.insert(p.name.clone(), pi as u16).is_some() {

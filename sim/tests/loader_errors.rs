@@ -130,3 +130,46 @@ fn files_that_do_not_exist_are_io_errors() {
     let err = Problem::load_instance("synchronous/42_pizza", Some(42)).unwrap_err();
     assert!(matches!(err, LoadError::UnknownInstance { .. }), "{err}");
 }
+
+#[test]
+fn fuzz_problem_json_an_item_of_a_station_kind_is_refused() {
+    // Found by the `problem_json` fuzz target: an item named `table` loaded as an item
+    // `table1` beside the station `table1`; its kind predicate `istable` (about stations)
+    // was set with an item argument, which wrote another predicate's bit (the state text
+    // then said `table2 is a stove` and did not parse back).
+    let broken = GOOD_ENV.replacen("\"name\": \"cheese\"", "\"name\": \"table\"", 1);
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &broken).unwrap_err();
+    let text = err.to_string();
+    assert!(text.contains("`table` is not a kind of item"), "{text}");
+    // The same for an extra predicate about another type.
+    let broken = GOOD_ENV.replacen(
+        "\"name\": \"cheese\",",
+        "\"name\": \"cheese\", \"predicates\": [\"istable\"],",
+        1,
+    );
+    let err = Problem::from_env_json(robotouille_domain(), "k.json", &broken).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("`istable` is not a unary predicate about a item"),
+        "{err}"
+    );
+    // The good file still loads, with its objects' names unique.
+    let p = Problem::from_env_json(robotouille_domain(), "k.json", GOOD_ENV).unwrap();
+    assert!(p.object_by_name("table1").is_some());
+}
+
+#[test]
+fn fuzz_domain_json_a_descriptor_that_drops_an_argument_is_refused() {
+    // Found by the `domain_json` fuzz target: `item_at`'s descriptor `{1} is at {1}`
+    // compiled, and the observation `table1 is at table1` could not be read back.
+    let broken = GOOD_DOMAIN.replacen("\"{0} is at {1}\"", "\"{1} is at {1}\"", 1);
+    assert_ne!(broken, GOOD_DOMAIN);
+    let err = Domain::from_json("d.json", &broken).unwrap_err();
+    let text = err.to_string();
+    assert!(text.contains("must name every parameter once"), "{text}");
+    assert!(text.contains("`{0}` appears 0 times"), "{text}");
+    let broken = GOOD_DOMAIN.replacen("\"{0} is a table\"", "\"a table\"", 1);
+    assert_ne!(broken, GOOD_DOMAIN);
+    assert!(Domain::from_json("d.json", &broken).is_err());
+    assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
+}

@@ -14,8 +14,9 @@
 //! Overflow policy: every subscriber buffer is bounded and *safe-overflow* (a full buffer
 //! drops its oldest sample, the publisher never blocks). Every message carries a per-
 //! publisher sequence number, so a reader that lost samples knows how many (the trace
-//! writes a `lost` record). A message of another [`BUS_VERSION`] or with a code that
-//! names nothing is counted as a decode error ([`Sub::decode_errors`]) and dropped.
+//! writes a `lost` record). A message of another [`BUS_VERSION`], with a code that
+//! names nothing or with a malformed text (a length beyond the field's capacity, a byte
+//! that is not ASCII) is counted as a decode error ([`Sub::decode_errors`]) and dropped.
 //! External processes (`pace monitor`, a logger, a robot-side supervisor) attach to the
 //! same services by prefix.
 
@@ -74,6 +75,24 @@ pub enum DecodeError {
     /// A code that names nothing.
     #[error(transparent)]
     Code(#[from] UnknownCode),
+    /// A text field that breaks its invariant (longer than its capacity, or not ASCII:
+    /// [`pace_drivers::api::text_is_valid`]); reading it would read past the field.
+    #[error("bus message text field `{field}` is malformed (length beyond capacity or not ASCII)")]
+    Text {
+        /// The field.
+        field: &'static str,
+    },
+}
+
+fn check_text<const N: usize>(
+    field: &'static str,
+    s: &pace_drivers::api::StaticString<N>,
+) -> Result<(), DecodeError> {
+    if pace_drivers::api::text_is_valid(s) {
+        Ok(())
+    } else {
+        Err(DecodeError::Text { field })
+    }
 }
 
 fn check_version(v: u32) -> Result<(), DecodeError> {
@@ -373,6 +392,8 @@ impl Wire for ProposalMsg {
     }
     fn decode(&self) -> Result<Proposal, DecodeError> {
         check_version(self.version)?;
+        check_text("answer", &self.answer)?;
+        check_text("detail", &self.detail)?;
         Ok(Proposal {
             job: JobId(self.job),
             step: self.step,
@@ -627,6 +648,7 @@ impl Wire for StepMsg {
     }
     fn decode(&self) -> Result<ExecEvent, DecodeError> {
         check_version(self.version)?;
+        check_text("action", &self.action)?;
         Ok(match StepKind::try_from(self.kind)? {
             StepKind::Step => ExecEvent::Step(StepEvent {
                 step: self.step,
@@ -1128,5 +1150,66 @@ mod tests {
             n += 1;
         }
         assert_eq!((n, late.lost), (64, 0));
+    }
+
+    /// Writes `len` into the length field of `s` and `byte` at `at`, as a publisher in
+    /// another process may (the field is `#[repr(C)]`: data, terminator, `u64` length
+    /// last; every bit pattern of it is a value).
+    fn corrupt<const N: usize>(
+        s: &mut pace_drivers::api::StaticString<N>,
+        len: u64,
+        at: Option<(usize, u8)>,
+    ) {
+        let base = (s as *mut pace_drivers::api::StaticString<N>).cast::<u8>();
+        // SAFETY: the length is the last 8 bytes of the `#[repr(C)]` `StaticString<N>`
+        // (a `u64`, any value is one); `at` is inside its `N` data bytes (checked).
+        unsafe {
+            base.add(size_of::<pace_drivers::api::StaticString<N>>() - 8)
+                .cast::<u64>()
+                .write_unaligned(len);
+            if let Some((i, b)) = at {
+                assert!(i < N);
+                base.add(i).write(b);
+            }
+        }
+    }
+
+    #[test]
+    fn fuzz_bus_decode_text_beyond_its_capacity_is_a_decode_error() {
+        // Found by the `bus_decode` fuzz target: a step message whose action length field
+        // was u64::MAX decoded, and reading the action read past the 96-byte field.
+        let end = ExecEvent::End(EpisodeEnd {
+            reason: EndReason::PlanInvalid,
+            steps: 4,
+            at: MonoTime(99),
+            world: 0xabc,
+            detail: fixed_text("Move robot1 from table3 to table9"),
+        });
+        let good = StepMsg::encode(&end);
+        let mut m = good;
+        corrupt(&mut m.action, u64::MAX, None);
+        assert_eq!(m.decode(), Err(DecodeError::Text { field: "action" }));
+        let mut m = good;
+        corrupt(&mut m.action, ACTION_BYTES as u64 + 1, None);
+        assert_eq!(m.decode(), Err(DecodeError::Text { field: "action" }));
+        let mut m = good;
+        corrupt(&mut m.action, 5, Some((0, 0xc3)));
+        assert_eq!(m.decode(), Err(DecodeError::Text { field: "action" }));
+        // The proposal's two texts.
+        let q = Proposal::for_plan(&plan(), ProposalKind::Invalid, MonoTime(4_100));
+        let good = ProposalMsg::encode(&q);
+        let mut m = good;
+        corrupt(&mut m.answer, TEXT_BYTES as u64 + 1, None);
+        assert_eq!(m.decode(), Err(DecodeError::Text { field: "answer" }));
+        let mut m = good;
+        corrupt(&mut m.detail, 3, Some((1, 0)));
+        assert_eq!(m.decode(), Err(DecodeError::Text { field: "detail" }));
+        assert!(
+            DecodeError::Text { field: "detail" }
+                .to_string()
+                .contains("`detail`"),
+            "the error names the field"
+        );
+        assert_eq!(good.decode(), Ok(q));
     }
 }

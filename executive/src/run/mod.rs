@@ -399,6 +399,9 @@ impl RunSpec {
         if self.step_limit() == 0 {
             return bad("method.step_limit_factor", "gives a step limit of 0".into());
         }
+        if let Err(e) = self.method.budget.validate() {
+            return bad("method.budget", e.to_string());
+        }
         if self.method.max_tries_per_step == 0 || self.method.max_exhausted == 0 {
             return bad(
                 "method.max_tries_per_step / max_exhausted",
@@ -942,5 +945,30 @@ mod tests {
         assert_eq!(analytic_time(&r, false), (17.0, 0.0));
         assert_eq!(analytic_time(&r[..1], true), (4.0, 0.0));
         assert_eq!(analytic_time(&[], true), (0.0, 0.0));
+    }
+
+    #[test]
+    fn fuzz_method_toml_a_spec_with_an_empty_alpha_range_is_a_bad_spec() {
+        // The `method_toml` fuzz finding, for a method built in code: `alpha_min` above
+        // `alpha_max` is refused before the execution thread's allocator would panic.
+        let problem =
+            Arc::new(Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap());
+        let mut method = MethodConfig::default();
+        method.budget.alpha_min = 5.25;
+        method.budget.alpha_max = 4.0;
+        let server = ServerConfig::new("http://127.0.0.1:9", pace_llm_bridge::Dialect::OpenAi);
+        let spec = RunSpec::new(problem.clone(), method, server.clone());
+        match spec.validate() {
+            Err(RunError::BadSpec { field, reason }) => {
+                assert_eq!(field, "method.budget");
+                assert!(reason.contains("alpha_min"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(
+            RunSpec::new(problem, MethodConfig::default(), server)
+                .validate()
+                .is_ok()
+        );
     }
 }

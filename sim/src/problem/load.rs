@@ -261,11 +261,13 @@ impl Problem {
             field_ids,
         } = load.lay_out_objects(&fields, cap)?;
         let (pred_origin, pred_stride, nwords) = bit_layout(&domain, &type_range);
-        let name_to_obj = objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| (o.name.clone(), i as ObjId))
-            .collect();
+        let mut name_to_obj = HashMap::with_capacity(objects.len());
+        let mut twice = None;
+        for (i, o) in objects.iter().enumerate() {
+            if name_to_obj.insert(o.name.clone(), i as ObjId).is_some() && twice.is_none() {
+                twice = Some(o.name.clone());
+            }
+        }
 
         let mut problem = Problem {
             domain: domain.clone(),
@@ -299,6 +301,13 @@ impl Problem {
             state: problem.initial.clone(),
         };
         facts.kinds()?;
+        if let Some(name) = twice {
+            // Kinds `table` and `table1` both give a `table11`: a name must say which.
+            return Err(load.invalid(
+                "the environment".into(),
+                format!("two objects are named `{name}`"),
+            ));
+        }
         facts.containers()?;
         facts.stations()?;
         facts.players()?;
@@ -341,14 +350,24 @@ impl InitialFacts<'_> {
         for (fi, (field, ents)) in fields.iter().enumerate() {
             for (e, &id) in ents.iter().zip(&ids[fi]) {
                 let used_in = format!("{field} `{}`", self.problem.objects[id as usize].name);
+                let ty = self.problem.objects[id as usize].ty;
+                // A predicate about another type's objects (an item named `table`, a
+                // station with the predicate `iscooked`) has no bit for this object.
+                let about = |p: u16| load.domain.predicates[p as usize].params.as_slice() == [ty];
                 let is_kind = load.pred(&format!("is{}", e.kind), &used_in)?;
+                if !about(is_kind) {
+                    return Err(load.invalid(
+                        used_in.clone(),
+                        format!("`{}` is not a kind of {field}", e.kind),
+                    ));
+                }
                 self.set(is_kind, &[id]);
                 for extra in &e.preds {
                     let p = load.pred(extra, &format!("the predicates of {used_in}"))?;
-                    if load.domain.predicates[p as usize].params.len() != 1 {
+                    if !about(p) {
                         return Err(load.invalid(
                             used_in.clone(),
-                            format!("`{extra}` is not a unary predicate"),
+                            format!("`{extra}` is not a unary predicate about a {field}"),
                         ));
                     }
                     self.set(p, &[id]);
