@@ -257,12 +257,16 @@ pub struct ServeSyntheticArgs {
     /// Oracle: `robotouille` (the simulator's planner) or `prompt-list` (no planner).
     #[arg(long, default_value = "robotouille")]
     pub oracle: String,
+    /// Model profile: `demo` (a stronger simulated reasoner) or `paper` (fitted to the
+    /// paper's tables); the options below override its values.
+    #[arg(long, default_value = "demo")]
+    pub profile: String,
     /// Decode rate in tokens/s (0: as fast as possible).
     #[arg(long, default_value_t = 150.0)]
     pub tokens_per_s: f64,
-    /// Fixed time to first token in ms.
-    #[arg(long, default_value_t = 60)]
-    pub ttft_ms: u64,
+    /// Fixed time to first token in ms (default: the profile's; 60 ms for `demo`).
+    #[arg(long)]
+    pub ttft_ms: Option<u64>,
     /// Median wanted thinking length in tokens.
     #[arg(long)]
     pub think_median: Option<f64>,
@@ -270,13 +274,29 @@ pub struct ServeSyntheticArgs {
 
 /// Runs `pace serve-synthetic` until killed.
 pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
+    if !(a.tokens_per_s.is_finite() && a.tokens_per_s >= 0.0) {
+        eprintln!(
+            "pace serve-synthetic: --tokens-per-s must be >= 0 (got {})",
+            a.tokens_per_s
+        );
+        return ExitCode::FAILURE;
+    }
+    // 0 (as fast as possible) is the server's own setting, not a model parameter.
+    let params = match crate::episode::model_params(&a.profile, 150.0) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("pace serve-synthetic: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let mut cfg = SyntheticConfig {
         addr: format!("{}:{}", a.host, a.port),
-        seed: a.draw_seed.unwrap_or(a.seed),
         tokens_per_s: a.tokens_per_s,
-        ttft_base: Duration::from_millis(a.ttft_ms),
-        ..SyntheticConfig::default()
+        ..params.config(a.draw_seed.unwrap_or(a.seed), 1.0)
     };
+    if let Some(ms) = a.ttft_ms {
+        cfg.ttft_base = Duration::from_millis(ms);
+    }
     if let Some(m) = a.think_median {
         cfg.think_median_tokens = m;
     }
@@ -303,9 +323,10 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     match SyntheticServer::start(cfg.clone(), oracle) {
         Ok(server) => {
             eprintln!(
-                "pace serve-synthetic: listening on {} (model {}, {} tok/s, seed {}; oracle: {oracle_name})",
+                "pace serve-synthetic: listening on {} (model {}, profile {}, {} tok/s, seed {}; oracle: {oracle_name})",
                 server.url(),
                 cfg.model_name,
+                params.profile,
                 cfg.tokens_per_s,
                 cfg.seed
             );

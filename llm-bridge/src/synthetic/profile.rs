@@ -46,6 +46,10 @@ pub struct ModelParams {
     pub invalid_share: f64,
 }
 
+const DEMO_P_FLOOR: f64 = 0.7;
+const DEMO_P_CEIL: f64 = 0.995;
+const DEMO_TAU_TOKENS: f64 = 250.0;
+
 /// A named profile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -87,9 +91,18 @@ impl Profile {
 
     /// The profile's parameters.
     pub fn params(self) -> ModelParams {
-        let demo = ModelParams::from_config("demo", &SyntheticConfig::default());
+        let defaults = ModelParams::from_config("demo", &SyntheticConfig::default());
         match self {
-            Profile::Demo => demo,
+            // A stronger reasoner than the paper's Qwen3-8B fit: right more often with no
+            // thinking (p_floor), nearly always with enough of it (p_ceil), and sooner
+            // (tau), so the 10-step quick-start task usually reaches its goal within
+            // Robotouille's step limit of 15. Timing as in `SyntheticConfig::default()`.
+            Profile::Demo => ModelParams {
+                p_floor: DEMO_P_FLOOR,
+                p_ceil: DEMO_P_CEIL,
+                tau_tokens: DEMO_TAU_TOKENS,
+                ..defaults
+            },
             // Fitted by `pace eval calibrate` on 2026-12-17 (SYNTHETIC.md, "Calibration";
             // the run's report: bench/results/calibration_2026-12-17.md).
             Profile::Paper => ModelParams {
@@ -101,7 +114,7 @@ impl Profile {
                 p_ceil: 0.5231984126949611,
                 tau_tokens: 352.53020853691606,
                 p_direct: Some(0.475),
-                ..demo
+                ..defaults
             },
         }
     }
