@@ -46,6 +46,9 @@ pub struct CalibrateArgs {
     /// Model seeds per instance when measuring S(q).
     #[arg(long, default_value_t = 3)]
     pub replicas: u64,
+    /// Model seeds per instance when the fitted model runs the sweep (verification).
+    #[arg(long, default_value_t = 5)]
+    pub verify_replicas: u64,
     /// The q grid of S(q): FROM:TO:STEP.
     #[arg(long, default_value = "0.0:1.0:0.025")]
     pub q_grid: String,
@@ -311,8 +314,8 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
             a.q_grid
         ));
     }
-    if a.time_seeds == 0 || a.replicas == 0 {
-        return Err("--time-seeds and --replicas must be >= 1".into());
+    if a.time_seeds == 0 || a.replicas == 0 || a.verify_replicas == 0 {
+        return Err("--time-seeds, --replicas and --verify-replicas must be >= 1".into());
     }
     let start = crate::episode::model_params(&a.profile, 150.0)?;
     let workers = a.jobs.unwrap_or_else(|| {
@@ -324,6 +327,7 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
     let o = CalibrateOptions {
         time_seeds: a.time_seeds,
         success_replicas: a.replicas,
+        verify_replicas: a.verify_replicas,
         q_grid: (from, to, step),
         time_evals: a.time_evals,
         workers,

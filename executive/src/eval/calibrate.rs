@@ -191,6 +191,8 @@ pub struct CalibrateOptions {
     pub time_seeds: usize,
     /// Model seeds per instance for S(q).
     pub success_replicas: u64,
+    /// Model seeds per instance when the fitted model runs the sweep (verification).
+    pub verify_replicas: u64,
     /// The q grid of S(q): from, to, step.
     pub q_grid: (f64, f64, f64),
     /// Nelder-Mead evaluations of the time fit.
@@ -225,8 +227,15 @@ pub struct SuccessLevel {
     pub q: f64,
     /// Predicted episode SR from S(q), %.
     pub predicted_sr: f64,
-    /// Simulated SR of the fitted model over every instance, %.
+    /// Simulated SR of the fitted model over every instance and verification replica
+    /// (its expected SR on the 100 instances, up to the replicas' noise), %.
     pub simulated_sr: f64,
+    /// Episodes behind `simulated_sr`.
+    pub simulated_n: usize,
+    /// The first replica alone: one draw of the 100 instances, as one `pace eval` run, %.
+    pub first_draw_sr: f64,
+    /// Chance that one draw of 100 episodes at `simulated_sr` lands inside `paper_ci`.
+    pub p_draw_inside: f64,
     /// The paper's SR, %.
     pub paper_sr: f64,
     /// The paper value's 95% Wilson interval at n = 100, %.
@@ -257,11 +266,15 @@ pub struct Calibration {
     pub time: Vec<TimeTarget>,
     /// Time fit: objective and evaluations.
     pub time_objective: (f64, usize),
-    /// S(q): (q, episode SR) over every instance and replica.
+    /// S(q): (q, episode SR) over every instance and replica, as measured.
+    pub s_of_q_measured: Vec<(f64, f64)>,
+    /// S(q) made non-decreasing (pool adjacent violators): the curve the fit uses. S is
+    /// non-decreasing in q by construction; the measured grid is not, by sampling noise.
     pub s_of_q: Vec<(f64, f64)>,
     /// Success fit per level.
     pub success: Vec<SuccessLevel>,
-    /// Success fit: objective (sum of squared SR fractions) and evaluations.
+    /// Success fit: objective (binomial negative log-likelihood of the paper's counts)
+    /// and evaluations.
     pub success_objective: (f64, usize),
     /// Wall seconds.
     pub wall_s: f64,
@@ -399,6 +412,52 @@ fn logit(p: f64) -> f64 {
     (p / (1.0 - p)).ln()
 }
 
+/// The non-decreasing least-squares fit to `grid`'s values (pool adjacent violators,
+/// equal weights).
+fn isotonic(grid: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    // Blocks of (sum, count); a block whose mean falls below its predecessor's merges.
+    let mut blocks: Vec<(f64, usize)> = Vec::with_capacity(grid.len());
+    for &(_, y) in grid {
+        blocks.push((y, 1));
+        while blocks.len() > 1 {
+            let (s1, n1) = blocks[blocks.len() - 1];
+            let (s0, n0) = blocks[blocks.len() - 2];
+            if s0 / n0 as f64 <= s1 / n1 as f64 {
+                break;
+            }
+            blocks.pop();
+            let last = blocks.len() - 1;
+            blocks[last] = (s0 + s1, n0 + n1);
+        }
+    }
+    let means = blocks
+        .iter()
+        .flat_map(|&(s, n)| std::iter::repeat_n(s / n as f64, n));
+    grid.iter().zip(means).map(|(&(q, _), m)| (q, m)).collect()
+}
+
+/// Negative log-likelihood of `k` successes in `n` at rate `p` (the binomial
+/// coefficient left out: it does not depend on `p`).
+fn binomial_nll(k: f64, n: f64, p: f64) -> f64 {
+    let p = p.clamp(1e-6, 1.0 - 1e-6);
+    -(k * p.ln() + (n - k) * (1.0 - p).ln())
+}
+
+/// P(lo <= X <= hi) for X ~ Binomial(n, p), with the bounds in percent of n.
+fn binomial_inside(n: u64, p: f64, lo_pct: f64, hi_pct: f64) -> f64 {
+    use statrs::distribution::{Binomial, DiscreteCDF};
+    let Ok(b) = Binomial::new(p.clamp(0.0, 1.0), n) else {
+        return 0.0;
+    };
+    let lo = (lo_pct * n as f64 / 100.0 - 1e-9).ceil().max(0.0) as u64;
+    let hi = (hi_pct * n as f64 / 100.0 + 1e-9).floor() as u64;
+    if hi < lo {
+        return 0.0;
+    }
+    let below = if lo == 0 { 0.0 } else { b.cdf(lo - 1) };
+    b.cdf(hi) - below
+}
+
 /// S(q) by linear interpolation on the measured grid (clamped at its ends).
 fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
     if grid.is_empty() {
@@ -517,9 +576,12 @@ pub fn calibrate(
         progress(&format!("S({q:.3}) = {:.1}% over {n} episodes", 100.0 * sr));
         s_of_q.push((q, sr));
     }
+    let s_of_q_measured = s_of_q;
+    let s_of_q = isotonic(&s_of_q_measured);
 
-    // 3. The success curve: least squares of S(mean p(t_b)) against the sweep.
-    let targets: Vec<f64> = paper::SWEEP.iter().map(|(_, r)| r.sr / 100.0).collect();
+    // 3. The success curve: maximum likelihood of the sweep's published counts (k of
+    // 100 per level) with S(mean p(t_b)) as each level's rate.
+    let counts: Vec<f64> = paper::SWEEP.iter().map(|(_, r)| r.sr.round()).collect();
     let tokens: Vec<&Vec<u32>> = figures.sweep.iter().map(|(_, _, t)| t).collect();
     let with_success = |x: &[f64]| {
         let p_floor = sigmoid(x[0]);
@@ -548,22 +610,14 @@ pub fn calibrate(
         logit((start.p_ceil - start.p_floor) / (1.0 - start.p_floor).max(1e-6)),
         start.tau_tokens.ln(),
     ];
-    // Both the published rates and the paper's fitted curve through them: the rates alone
-    // are noisy at n = 100 (5% at 450 tokens after 8% at 300), the curve is the paper's
-    // own reading of them.
-    let fit = paper::SWEEP_FIT;
-    let curve: Vec<f64> = paper::SWEEP
-        .iter()
-        .map(|(b, _)| {
-            let sr_max = (fit.sr_max.0 + fit.sr_max.1) / 200.0;
-            fit.sr_min / 100.0 + sr_max * (1.0 - (-fit.lambda * f64::from(*b)).exp())
-        })
-        .collect();
+    // The counts, not the paper's fitted curve through them: that curve (3.9% at 300
+    // tokens) leaves its own level's interval ([4.1, 15.0]), and least squares on
+    // rates near 0 weighs a miss at 2% like one at 14%, which the binomial does not.
     let objective = |x: &[f64]| -> f64 {
         predict(&with_success(x))
             .iter()
-            .zip(targets.iter().zip(&curve))
-            .map(|((_, s), (t, c))| (s - t).powi(2) + (s - c).powi(2))
+            .zip(&counts)
+            .map(|((_, s), &k)| binomial_nll(k, 100.0, *s))
             .sum()
     };
     // A few starts: the profile in q is flat where S(q) is.
@@ -588,24 +642,34 @@ pub fn calibrate(
         .map(|b| paper_method(&format!("fixed-{b}")).map(Arc::new))
         .collect::<Result<_, _>>()
         .map_err(EvalError::Options)?;
-    let sums = run_batch(&jobs_for(&sweep_methods, &all, 0), &fitted, o.workers)?;
-    episodes += sums.len();
     let n = all.len();
+    // wins[level][replica]
+    let mut wins = vec![vec![0usize; o.verify_replicas as usize]; SWEEP_LEVELS.len()];
+    for r in 0..o.verify_replicas {
+        let sums = run_batch(&jobs_for(&sweep_methods, &all, 7919 * r), &fitted, o.workers)?;
+        episodes += sums.len();
+        for (i, level) in wins.iter_mut().enumerate() {
+            level[r as usize] = sums[i * n..(i + 1) * n].iter().filter(|s| s.success).count();
+        }
+    }
     let predicted = predict(&fitted);
     let mut success = Vec::new();
     for (i, (b, row)) in paper::SWEEP.iter().enumerate() {
-        let chunk = &sums[i * n..(i + 1) * n];
-        let wins = chunk.iter().filter(|s| s.success).count();
         let ci = stats::wilson(row.sr.round() as u64, 100, 0.95)
             .map(|c| (100.0 * c.lo, 100.0 * c.hi))
             .unwrap_or((0.0, 100.0));
-        let sim = 100.0 * wins as f64 / n as f64;
+        let total: usize = wins[i].iter().sum();
+        let simulated_n = n * wins[i].len();
+        let sim = 100.0 * total as f64 / simulated_n.max(1) as f64;
         success.push(SuccessLevel {
             budget: *b,
             tokens_per_step: figures.sweep[i].1,
             q: predicted[i].0,
             predicted_sr: 100.0 * predicted[i].1,
             simulated_sr: sim,
+            simulated_n,
+            first_draw_sr: 100.0 * wins[i].first().copied().unwrap_or(0) as f64 / n.max(1) as f64,
+            p_draw_inside: binomial_inside(100, sim / 100.0, ci.0, ci.1),
             paper_sr: row.sr,
             paper_ci: ci,
             inside: sim >= ci.0 - 1e-9 && sim <= ci.1 + 1e-9,
@@ -640,6 +704,7 @@ pub fn calibrate(
         params: fitted,
         time,
         time_objective: (time_obj, time_evals),
+        s_of_q_measured,
         s_of_q,
         success,
         success_objective: (success_obj, success_evals),
@@ -677,31 +742,44 @@ pub fn report_md(c: &Calibration) -> String {
             100.0 * t.relative
         );
     }
-    out.push_str("\n## 2. S(q): episode success when every answer is right with probability q\n\n| q | S(q) % |\n|---|---|\n");
-    for (q, s) in &c.s_of_q {
-        let _ = writeln!(out, "| {q:.3} | {:.1} |", 100.0 * s);
+    out.push_str("\n## 2. S(q): episode success when every answer is right with probability q\n\nMeasured on every instance and replica; the fit uses its non-decreasing least-squares fit (pool adjacent violators), since S cannot fall as q rises.\n\n| q | S(q) % measured | S(q) % non-decreasing |\n|---|---|---|\n");
+    for ((q, m), (_, s)) in c.s_of_q_measured.iter().zip(&c.s_of_q) {
+        let _ = writeln!(out, "| {q:.3} | {:.1} | {:.1} |", 100.0 * m, 100.0 * s);
     }
     let _ = writeln!(
         out,
-        "\n## 3. Success (p_floor, p_ceil, tau_tokens)\n\nLeast squares of S(mean p(t)) against the sweep's SR and the paper's fitted curve: {:.5} (fractions squared) after {} evaluations. Then the fitted model ran the sweep on every instance: the simulated column is the residual that counts.\n",
-        c.success_objective.0, c.success_objective.1
+        "\n## 3. Success (p_floor, p_ceil, tau_tokens)\n\nMaximum likelihood of the sweep's published counts (k of 100 per level, binomial) with S(mean p(t)) as each level's rate: negative log-likelihood {:.3} after {} evaluations. Then the fitted model ran the sweep on every instance, {} model seeds each: the simulated column (its expected SR, up to the replicas' noise) is the residual that counts. One `pace eval` run is one draw of 100 episodes: the first replica's draw is shown, and the chance that such a draw lands inside the paper's interval.\n",
+        c.success_objective.0,
+        c.success_objective.1,
+        c.success.first().map(|l| l.simulated_n / 100).unwrap_or(0)
     );
-    out.push_str("| budget | tokens/step | mean p(t) | predicted SR % | simulated SR % | paper SR % | paper 95% CI | inside |\n|---|---|---|---|---|---|---|---|\n");
+    out.push_str("| budget | tokens/step | mean p(t) | predicted SR % | simulated SR % (n) | paper SR % | paper 95% CI | inside | one draw of 100: SR % | P(draw inside) |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for l in &c.success {
         let _ = writeln!(
             out,
-            "| {} | {:.0} | {:.3} | {:.1} | {:.0} | {:.0} | [{:.1}, {:.1}] | {} |",
+            "| {} | {:.0} | {:.3} | {:.1} | {:.1} ({}) | {:.0} | [{:.1}, {:.1}] | {} | {:.0} | {:.2} |",
             l.budget,
             l.tokens_per_step,
             l.q,
             l.predicted_sr,
             l.simulated_sr,
+            l.simulated_n,
             l.paper_sr,
             l.paper_ci.0,
             l.paper_ci.1,
-            if l.inside { "yes" } else { "no" }
+            if l.inside { "yes" } else { "no" },
+            l.first_draw_sr,
+            l.p_draw_inside
         );
     }
+    let all_inside: f64 = c.success.iter().map(|l| l.p_draw_inside).product();
+    let _ = writeln!(
+        out,
+        "\nInside at the expected SR: {} of {}. Chance that one draw has every level inside (levels taken as independent): {:.2}.",
+        c.success.iter().filter(|l| l.inside).count(),
+        c.success.len(),
+        all_inside
+    );
     out.push_str("\n## 4. Answers without thinking (p_direct)\n\np_direct is the q at which S(q) equals ReAct's 5%. Checked on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n");
     for d in &c.direct {
         let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
@@ -740,6 +818,37 @@ mod tests {
             (x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3,
             "{x:?}"
         );
+    }
+
+    #[test]
+    fn isotonic_pools_adjacent_violators() {
+        let g = [(0.0, 0.0), (0.1, 0.03), (0.2, 0.01), (0.3, 0.02), (0.4, 0.5)];
+        let v: Vec<f64> = isotonic(&g).iter().map(|p| p.1).collect();
+        // 0.03, 0.01, 0.02 pool to their mean 0.02.
+        let want = [0.0, 0.02, 0.02, 0.02, 0.5];
+        for (x, w) in v.iter().zip(want) {
+            assert!((x - w).abs() < 1e-12, "{v:?}");
+        }
+        assert_eq!(isotonic(&g)[2].0, 0.2);
+        // Already non-decreasing: unchanged.
+        let up = [(0.0, 0.1), (0.5, 0.2), (1.0, 0.9)];
+        assert_eq!(isotonic(&up), up.to_vec());
+    }
+
+    #[test]
+    fn binomial_inside_matches_the_exact_sum() {
+        // Exact sums of C(n,i) p^i (1-p)^(n-i) in Python: i = 5..15 at p 0.08, i = 0..3
+        // at p 0.02 (n = 100); the bounds are percent and round inward.
+        assert!((binomial_inside(100, 0.08, 4.1, 15.0) - 0.9038138599712798).abs() < 1e-9);
+        assert!((binomial_inside(100, 0.02, 0.0, 3.7) - 0.8589615633982938).abs() < 1e-9);
+        assert_eq!(binomial_inside(100, 0.5, 40.2, 40.8), 0.0);
+    }
+
+    #[test]
+    fn binomial_nll_is_least_at_the_observed_rate() {
+        let at = |p| binomial_nll(8.0, 100.0, p);
+        assert!(at(0.08) < at(0.07) && at(0.08) < at(0.09));
+        assert!(at(0.0).is_finite());
     }
 
     #[test]
