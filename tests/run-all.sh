@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # Real parts that need provisioning register a script here (idempotent, cached).
-for provision in llm-bridge/tests/real-server/provision.sh; do
+for provision in llm-bridge/tests/real-server/provision.sh tests/provision-peer.sh; do
     if [[ -x "$provision" ]]; then
         echo "==> provisioning: $provision"
         "$provision"

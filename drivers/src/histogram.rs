@@ -128,6 +128,28 @@ impl LatencyHistogram {
         self.max = self.max.max(ns);
     }
 
+    /// Records `n` samples of one value (a histogram read from another tool).
+    pub fn record_many(&mut self, value: Nanos, n: u64) {
+        if n == 0 {
+            return;
+        }
+        let ns = value.0;
+        self.counts[Self::bucket_of(ns)] += n;
+        self.count += n;
+        self.sum += ns as u128 * n as u128;
+        self.min = self.min.min(ns);
+        self.max = self.max.max(ns);
+    }
+
+    /// Replaces the tracked minimum and maximum with exact values known from elsewhere
+    /// (another tool's own extremes), when not empty; percentiles stay inside them.
+    pub fn set_extremes(&mut self, min: Nanos, max: Nanos) {
+        if self.count > 0 && min.0 <= max.0 {
+            self.min = min.0;
+            self.max = max.0;
+        }
+    }
+
     /// Number of samples.
     pub fn count(&self) -> u64 {
         self.count

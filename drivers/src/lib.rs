@@ -6,7 +6,8 @@
 //! - [`time`]: [`time::MonoTime`] / [`time::Nanos`] and the injected [`time::Clock`]
 //!   (real monotonic clock, mock clock with a handle).
 //! - [`cycle`]: the periodic execution loop on absolute deadlines (skip ahead on overrun)
-//!   with a non-allocating wake-up latency [`histogram`]; [`rt`]: pinning, `SCHED_FIFO`,
+//!   with a non-allocating wake-up latency [`histogram`]; [`peer`]: cyclictest, stress-ng
+//!   load, steal time and RSS, the machine limit timing is compared with; [`rt`]: pinning, `SCHED_FIFO`,
 //!   `mlockall` under an Off / Warn / Strict policy, and machine facts for reports.
 //! - [`sim`]: the simulated actuator over any [`sim::World`]; [`timeline`]: the action time
 //!   model, noise, fault injection; [`world`]: `pace-sim` as the world.
@@ -43,6 +44,7 @@ pub mod conformance;
 pub mod cycle;
 pub mod histogram;
 pub mod ipc;
+pub mod peer;
 pub mod protocol;
 pub mod rt;
 pub mod serve;

@@ -46,7 +46,7 @@ const HANDOVER_P99_TARGET_US: f64 = 100.0;
 const CUT_P99_TARGET_US: f64 = 1000.0;
 const PIPELINE_ERR_TARGET: f64 = 0.02;
 /// The execution thread's fixed settings (`run_episode`: core 0, SCHED_FIFO 80, 1 kHz).
-const EXEC_PRIO: i32 = 80;
+const EXEC_PRIO: u8 = 80;
 const EXEC_CORE: usize = 0;
 const EXEC_PERIOD_US: u64 = 1000;
 
@@ -205,91 +205,27 @@ fn utc_now() -> String {
 }
 
 /// cyclictest for `secs` the way the execution thread runs under `rt`; percentiles of its
-/// histogram with the pace-drivers convention (bucket k = [k, k+1) us reported as k + 1,
-/// clamped to the maximum).
+/// pooled histogram ([`pace_drivers::peer`]: the pace-drivers bucket convention, bucket k
+/// = [k, k+1) us reported as k + 1, clamped to the maximum).
 fn cyclictest(secs: u64, rt: &str) -> Result<Value, String> {
-    let mut args: Vec<String> = Vec::new();
-    if rt == "off" {
-        args.push("--policy=other".into());
-    } else {
-        args.extend([
-            "-m".into(),
-            "-p".into(),
-            EXEC_PRIO.to_string(),
-            "-a".into(),
-            EXEC_CORE.to_string(),
-        ]);
-    }
-    args.extend([
-        "-i".into(),
-        EXEC_PERIOD_US.to_string(),
-        "-t".into(),
-        "1".into(),
-        "-D".into(),
-        secs.to_string(),
-        "--laptop".into(),
-        "-q".into(),
-        "-h".into(),
-        "100000".into(),
-    ]);
-    let cmdline = format!("cyclictest {}", args.join(" "));
-    println!("==> {cmdline}");
-    let out = std::process::Command::new("cyclictest")
-        .args(&args)
-        .output()
-        .map_err(|e| format!("cyclictest: {e} (install rt-tests)"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "cyclictest failed ({}): {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        ));
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut counts: Vec<(u64, u64)> = Vec::new();
-    let (mut overflow, mut maxlat) = (0u64, None::<u64>);
-    let num = |s: &str| {
-        s.split_whitespace()
-            .next()
-            .and_then(|x| x.parse::<u64>().ok())
+    let spec = pace_drivers::peer::CyclictestSpec {
+        priority: (rt != "off").then_some(EXEC_PRIO),
+        core: (rt != "off").then_some(EXEC_CORE),
+        interval: std::time::Duration::from_micros(EXEC_PERIOD_US),
+        duration: std::time::Duration::from_secs(secs),
     };
-    for line in text.lines() {
-        if let Some(rest) = line.strip_prefix("# Histogram Overflows:") {
-            overflow = num(rest).unwrap_or(0);
-        } else if let Some(rest) = line.strip_prefix("# Max Latencies:") {
-            maxlat = num(rest);
-        } else if !line.starts_with('#') {
-            let mut it = line.split_whitespace();
-            if let (Some(k), Some(c)) = (it.next(), it.next())
-                && let (Ok(k), Ok(c)) = (k.parse::<u64>(), c.parse::<u64>())
-                && c > 0
-            {
-                counts.push((k, c));
-            }
-        }
-    }
-    counts.sort_unstable();
-    let n: u64 = counts.iter().map(|(_, c)| c).sum::<u64>() + overflow;
-    let max = maxlat.unwrap_or(0);
-    let pct = |q: f64| -> u64 {
-        let rank = ((q * n as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for &(k, c) in &counts {
-            seen += c;
-            if seen >= rank {
-                return if max > 0 { (k + 1).min(max) } else { k + 1 };
-            }
-        }
-        max
-    };
+    println!("==> {}", spec.command_line());
+    let run = pace_drivers::peer::run_cyclictest(&spec).map_err(|e| e.to_string())?;
+    let h = &run.histogram;
+    let us = |n: Nanos| n.0 / 1_000;
     Ok(json!({
-        "cmd": cmdline,
-        "cycles": n,
-        "p50_us": pct(0.5),
-        "p90_us": pct(0.9),
-        "p99_us": pct(0.99),
-        "max_us": max,
-        "overflow": overflow,
+        "cmd": run.command,
+        "cycles": h.count(),
+        "p50_us": us(h.percentile(0.5)),
+        "p90_us": us(h.percentile(0.9)),
+        "p99_us": us(h.percentile(0.99)),
+        "max_us": us(h.max()),
+        "overflow": run.overflows,
     }))
 }
 

@@ -646,10 +646,17 @@ pub fn calibrate(
     // wins[level][replica]
     let mut wins = vec![vec![0usize; o.verify_replicas as usize]; SWEEP_LEVELS.len()];
     for r in 0..o.verify_replicas {
-        let sums = run_batch(&jobs_for(&sweep_methods, &all, 7919 * r), &fitted, o.workers)?;
+        let sums = run_batch(
+            &jobs_for(&sweep_methods, &all, 7919 * r),
+            &fitted,
+            o.workers,
+        )?;
         episodes += sums.len();
         for (i, level) in wins.iter_mut().enumerate() {
-            level[r as usize] = sums[i * n..(i + 1) * n].iter().filter(|s| s.success).count();
+            level[r as usize] = sums[i * n..(i + 1) * n]
+                .iter()
+                .filter(|s| s.success)
+                .count();
         }
     }
     let predicted = predict(&fitted);
@@ -822,7 +829,13 @@ mod tests {
 
     #[test]
     fn isotonic_pools_adjacent_violators() {
-        let g = [(0.0, 0.0), (0.1, 0.03), (0.2, 0.01), (0.3, 0.02), (0.4, 0.5)];
+        let g = [
+            (0.0, 0.0),
+            (0.1, 0.03),
+            (0.2, 0.01),
+            (0.3, 0.02),
+            (0.4, 0.5),
+        ];
         let v: Vec<f64> = isotonic(&g).iter().map(|p| p.1).collect();
         // 0.03, 0.01, 0.02 pool to their mean 0.02.
         let want = [0.0, 0.02, 0.02, 0.02, 0.5];
