@@ -11,6 +11,7 @@ use pace_llm_bridge::synthetic::{ModelParams, Profile, SyntheticConfig, Syntheti
 use pace_llm_bridge::{Dialect, Endpoint, ServerConfig, Template};
 use pace_sim::Problem;
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 impl From<String> for EpisodeError {
@@ -196,25 +197,24 @@ pub fn model_params(profile: &str, tokens_per_s: f64) -> Result<ModelParams, Str
     Ok(params)
 }
 
-/// Loads the instance and method, starts the synthetic server unless `server` is given,
-/// runs the episode and writes its Gantt chart if asked.
-pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
+/// What [`check`] reads from the options, besides the instance.
+struct Parsed {
+    method: MethodConfig,
+    virtual_clock: bool,
+    endpoint: Endpoint,
+    params: ModelParams,
+}
+
+/// Checks every option except the instance (task, seed or file) without starting
+/// anything: what a long-running caller (`pace supervise`) checks once at start.
+pub fn check(a: &EpisodeOptions) -> Result<(), EpisodeError> {
+    parse(a).map(|_| ())
+}
+
+fn parse(a: &EpisodeOptions) -> Result<Parsed, EpisodeError> {
     if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
         return Err("--time-scale must be > 0".into());
     }
-    let problem = match &a.instance {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-            Problem::from_env_json(
-                pace_sim::robotouille_domain(),
-                &path.display().to_string(),
-                &text,
-            )
-            .map_err(|e| e.to_string())?
-        }
-        None => Problem::load_instance(&a.task, Some(a.seed)).map_err(|e| e.to_string())?,
-    };
     let method = match &a.config {
         Some(p) => MethodConfig::load(p)?,
         None => MethodConfig::preset(&a.method).ok_or_else(|| {
@@ -239,6 +239,52 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         return Err("--clock virtual runs the model in process: no --endpoint".into());
     }
     let params = model_params(&a.profile, a.synthetic_tokens_per_s)?;
+    if a.server.is_some() && Dialect::parse(&a.dialect).is_none() {
+        return Err(format!("unknown dialect {}", a.dialect).into());
+    }
+    if !matches!(a.actuator.as_str(), "sim" | "iceoryx2") {
+        return Err(format!("unknown --actuator {} (sim or iceoryx2)", a.actuator).into());
+    }
+    let _: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
+    Ok(Parsed {
+        method,
+        virtual_clock,
+        endpoint,
+        params,
+    })
+}
+
+/// Loads the instance and method, starts the synthetic server unless `server` is given,
+/// runs the episode and writes its Gantt chart if asked.
+pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
+    run_with_stop(a, None)
+}
+
+/// [`run`], stopped early (the running action cancelled, as Ctrl-C does) when `stop` is
+/// set.
+pub fn run_with_stop(
+    a: &EpisodeOptions,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Summary, EpisodeError> {
+    let Parsed {
+        method,
+        virtual_clock,
+        endpoint,
+        params,
+    } = parse(a)?;
+    let problem = match &a.instance {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            Problem::from_env_json(
+                pace_sim::robotouille_domain(),
+                &path.display().to_string(),
+                &text,
+            )
+            .map_err(|e| e.to_string())?
+        }
+        None => Problem::load_instance(&a.task, Some(a.seed)).map_err(|e| e.to_string())?,
+    };
     let (_server, mut server_cfg) = match &a.server {
         Some(url) => {
             let d = Dialect::parse(&a.dialect)
@@ -288,7 +334,7 @@ pub fn run(a: &EpisodeOptions) -> Result<Summary, EpisodeError> {
         actuator,
         rt: a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?,
         prefix: a.prefix.clone(),
-        stop: None,
+        stop,
         exec_hook: None,
         recorder_hook: None,
         period: crate::run::PERIOD,

@@ -43,3 +43,4 @@ pub mod gantt;
 pub mod oracle;
 pub mod prompt;
 pub mod run;
+pub mod supervise;

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod monitor;
 pub mod run;
 pub mod sim;
+pub mod supervise;
 
 /// PACE: a real-time executive that lets a reasoning LLM plan a robot's next action while
 /// the current action executes.
@@ -43,6 +44,13 @@ pub enum Command {
     /// Attach to a running episode's iceoryx2 services (by prefix) and print its grants,
     /// proposals, cuts, gap misses and steps.
     Monitor(monitor::MonitorArgs),
+    /// Run the supervisor: take goals over iceoryx2 (`pace goal`), queue them, run one
+    /// real-time episode at a time, publish results and status (`pace status`).
+    Supervise(supervise::SuperviseArgs),
+    /// Submit a goal to a running supervisor; with --wait, print its episode summary.
+    Goal(supervise::GoalArgs),
+    /// Print a running supervisor's status (state, goal and step, queue, counters).
+    Status(supervise::StatusArgs),
 }
 
 /// Runs the parsed command; returns the process exit code.
@@ -55,5 +63,8 @@ pub fn run(cli: Cli) -> std::process::ExitCode {
         Command::Think(args) => bridge::think(args),
         Command::ServeSynthetic(args) => bridge::serve_synthetic(args),
         Command::Monitor(args) => monitor::run(args),
+        Command::Supervise(args) => supervise::supervise(args),
+        Command::Goal(args) => supervise::goal(args),
+        Command::Status(args) => supervise::status(args),
     }
 }

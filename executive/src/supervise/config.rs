@@ -1,0 +1,223 @@
+//! `pace supervise --config FILE`: the supervisor's TOML configuration. Every field has a
+//! default, so no file is needed: the synthetic server and the simulated actuator, with
+//! the defaults of `pace run` ([`EpisodeOptions::default`]) for every episode option
+//! left out.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::episode::EpisodeOptions;
+
+/// Default goal queue capacity.
+pub const DEFAULT_QUEUE_CAPACITY: usize = 8;
+/// Default status rate, Hz.
+pub const DEFAULT_STATUS_HZ: f64 = 5.0;
+/// Default trace folder.
+pub const DEFAULT_TRACE_DIR: &str = "pace-supervise";
+
+/// The supervisor's configuration.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SuperviseConfig {
+    /// Goals that may wait (the running one not counted); one more is rejected as
+    /// `queue_full`.
+    pub queue_capacity: usize,
+    /// Heartbeat rate of the status service, Hz (status is also published on change).
+    pub status_hz: f64,
+    /// Folder of the traces: each supervisor run writes `run-<unix s>-<pid>/` in it, with
+    /// `supervisor.jsonl` and one `goal-<id>.jsonl` per episode.
+    pub trace_dir: PathBuf,
+    /// The episodes' options (those of `pace run`; left out: `pace run`'s default).
+    pub episode: EpisodeConfig,
+}
+
+impl Default for SuperviseConfig {
+    fn default() -> Self {
+        SuperviseConfig {
+            queue_capacity: DEFAULT_QUEUE_CAPACITY,
+            status_hz: DEFAULT_STATUS_HZ,
+            trace_dir: PathBuf::from(DEFAULT_TRACE_DIR),
+            episode: EpisodeConfig::default(),
+        }
+    }
+}
+
+/// The options of `pace run` that a supervisor's episodes share (`[episode]`). A goal
+/// names its task, seed and (optionally) method; everything else comes from here.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeConfig {
+    /// Method preset of goals that name none (`pace run --method`).
+    pub method: Option<String>,
+    /// `--time-scale`.
+    pub time_scale: Option<f64>,
+    /// `--server` (absent: the in-process synthetic server).
+    pub server: Option<String>,
+    /// `--dialect`.
+    pub dialect: Option<String>,
+    /// `--model`.
+    pub model: Option<String>,
+    /// `--endpoint`.
+    pub endpoint: Option<String>,
+    /// `--synthetic-tokens-per-s`.
+    pub synthetic_tokens_per_s: Option<f64>,
+    /// `--profile`.
+    pub profile: Option<String>,
+    /// `--rt`.
+    pub rt: Option<String>,
+    /// `--actuator` (`sim` or `iceoryx2`).
+    pub actuator: Option<String>,
+    /// `--actuator-prefix`.
+    pub actuator_prefix: Option<String>,
+    /// `--actuator-timeout`.
+    pub actuator_timeout: Option<f64>,
+}
+
+/// Why the configuration is unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this schema (unknown fields included).
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (with the line).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{field}: {reason}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl SuperviseConfig {
+    /// Reads and checks `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let c = Self::parse(&text).map_err(|message| ConfigError::Parse {
+            path: path.to_owned(),
+            message,
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Parses TOML text (unchecked values; see [`SuperviseConfig::validate`]).
+    pub fn parse(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Checks the values, the episode options included (without starting anything).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, reason: String| Err(ConfigError::Invalid { field, reason });
+        if self.queue_capacity == 0 {
+            return bad("queue_capacity", "must be >= 1".into());
+        }
+        if !(self.status_hz.is_finite() && self.status_hz > 0.0 && self.status_hz <= 1000.0) {
+            return bad(
+                "status_hz",
+                format!("must be in (0, 1000], not {}", self.status_hz),
+            );
+        }
+        crate::episode::check(&self.episode_options()).map_err(|e| ConfigError::Invalid {
+            field: "episode",
+            reason: e.to_string(),
+        })
+    }
+
+    /// The options of every episode: `pace run`'s defaults with `[episode]` on top, on
+    /// the real clock (the supervisor runs real-time episodes only).
+    pub fn episode_options(&self) -> EpisodeOptions {
+        let e = &self.episode;
+        let mut o = EpisodeOptions::default();
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = &e.$f { o.$f = v.clone(); } )* };
+        }
+        set!(
+            method,
+            time_scale,
+            dialect,
+            endpoint,
+            synthetic_tokens_per_s,
+            profile,
+            rt,
+            actuator,
+            actuator_prefix,
+            actuator_timeout
+        );
+        if e.server.is_some() {
+            o.server = e.server.clone();
+        }
+        if e.model.is_some() {
+            o.model = e.model.clone();
+        }
+        o.clock = "real".into();
+        o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_file_means_the_documented_defaults() {
+        let c = SuperviseConfig::parse("").unwrap();
+        assert_eq!(c, SuperviseConfig::default());
+        c.validate().unwrap();
+        let o = c.episode_options();
+        let run = EpisodeOptions::default();
+        assert_eq!(
+            (o.method.as_str(), o.time_scale, o.actuator.as_str()),
+            (run.method.as_str(), run.time_scale, "sim")
+        );
+        assert!(o.server.is_none());
+    }
+
+    #[test]
+    fn fields_override_and_unknown_or_bad_ones_are_refused() {
+        let c = SuperviseConfig::parse(
+            "queue_capacity = 2\n[episode]\nmethod = \"react\"\ntime_scale = 0.02\n",
+        )
+        .unwrap();
+        assert_eq!(c.queue_capacity, 2);
+        let o = c.episode_options();
+        assert_eq!((o.method.as_str(), o.time_scale), ("react", 0.02));
+        let e = SuperviseConfig::parse("queue_capacty = 2").unwrap_err();
+        assert!(e.contains("unknown field"), "{e}");
+        let e = SuperviseConfig::parse("[episode]\nseed = 3").unwrap_err();
+        assert!(e.contains("unknown field"), "{e}");
+        let c = SuperviseConfig::parse("[episode]\nmethod = \"nope\"").unwrap();
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::Invalid {
+                field: "episode",
+                ..
+            })
+        ));
+        let c = SuperviseConfig::parse("queue_capacity = 0").unwrap();
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::Invalid {
+                field: "queue_capacity",
+                ..
+            })
+        ));
+    }
+}
