@@ -149,18 +149,19 @@ impl SuperviseConfig {
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = &e.$f { o.$f = v.clone(); } )* };
         }
+        macro_rules! copy {
+            ($($f:ident),*) => { $( if let Some(v) = e.$f { o.$f = v; } )* };
+        }
         set!(
             method,
-            time_scale,
             dialect,
             endpoint,
-            synthetic_tokens_per_s,
             profile,
             rt,
             actuator,
-            actuator_prefix,
-            actuator_timeout
+            actuator_prefix
         );
+        copy!(time_scale, synthetic_tokens_per_s, actuator_timeout);
         if e.server.is_some() {
             o.server = e.server.clone();
         }

@@ -916,8 +916,8 @@ mod tests {
         let mut g = goal();
         g.task = "x".repeat(TASK_BYTES + 1);
         assert_eq!(
-            GoalRequest::encode(&g),
-            Err(EncodeError::TooLong {
+            GoalRequest::encode(&g).err(),
+            Some(EncodeError::TooLong {
                 field: "task",
                 source: TooLong {
                     len: TASK_BYTES + 1,
