@@ -195,6 +195,7 @@ fn goals_run_and_bad_goals_are_rejected_while_the_supervisor_goes_on() {
     }
 
     // A malformed message (another protocol version) from a client of our own.
+    pace_drivers::ipc::quiet_iceoryx2_logs();
     let svc = Services::open(p, "pace-tests-sup-client").unwrap();
     let client = svc.goal.client_builder().create().unwrap();
     let mut req = GoalRequest::encode(&Goal {
