@@ -516,6 +516,23 @@ mod tests {
     }
 
     #[test]
+    fn model_parameters_round_trip_exactly() {
+        // Without serde_json's `float_roundtrip` these two came back one ulp off, and a
+        // rerun was refused as another configuration.
+        let mut id = identity();
+        let mut m = Profile::Paper.params();
+        m.p_floor = 0.0019393792552873342;
+        m.tau_tokens = 95.38887586464193;
+        id.model = Some(m);
+        let d = tmp("roundtrip");
+        let mut s = Store::open(&d, &id).unwrap();
+        s.append(row("pace", "h1", 42)).unwrap();
+        drop(s);
+        assert_eq!(Store::open(&d, &id).unwrap().rows().len(), 1);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
     fn rows_survive_reopening_and_a_torn_last_line_is_dropped() {
         let d = tmp("torn");
         let mut s = Store::open(&d, &identity()).unwrap();

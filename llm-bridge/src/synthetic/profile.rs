@@ -107,12 +107,12 @@ impl Profile {
             // the run's report: bench/results/calibration_2026-12-17.md).
             Profile::Paper => ModelParams {
                 profile: "paper".into(),
-                ttft_base_s: 0.824,
-                soft_compliance: 0.376,
-                soft_noise_sigma: 0.08078734226430628,
-                p_floor: 0.3036906647110557,
-                p_ceil: 0.5231984126949611,
-                tau_tokens: 352.53020853691606,
+                ttft_base_s: 0.8005,
+                soft_compliance: 0.34720908367711734,
+                soft_noise_sigma: 0.15357382702500535,
+                p_floor: 0.0019393792552873342,
+                p_ceil: 0.509021883972722,
+                tau_tokens: 95.38887586464193,
                 p_direct: Some(0.475),
                 ..defaults
             },
