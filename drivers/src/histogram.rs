@@ -235,6 +235,98 @@ impl LatencyHistogram {
     pub fn clear(&mut self) {
         *self = Self::new();
     }
+
+    /// The buckets that hold samples, as (index, count), in index order: with
+    /// [`LatencyHistogram::sum`], the extremes and [`LatencyHistogram::from_parts`], a
+    /// compact dump that rebuilds the histogram exactly.
+    pub fn nonzero_buckets(&self) -> impl Iterator<Item = (usize, u64)> + '_ {
+        self.counts
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(i, c)| (i, *c))
+    }
+
+    /// The bounds of bucket `index`: [lower, upper) in nanoseconds (`u64::MAX` as the
+    /// overflow bucket's upper edge); `None` past the last bucket.
+    pub fn bucket_bounds(index: usize) -> Option<(Nanos, Nanos)> {
+        if index >= BUCKETS {
+            return None;
+        }
+        let lower = if index == 0 {
+            0
+        } else {
+            Self::upper_edge(index - 1)
+        };
+        Some((Nanos(lower), Nanos(Self::upper_edge(index))))
+    }
+
+    /// Sum of every sample, nanoseconds (exact).
+    pub fn sum(&self) -> u128 {
+        self.sum
+    }
+
+    /// Rebuilds a histogram from its nonzero buckets ([`LatencyHistogram::nonzero_buckets`]),
+    /// sum and exact extremes. Refuses a dump that no histogram could have produced: an
+    /// index past the last bucket, counts that overflow, extremes outside their buckets'
+    /// bounds or out of order, a sum outside count x [min, max].
+    pub fn from_parts(
+        buckets: impl IntoIterator<Item = (usize, u64)>,
+        sum: u128,
+        min: Nanos,
+        max: Nanos,
+    ) -> Result<Self, HistogramPartsError> {
+        let mut h = Self::new();
+        for (i, c) in buckets {
+            if i >= BUCKETS {
+                return Err(HistogramPartsError::Index(i));
+            }
+            h.counts[i] = h.counts[i]
+                .checked_add(c)
+                .ok_or(HistogramPartsError::Overflow)?;
+            h.count = h.count.checked_add(c).ok_or(HistogramPartsError::Overflow)?;
+        }
+        if h.count == 0 {
+            return if sum == 0 {
+                Ok(h)
+            } else {
+                Err(HistogramPartsError::Inconsistent("samples sum without samples"))
+            };
+        }
+        let first = h.counts.iter().position(|c| *c > 0).unwrap_or(0);
+        let last = h.counts.iter().rposition(|c| *c > 0).unwrap_or(0);
+        let inside = |v: Nanos, i: usize| {
+            Self::bucket_bounds(i).is_some_and(|(lo, hi)| v >= lo && (v < hi || i == BUCKETS - 1))
+        };
+        if min > max || !inside(min, first) || !inside(max, last) {
+            return Err(HistogramPartsError::Inconsistent(
+                "extremes outside the first and last buckets",
+            ));
+        }
+        if sum < min.0 as u128 * h.count as u128 || sum > max.0 as u128 * h.count as u128 {
+            return Err(HistogramPartsError::Inconsistent(
+                "sum outside count x [min, max]",
+            ));
+        }
+        h.sum = sum;
+        h.min = min.0;
+        h.max = max.0;
+        Ok(h)
+    }
+}
+
+/// Why [`LatencyHistogram::from_parts`] refused a dump.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum HistogramPartsError {
+    /// A bucket index past the last bucket.
+    #[error("bucket index {0} is past the last bucket ({BUCKETS} buckets)")]
+    Index(usize),
+    /// The counts do not fit 64 bits.
+    #[error("bucket counts overflow")]
+    Overflow,
+    /// The figures contradict each other.
+    #[error("inconsistent histogram: {0}")]
+    Inconsistent(&'static str),
 }
 
 #[cfg(test)]
@@ -314,6 +406,47 @@ mod tests {
         h.record(Nanos(5_000_000));
         let p = h.percentile(0.5);
         assert!(p >= v && p.0 - v.0 < 10_000, "{p}");
+    }
+
+    #[test]
+    fn a_dump_of_the_nonzero_buckets_rebuilds_the_histogram() {
+        let mut h = LatencyHistogram::new();
+        for v in [3_456u64, 3_999, 17_000, 2_500_000, 2_000_000_000] {
+            h.record(Nanos(v));
+        }
+        h.record_many(Nanos(40_000), 7);
+        let buckets: Vec<_> = h.nonzero_buckets().collect();
+        assert_eq!(buckets.len(), 5);
+        assert_eq!(buckets[0], (3, 2));
+        let back = LatencyHistogram::from_parts(buckets, h.sum(), h.min(), h.max()).unwrap();
+        assert_eq!(back.summary(), h.summary());
+        assert!(back.nonzero_buckets().eq(h.nonzero_buckets()));
+        let empty = LatencyHistogram::new();
+        let e = LatencyHistogram::from_parts(empty.nonzero_buckets(), 0, Nanos(0), Nanos(0));
+        assert_eq!(e.unwrap().count(), 0);
+        assert_eq!(
+            LatencyHistogram::bucket_bounds(1000),
+            Some((Nanos(1_000_000), Nanos(1_010_000)))
+        );
+        assert_eq!(LatencyHistogram::bucket_bounds(BUCKETS), None);
+    }
+
+    #[test]
+    fn a_dump_no_histogram_could_make_is_refused() {
+        let f = LatencyHistogram::from_parts;
+        assert_eq!(
+            f([(BUCKETS, 1)], 0, Nanos(0), Nanos(0)).unwrap_err(),
+            HistogramPartsError::Index(BUCKETS)
+        );
+        assert_eq!(
+            f([(1, u64::MAX), (2, 1)], 0, Nanos(1_000), Nanos(2_000)).unwrap_err(),
+            HistogramPartsError::Overflow
+        );
+        // Extremes outside their buckets, a sum that is not count x [min, max].
+        assert!(f([(3, 1)], 3_500, Nanos(5_000), Nanos(5_000)).is_err());
+        assert!(f([(3, 2)], 100, Nanos(3_000), Nanos(3_999)).is_err());
+        assert!(f([], 5, Nanos(0), Nanos(0)).is_err());
+        assert!(f([(3, 2)], 7_000, Nanos(3_000), Nanos(3_999)).is_ok());
     }
 
     #[test]

@@ -116,28 +116,105 @@ pub struct CyclictestRun {
 
 /// Runs cyclictest as `spec` says and pools its histogram.
 pub fn run_cyclictest(spec: &CyclictestSpec) -> Result<CyclictestRun, PeerError> {
+    spawn_cyclictest(spec)?.wait()
+}
+
+/// A cyclictest running in the background ([`spawn_cyclictest`]). Its output is read by
+/// two threads as it comes (the `-h` histogram is over a megabyte: a pipe left unread
+/// would stall it). Dropping it kills the process.
+#[derive(Debug)]
+pub struct CyclictestChild {
+    child: Child,
+    command: String,
+    stdout: Option<std::thread::JoinHandle<String>>,
+    stderr: Option<std::thread::JoinHandle<String>>,
+}
+
+fn drain(mut r: impl std::io::Read + Send + 'static) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        let _ = r.read_to_end(&mut buf);
+        String::from_utf8_lossy(&buf).into_owned()
+    })
+}
+
+/// Starts cyclictest as `spec` says (installing rt-tests when missing) without waiting.
+pub fn spawn_cyclictest(spec: &CyclictestSpec) -> Result<CyclictestChild, PeerError> {
     ensure_tool("cyclictest", "rt-tests")?;
-    let out = Command::new("cyclictest")
+    let mut child = Command::new("cyclictest")
         .args(spec.args())
         .stdin(Stdio::null())
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .map_err(|source| PeerError::Spawn {
             tool: "cyclictest",
             source,
         })?;
-    if !out.status.success() {
-        return Err(PeerError::Failed {
-            tool: "cyclictest",
-            status: out.status.to_string(),
-            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
-        });
-    }
-    let (histogram, overflows) = parse_cyclictest_histogram(&String::from_utf8_lossy(&out.stdout))?;
-    Ok(CyclictestRun {
+    let stdout = child.stdout.take().map(drain);
+    let stderr = child.stderr.take().map(drain);
+    Ok(CyclictestChild {
+        child,
         command: spec.command_line(),
-        histogram,
-        overflows,
+        stdout,
+        stderr,
     })
+}
+
+impl CyclictestChild {
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Whether it has exited.
+    pub fn finished(&mut self) -> bool {
+        !matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// Ends it early with SIGINT: cyclictest then prints the histogram of what it
+    /// measured and exits normally.
+    pub fn interrupt(&self) {
+        // SAFETY: kill(2) on our own child's pid, not yet reaped; no memory touched.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGINT);
+        }
+    }
+
+    /// Waits for it to exit and pools its histogram.
+    pub fn wait(mut self) -> Result<CyclictestRun, PeerError> {
+        let status = self.child.wait().map_err(|source| PeerError::Spawn {
+            tool: "cyclictest",
+            source,
+        })?;
+        let join = |h: Option<std::thread::JoinHandle<String>>| {
+            h.and_then(|h| h.join().ok()).unwrap_or_default()
+        };
+        let stdout = join(self.stdout.take());
+        let stderr = join(self.stderr.take());
+        if !status.success() {
+            return Err(PeerError::Failed {
+                tool: "cyclictest",
+                status: status.to_string(),
+                stderr: stderr.trim().to_string(),
+            });
+        }
+        let (histogram, overflows) = parse_cyclictest_histogram(&stdout)?;
+        Ok(CyclictestRun {
+            command: std::mem::take(&mut self.command),
+            histogram,
+            overflows,
+        })
+    }
+}
+
+impl Drop for CyclictestChild {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
 }
 
 /// Reads cyclictest's `-h` output (one thread): `<us> <count>` rows, then `# Min

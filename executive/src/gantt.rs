@@ -705,6 +705,7 @@ mod tests {
             cycle_overruns: 0,
             actuator_late_ends: 0,
             end_lateness_us: Jitter::default(),
+            histograms: Default::default(),
             trace_lost: 0,
             decode_errors: 0,
             cancel_error: None,

@@ -131,6 +131,9 @@ pub struct ExecOutcome {
     pub cancel_error: Option<String>,
     /// Thinking of the step that was never dispatched (all its tries).
     pub unaccepted_think: Nanos,
+    /// The wake-up latency histogram itself (copied after the last cycle, so the cycle
+    /// loop stays allocation-free); `None` on the virtual clock.
+    pub wake_latency: Option<Box<LatencyHistogram>>,
 }
 
 #[derive(Debug)]
@@ -411,6 +414,7 @@ pub fn run<A: Actuator>(
         });
     }
     let mut outcome = core.finish(engine.stats());
+    outcome.wake_latency = Some(Box::new(engine.histogram().clone()));
     let io = &core.io;
     outcome.publish_failures = io.grant_pub.failed + io.step_pub.failed;
     outcome.decode_errors = io.proposal_sub.decode_errors + io.gap_sub.decode_errors;
@@ -877,6 +881,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             decode_errors: 0,
             cancel_error,
             unaccepted_think: self.step_think,
+            wake_latency: None,
         }
     }
 }

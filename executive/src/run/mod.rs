@@ -167,6 +167,9 @@ pub struct Summary {
     pub actuator_late_ends: u32,
     /// How late actions ended (actual minus expected end), microseconds.
     pub end_lateness_us: Jitter,
+    /// The histograms behind the wake-up, end-lateness and cut-lateness percentiles,
+    /// sparse, so a soak pools the samples of many episodes (not their percentiles).
+    pub histograms: Histograms,
     /// Trace samples lost to overflow (0 expected).
     pub trace_lost: u64,
     /// Bus messages dropped because they did not decode (0 expected: another bus
@@ -216,6 +219,66 @@ impl Jitter {
             p99: s.p99.as_micros_f64(),
             max: s.max.as_micros_f64(),
         }
+    }
+}
+
+/// The raw histograms of one episode ([`Summary::histograms`]).
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize, PartialEq)]
+pub struct Histograms {
+    /// Execution-thread wake-up latency (every cycle); empty on the virtual clock.
+    pub wake_up: HistogramDump,
+    /// Action end lateness (actual minus expected end), one sample per ended action.
+    pub end_lateness: HistogramDump,
+    /// Watchdog: deadline to `cut()` called, one sample per deadline cut.
+    pub cut_lateness: HistogramDump,
+}
+
+/// A [`LatencyHistogram`] as its nonzero buckets plus its exact count, sum and extremes
+/// (nanoseconds): a few hundred bytes for an episode's 1 kHz wake-ups, where the whole
+/// histogram is 3,701 buckets.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize, PartialEq, Eq)]
+pub struct HistogramDump {
+    /// Samples.
+    pub count: u64,
+    /// Sum of the samples, ns (saturating; u64 holds 584 years of latency).
+    pub sum_ns: u64,
+    /// Smallest sample, ns (0 when empty).
+    pub min_ns: u64,
+    /// Largest sample, ns (0 when empty).
+    pub max_ns: u64,
+    /// (bucket index, count) of every nonzero bucket, in index order
+    /// (`pace_drivers::histogram`'s log-linear buckets).
+    pub buckets: Vec<(u32, u64)>,
+}
+
+impl HistogramDump {
+    /// The dump of `h`.
+    pub fn of(h: &LatencyHistogram) -> Self {
+        HistogramDump {
+            count: h.count(),
+            sum_ns: u64::try_from(h.sum()).unwrap_or(u64::MAX),
+            min_ns: h.min().0,
+            max_ns: h.max().0,
+            buckets: h.nonzero_buckets().map(|(i, c)| (i as u32, c)).collect(),
+        }
+    }
+
+    /// The histogram back, or why this dump is not one.
+    pub fn histogram(
+        &self,
+    ) -> Result<LatencyHistogram, pace_drivers::histogram::HistogramPartsError> {
+        let h = LatencyHistogram::from_parts(
+            self.buckets.iter().map(|&(i, c)| (i as usize, c)),
+            u128::from(self.sum_ns),
+            Nanos(self.min_ns),
+            Nanos(self.max_ns),
+        )?;
+        if h.count() != self.count {
+            return Err(pace_drivers::histogram::HistogramPartsError::Inconsistent(
+                "count is not the sum of the bucket counts",
+            ));
+        }
+        Ok(h)
     }
 }
 
@@ -887,6 +950,15 @@ fn summarize(
         cycle_overruns: o.cycle.overruns,
         actuator_late_ends: late_ends,
         end_lateness_us: Jitter::of(&lateness),
+        histograms: Histograms {
+            wake_up: o
+                .wake_latency
+                .as_deref()
+                .map(HistogramDump::of)
+                .unwrap_or_default(),
+            end_lateness: HistogramDump::of(&lateness),
+            cut_lateness: HistogramDump::of(&wd.cut_lateness),
+        },
         trace_lost,
         decode_errors: decode_errors + o.decode_errors + wd.decode_errors,
         cancel_error: o.cancel_error,
@@ -934,6 +1006,24 @@ mod tests {
             handover_us: 0.0,
             world: String::new(),
         }
+    }
+
+    #[test]
+    fn a_histogram_dump_survives_json_and_rebuilds_the_histogram() {
+        let mut h = LatencyHistogram::new();
+        for us in [12u64, 12, 13, 40, 950, 4_200, 31_000] {
+            h.record(Nanos::from_micros(us));
+        }
+        let d = HistogramDump::of(&h);
+        assert_eq!(d.buckets.len(), 6);
+        let json = serde_json::to_string(&d).unwrap();
+        let back: HistogramDump = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, d);
+        assert_eq!(back.histogram().unwrap().summary(), h.summary());
+        let empty = HistogramDump::of(&LatencyHistogram::new());
+        assert_eq!(empty.histogram().unwrap().count(), 0);
+        let lying = HistogramDump { count: 99, ..d };
+        assert!(lying.histogram().is_err());
     }
 
     #[test]
