@@ -433,20 +433,22 @@ mod tests {
 
     #[test]
     fn a_dump_no_histogram_could_make_is_refused() {
-        let f = LatencyHistogram::from_parts;
+        let f = |b: &[(usize, u64)], sum, min, max| {
+            LatencyHistogram::from_parts(b.iter().copied(), sum, min, max)
+        };
         assert_eq!(
-            f([(BUCKETS, 1)], 0, Nanos(0), Nanos(0)).unwrap_err(),
+            f(&[(BUCKETS, 1)], 0, Nanos(0), Nanos(0)).unwrap_err(),
             HistogramPartsError::Index(BUCKETS)
         );
         assert_eq!(
-            f([(1, u64::MAX), (2, 1)], 0, Nanos(1_000), Nanos(2_000)).unwrap_err(),
+            f(&[(1, u64::MAX), (2, 1)], 0, Nanos(1_000), Nanos(2_000)).unwrap_err(),
             HistogramPartsError::Overflow
         );
         // Extremes outside their buckets, a sum that is not count x [min, max].
-        assert!(f([(3, 1)], 3_500, Nanos(5_000), Nanos(5_000)).is_err());
-        assert!(f([(3, 2)], 100, Nanos(3_000), Nanos(3_999)).is_err());
-        assert!(f([], 5, Nanos(0), Nanos(0)).is_err());
-        assert!(f([(3, 2)], 7_000, Nanos(3_000), Nanos(3_999)).is_ok());
+        assert!(f(&[(3, 1)], 3_500, Nanos(5_000), Nanos(5_000)).is_err());
+        assert!(f(&[(3, 2)], 100, Nanos(3_000), Nanos(3_999)).is_err());
+        assert!(f(&[], 5, Nanos(0), Nanos(0)).is_err());
+        assert!(f(&[(3, 2)], 7_000, Nanos(3_000), Nanos(3_999)).is_ok());
     }
 
     #[test]

@@ -43,4 +43,5 @@ pub mod gantt;
 pub mod oracle;
 pub mod prompt;
 pub mod run;
+pub mod soak;
 pub mod supervise;

@@ -9,6 +9,7 @@ pub mod eval;
 pub mod monitor;
 pub mod run;
 pub mod sim;
+pub mod soak;
 pub mod supervise;
 
 /// PACE: a real-time executive that lets a reasoning LLM plan a robot's next action while
@@ -51,6 +52,10 @@ pub enum Command {
     Goal(supervise::GoalArgs),
     /// Print a running supervisor's status (state, goal and step, queue, counters).
     Status(supervise::StatusArgs),
+    /// Soak a supervisor under stress-ng load: goals back to back in windows alternating
+    /// with cyclictest at the execution thread's priority, interval and core; writes
+    /// report.md, report.json and latency.svg/png.
+    Soak(soak::SoakArgs),
 }
 
 /// Runs the parsed command; returns the process exit code.
@@ -66,5 +71,6 @@ pub fn run(cli: Cli) -> std::process::ExitCode {
         Command::Supervise(args) => supervise::supervise(args),
         Command::Goal(args) => supervise::goal(args),
         Command::Status(args) => supervise::status(args),
+        Command::Soak(args) => soak::run(args),
     }
 }

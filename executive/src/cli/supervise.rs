@@ -10,6 +10,7 @@ use clap::Args;
 use pace_drivers::time::{Clock, MonotonicClock};
 
 use crate::supervise::config::SuperviseConfig;
+use crate::supervise::client::{Client, ClientError, liveness};
 use crate::supervise::proto::{
     Goal, GoalRequest, GoalResult, Outcome, ServiceError, Services, Status, Verdict,
 };
@@ -95,47 +96,47 @@ pub struct GoalArgs {
 
 /// Why `pace goal` or `pace status` could not get an answer.
 #[derive(Debug, thiserror::Error)]
-enum ClientError {
+enum CliError {
     #[error(transparent)]
-    Services(#[from] ServiceError),
+    Client(#[from] ClientError),
     #[error("{0}")]
     Usage(String),
-    #[error("no answer from the supervisor under {prefix:?} within {secs} s")]
-    NoAnswer { prefix: String, secs: f64 },
-    #[error("the supervisor under {prefix:?} stopped publishing its status for {secs:.1} s")]
-    Gone { prefix: String, secs: f64 },
-    #[error("iceoryx2: {0}")]
-    Port(String),
-    #[error("malformed message from the supervisor: {0}")]
-    Decode(#[from] crate::supervise::proto::DecodeError),
-    #[error("interrupted")]
-    Interrupted,
 }
 
-impl ClientError {
+impl From<ServiceError> for CliError {
+    fn from(e: ServiceError) -> Self {
+        CliError::Client(e.into())
+    }
+}
+
+impl From<crate::supervise::proto::DecodeError> for CliError {
+    fn from(e: crate::supervise::proto::DecodeError) -> Self {
+        CliError::Client(e.into())
+    }
+}
+
+impl CliError {
     fn code(&self) -> ExitCode {
         match self {
-            ClientError::Services(ServiceError::NoSupervisor { .. })
-            | ClientError::NoAnswer { .. }
-            | ClientError::Gone { .. } => ExitCode::from(EXIT_NO_SUPERVISOR),
-            ClientError::Interrupted => ExitCode::from(crate::cli::run::EXIT_INTERRUPTED),
+            CliError::Client(
+                ClientError::Services(ServiceError::NoSupervisor { .. })
+                | ClientError::NoAnswer { .. }
+                | ClientError::Gone { .. },
+            ) => ExitCode::from(EXIT_NO_SUPERVISOR),
+            CliError::Client(ClientError::Interrupted) => {
+                ExitCode::from(crate::cli::run::EXIT_INTERRUPTED)
+            }
             _ => ExitCode::FAILURE,
         }
     }
 }
 
-fn seconds(what: &str, s: f64) -> Result<Duration, ClientError> {
+fn seconds(what: &str, s: f64) -> Result<Duration, CliError> {
     if s.is_finite() && s > 0.0 && s < 1e9 {
         Ok(Duration::from_secs_f64(s))
     } else {
-        Err(ClientError::Usage(format!("{what} must be > 0, not {s}")))
+        Err(CliError::Usage(format!("{what} must be > 0, not {s}")))
     }
-}
-
-/// How long without a status message before a waiting client calls the supervisor gone:
-/// ten heartbeat periods, at least 2 s.
-fn liveness(period_s: f64) -> Duration {
-    Duration::from_secs_f64((10.0 * period_s).max(2.0))
 }
 
 /// Runs `pace goal`.
@@ -150,52 +151,21 @@ pub fn goal(a: GoalArgs) -> ExitCode {
     }
 }
 
-fn submit(a: &GoalArgs) -> Result<ExitCode, ClientError> {
+fn submit(a: &GoalArgs) -> Result<ExitCode, CliError> {
     let timeout = seconds("--timeout", a.timeout)?;
     let pid = std::process::id();
-    let req = GoalRequest::encode(&Goal {
+    let goal = Goal {
         task: a.task.clone(),
         seed: a.seed,
         method: a.method.clone(),
         dataset: a.dataset.clone(),
         client_ref: u64::from(pid),
-    })
-    .map_err(|e| ClientError::Usage(e.to_string()))?;
-    let svc = Services::open(&a.prefix, &format!("pace-goal-{pid}"))?;
-    // Subscribed before the submission, so the result cannot pass unseen.
-    let (results, status) = if a.wait {
-        let r = svc.result_sub()?;
-        let s = svc.status_sub()?;
-        (Some(r), Some(s))
-    } else {
-        (None, None)
     };
-    let client = svc
-        .goal
-        .client_builder()
-        .create()
-        .map_err(|e| ClientError::Port(format!("goal client: {e:?}")))?;
-    let pending = client
-        .send_copy(req)
-        .map_err(|e| ClientError::Port(format!("goal request: {e:?}")))?;
-    let until = Instant::now() + timeout;
-    let answer = loop {
-        match pending.receive() {
-            Ok(Some(r)) => break r.payload().decode()?,
-            Ok(None) => {}
-            Err(e) => return Err(ClientError::Port(format!("goal response: {e:?}"))),
-        }
-        if Instant::now() >= until {
-            return Err(ClientError::NoAnswer {
-                prefix: a.prefix.clone(),
-                secs: a.timeout,
-            });
-        }
-        if svc.node.wait(Duration::from_millis(1)).is_err() {
-            return Err(ClientError::Interrupted);
-        }
-    };
-    drop(pending);
+    // Refused before any service is opened: a text that does not fit is a usage error.
+    GoalRequest::encode(&goal).map_err(|e| CliError::Usage(e.to_string()))?;
+    // Subscribed to results before the submission, so the result cannot pass unseen.
+    let mut client = Client::open(&a.prefix, &format!("pace-goal-{pid}"))?;
+    let answer = client.submit(&goal, timeout)?;
     if answer.verdict != Verdict::Accepted {
         if a.json {
             println!(
@@ -209,7 +179,7 @@ fn submit(a: &GoalArgs) -> Result<ExitCode, ClientError> {
         );
         return Ok(ExitCode::from(EXIT_REJECTED));
     }
-    let (Some(results), Some(status)) = (results, status) else {
+    if !a.wait {
         if a.json {
             println!(
                 "{}",
@@ -223,41 +193,14 @@ fn submit(a: &GoalArgs) -> Result<ExitCode, ClientError> {
             );
         }
         return Ok(ExitCode::SUCCESS);
-    };
+    }
     if !a.json {
         eprintln!(
             "pace goal: accepted goal {} ({} ahead of it); waiting for its result",
             answer.goal_id, answer.ahead
         );
     }
-    let mut last_beat = Instant::now();
-    let mut alive = liveness(0.2);
-    let result = loop {
-        while let Ok(Some(s)) = status.receive() {
-            last_beat = Instant::now();
-            if let Ok(st) = s.payload().decode() {
-                alive = liveness(st.period_s);
-            }
-        }
-        let mut found = None;
-        while let Ok(Some(r)) = results.receive() {
-            if r.payload().goal_id == answer.goal_id {
-                found = Some(r.payload().decode()?);
-            }
-        }
-        if let Some(r) = found {
-            break r;
-        }
-        if last_beat.elapsed() > alive {
-            return Err(ClientError::Gone {
-                prefix: a.prefix.clone(),
-                secs: last_beat.elapsed().as_secs_f64(),
-            });
-        }
-        if svc.node.wait(Duration::from_millis(2)).is_err() {
-            return Err(ClientError::Interrupted);
-        }
-    };
+    let result = client.wait_result(answer.goal_id, Duration::from_millis(2), || false)?;
     Ok(print_result(&result, a.json))
 }
 
@@ -342,7 +285,7 @@ pub fn status(a: StatusArgs) -> ExitCode {
     }
 }
 
-fn watch_status(a: &StatusArgs) -> Result<(), ClientError> {
+fn watch_status(a: &StatusArgs) -> Result<(), CliError> {
     let timeout = seconds("--timeout", a.timeout)?;
     let svc = Services::open(&a.prefix, &format!("pace-status-{}", std::process::id()))?;
     let sub = svc.status_sub()?;
@@ -366,7 +309,7 @@ fn watch_status(a: &StatusArgs) -> Result<(), ClientError> {
             }
         }
         if last.elapsed() > alive {
-            return Err(if seen {
+            return Err(CliError::Client(if seen {
                 ClientError::Gone {
                     prefix: a.prefix.clone(),
                     secs: last.elapsed().as_secs_f64(),
@@ -376,10 +319,10 @@ fn watch_status(a: &StatusArgs) -> Result<(), ClientError> {
                     prefix: a.prefix.clone(),
                     secs: a.timeout,
                 }
-            });
+            }));
         }
         if svc.node.wait(Duration::from_millis(5)).is_err() {
-            return Err(ClientError::Interrupted);
+            return Err(ClientError::Interrupted.into());
         }
     }
 }

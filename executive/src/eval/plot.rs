@@ -64,7 +64,7 @@ pub const LOG_SCALE_RATIO: f64 = 10.0;
 /// The embedded font (see the module docs and `executive/assets/README.md`).
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans-subset.ttf");
 /// The family the font is registered as (the SVG's `font-family`).
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 // Text sizes in plotters' unit (about 1.24 x the em size; the SVG's font-size is
 // size / 1.24).
@@ -74,8 +74,8 @@ const TICK_SIZE: f64 = 15.0;
 const DESC_SIZE: f64 = 17.0;
 const LABEL_SIZE: f64 = 14.0;
 
-const BASELINE_COLOR: RGBColor = RGBColor(31, 119, 180);
-const PACE_COLOR: RGBColor = RGBColor(214, 39, 40);
+pub(crate) const BASELINE_COLOR: RGBColor = RGBColor(31, 119, 180);
+pub(crate) const PACE_COLOR: RGBColor = RGBColor(214, 39, 40);
 const FRONTIER_COLOR: RGBColor = RGBColor(70, 70, 70);
 const LEADER_COLOR: RGBColor = RGBColor(150, 150, 150);
 
@@ -167,7 +167,7 @@ pub enum PlotError {
     },
 }
 
-fn draw_err(e: impl std::fmt::Display) -> PlotError {
+pub(crate) fn draw_err(e: impl std::fmt::Display) -> PlotError {
     PlotError::Draw(e.to_string())
 }
 
@@ -240,7 +240,7 @@ fn validate(points: &[ParetoPoint]) -> Result<(), PlotError> {
 }
 
 /// Registers the embedded font with plotters once per process.
-fn ensure_font() -> Result<(), PlotError> {
+pub(crate) fn ensure_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED
         .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
@@ -977,7 +977,7 @@ pub fn pareto_png(points: &[ParetoPoint], title: &str) -> Result<Vec<u8>, PlotEr
     encode_png(&rgb, WIDTH, HEIGHT)
 }
 
-fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, PlotError> {
+pub(crate) fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, PlotError> {
     let png_err = |e: png::EncodingError| PlotError::Png(e.to_string());
     let mut out = Vec::new();
     let mut enc = png::Encoder::new(&mut out, w, h);

@@ -8,6 +8,7 @@
 //! signals; it never waits on an episode); one worker thread runs the episodes, each of
 //! which starts its own stage threads.
 
+pub mod client;
 pub mod config;
 pub mod proto;
 

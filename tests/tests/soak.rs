@@ -1,0 +1,126 @@
+//! `pace soak` end to end: a short soak under a CPU load writes its report, JSON and
+//! plot, with episodes and cyclictest both measured and every trace record written.
+//! Invariants only: no timing upper bound is asserted (DESIGN.md section 11).
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+const CHILD_ENV: &str = "PACE_TESTS_SOAK_CHILD";
+
+/// Not a test of its own: the entry point of the child processes started below.
+#[test]
+#[ignore = "entry point of the child process, started by the tests below"]
+fn child_pace() {
+    pace_tests::run_pace_child(CHILD_ENV);
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pace-soak-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A `pace` executable for the soak's own child (`pace supervise`): this test binary
+/// behind the child harness, its arguments passed as the harness wants them.
+fn pace_wrapper(dir: &std::path::Path) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let exe = std::env::current_exe().unwrap();
+    let script = format!(
+        "#!/bin/bash\nIFS=$'\\x1f'\nexport {CHILD_ENV}=\"$*\"\nexec {:?} --exact child_pace --ignored --nocapture --test-threads 1 --quiet\n",
+        exe
+    );
+    let p = dir.join("pace");
+    std::fs::write(&p, script).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    p
+}
+
+fn tool(name: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {name}")])
+        .stdout(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[test]
+fn a_short_soak_under_cpu_load_reports_both_sides_and_loses_no_record() {
+    if !tool("cyclictest") || !tool("stress-ng") {
+        // `pace soak` would install them with apt as root; a test does not.
+        eprintln!("skipped: cyclictest or stress-ng is not installed (tests/provision-peer.sh)");
+        return;
+    }
+    let dir = tmp("cpu");
+    let out = dir.join("out");
+    let wrapper = pace_wrapper(&dir);
+    let args = [
+        "soak",
+        "--duration",
+        "20s",
+        "--window",
+        "5s",
+        "--load",
+        "cpu",
+        "--time-scale",
+        "0.02",
+        "--tasks",
+        "0,3",
+        "--out",
+        out.to_str().unwrap(),
+        "--pace-bin",
+        wrapper.to_str().unwrap(),
+    ];
+    let o = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pace", "--ignored", "--nocapture"])
+        .args(["--test-threads", "1", "--quiet"])
+        .env(CHILD_ENV, args.join("\x1f"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let n = |p: &str| {
+        r.pointer(p)
+            .and_then(|v| v.as_u64())
+            .unwrap_or_else(|| panic!("{p} in {r}"))
+    };
+    assert_eq!(r["interrupted"], false);
+    assert!(n("/goals_done") > 0, "{stderr}");
+    assert_eq!(n("/lost_records"), 0);
+    assert_eq!(n("/trace/expected"), n("/trace/written"));
+    assert!(n("/pace/count") > 0);
+    assert!(n("/cyclictest/count") > 0);
+    assert_eq!(n("/faults_injected"), 0);
+    assert_eq!(n("/counts/bad_histograms"), 0);
+    // Ratios exist when both sides have samples.
+    assert!(r["p99_ratio"].as_f64().is_some_and(|x| x > 0.0));
+    assert!(r["p999_ratio"].as_f64().is_some_and(|x| x > 0.0));
+    // Four windows, alternating, each with samples.
+    let w = r["windows"].as_array().unwrap();
+    assert_eq!(w.len(), 4);
+    for (i, x) in w.iter().enumerate() {
+        let kind = if i % 2 == 0 { "episodes" } else { "cyclictest" };
+        assert_eq!(x["kind"], kind);
+        assert!(x["samples"].as_u64().unwrap() > 0, "{x}");
+    }
+    // The pooled count is the sum of the episodes' own.
+    let per_goal: u64 = r["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["wake_samples"].as_u64().unwrap())
+        .sum();
+    assert_eq!(per_goal, n("/pace/count"));
+    assert!(n("/rss/samples/0/1") > 0, "RSS sampled");
+    assert!(r["machine"]["cores"].as_u64().unwrap() > 0);
+    for f in ["report.md", "latency.svg", "latency.png"] {
+        let len = std::fs::metadata(out.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{f}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("ratio pace / cyclictest"), "{md}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
