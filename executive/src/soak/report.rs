@@ -272,7 +272,7 @@ mod tests {
         let (h, bad) = pool(&dumps);
         assert_eq!(bad, 0);
         assert_eq!(h.count(), 2000);
-        assert_eq!(h.percentile(0.995), Nanos::from_millis(5));
+        assert_eq!(h.percentile(0.999), Nanos::from_millis(5));
         assert_eq!(h.max(), Nanos::from_millis(5));
         // A dump that does not rebuild is skipped and counted.
         let broken = HistogramDump {
@@ -290,7 +290,8 @@ mod tests {
         a.record(Nanos::from_micros(30));
         b.record(Nanos::from_micros(10));
         let r = Ratios::of(&Figures::of(&a), &Figures::of(&b));
-        assert!((r.p99.unwrap() - 31.0 / 11.0).abs() < 1e-9, "{r:?}");
+        // One sample each: every percentile is clamped to the exact sample.
+        assert!((r.p99.unwrap() - 3.0).abs() < 1e-9, "{r:?}");
         assert!((r.max.unwrap() - 3.0).abs() < 1e-9);
         let none = Ratios::of(&Figures::of(&a), &Figures::default());
         assert_eq!(none, Ratios::default());
