@@ -284,13 +284,18 @@ impl LatencyHistogram {
             h.counts[i] = h.counts[i]
                 .checked_add(c)
                 .ok_or(HistogramPartsError::Overflow)?;
-            h.count = h.count.checked_add(c).ok_or(HistogramPartsError::Overflow)?;
+            h.count = h
+                .count
+                .checked_add(c)
+                .ok_or(HistogramPartsError::Overflow)?;
         }
         if h.count == 0 {
             return if sum == 0 {
                 Ok(h)
             } else {
-                Err(HistogramPartsError::Inconsistent("samples sum without samples"))
+                Err(HistogramPartsError::Inconsistent(
+                    "samples sum without samples",
+                ))
             };
         }
         let first = h.counts.iter().position(|c| *c > 0).unwrap_or(0);

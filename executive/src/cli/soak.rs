@@ -130,8 +130,12 @@ pub fn run(a: SoakArgs) -> ExitCode {
             eprintln!(
                 "pace soak: {} goals, p99 ratio {}, p99.9 ratio {}, {} lost records; report {}",
                 r.report.goals_done,
-                r.report.p99_ratio.map_or("n/a".into(), |v| format!("{v:.2}")),
-                r.report.p999_ratio.map_or("n/a".into(), |v| format!("{v:.2}")),
+                r.report
+                    .p99_ratio
+                    .map_or("n/a".into(), |v| format!("{v:.2}")),
+                r.report
+                    .p999_ratio
+                    .map_or("n/a".into(), |v| format!("{v:.2}")),
                 r.report.lost_records,
                 r.report_md.display()
             );

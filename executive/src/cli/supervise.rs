@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use pace_drivers::time::{Clock, MonotonicClock};
 
-use crate::supervise::config::SuperviseConfig;
 use crate::supervise::client::{Client, ClientError, liveness};
+use crate::supervise::config::SuperviseConfig;
 use crate::supervise::proto::{
     Goal, GoalRequest, GoalResult, Outcome, ServiceError, Services, Status, Verdict,
 };

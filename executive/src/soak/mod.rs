@@ -410,8 +410,8 @@ pub struct SoakReport {
 
 /// The goals in the order they are fed: task by task within a seed, then the next seed.
 fn goal_list(tasks: &[String], seeds: &[u64]) -> Result<Vec<(String, u64)>, SoakError> {
-    let found = crate::eval::suite::instances("synchronous", tasks, seeds)
-        .map_err(SoakError::Usage)?;
+    let found =
+        crate::eval::suite::instances("synchronous", tasks, seeds).map_err(SoakError::Usage)?;
     let rounds = found.iter().map(|(_, s)| s.len()).max().unwrap_or(0);
     let list: Vec<(String, u64)> = (0..rounds)
         .flat_map(|k| {
@@ -513,10 +513,17 @@ fn start_supervisor(
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    Ok((proc_, client.unwrap_or_else(|| unreachable!("loop breaks with a client"))))
+    Ok((
+        proc_,
+        client.unwrap_or_else(|| unreachable!("loop breaks with a client")),
+    ))
 }
 
-fn rss_sampler(pid: u32, t0: Instant, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<(f64, u64)>> {
+fn rss_sampler(
+    pid: u32,
+    t0: Instant,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<Vec<(f64, u64)>> {
     std::thread::spawn(move || {
         let mut v = Vec::new();
         let mut next = Instant::now();
@@ -555,7 +562,11 @@ struct Feeder {
 impl Feeder {
     /// Runs one goal to its result; `None` when interrupted before a result (the
     /// supervisor then publishes it while shutting down, read by [`Feeder::collect`]).
-    fn run_one(&mut self, window: usize, sup: &mut SupervisorProc) -> Result<Option<()>, SoakError> {
+    fn run_one(
+        &mut self,
+        window: usize,
+        sup: &mut SupervisorProc,
+    ) -> Result<Option<()>, SoakError> {
         let (task, seed) = self.goals[self.next % self.goals.len()].clone();
         self.next += 1;
         let started = Instant::now();
@@ -598,7 +609,8 @@ impl Feeder {
             }
             Err(e) => return Err(e.into()),
         };
-        self.records.push(record(window, &task, seed, &r, started.elapsed()));
+        self.records
+            .push(record(window, &task, seed, &r, started.elapsed()));
         Ok(Some(()))
     }
 }
@@ -801,14 +813,19 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
             w.length_s,
             w.goals,
             w.samples,
-            w.note.as_deref().map(|n| format!(" ({n})")).unwrap_or_default()
+            w.note
+                .as_deref()
+                .map(|n| format!(" ({n})"))
+                .unwrap_or_default()
         );
         window_records.push(w);
         if failure.is_some() {
             break;
         }
         if !load.is_running() {
-            failure = Some(SoakError::Supervisor("stress-ng stopped during the soak".into()));
+            failure = Some(SoakError::Supervisor(
+                "stress-ng stopped during the soak".into(),
+            ));
             break;
         }
     }
@@ -873,7 +890,10 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let md_path = out.join("report.md");
     std::fs::write(&md_path, markdown(&report)).map_err(io_err(&md_path))?;
     if let Some(e) = failure {
-        eprintln!("pace soak: stopped early: {e} (report of what ran: {})", md_path.display());
+        eprintln!(
+            "pace soak: stopped early: {e} (report of what ran: {})",
+            md_path.display()
+        );
         return Err(e);
     }
     Ok(SoakRun {
@@ -937,7 +957,10 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         for (cause, k) in &g.check.gap_causes {
             *counts.gap_misses_by_cause.entry(cause.clone()).or_default() += k;
         }
-        for (pool, name) in pools.iter_mut().zip(["wake_up", "end_lateness", "cut_lateness"]) {
+        for (pool, name) in pools
+            .iter_mut()
+            .zip(["wake_up", "end_lateness", "cut_lateness"])
+        {
             match dump_at(&g.summary, name) {
                 Some(d) => pool.push(d),
                 None => counts.bad_histograms += 1,
@@ -1033,13 +1056,21 @@ pub fn markdown(r: &SoakReport) -> String {
         r.windows.len(),
         r.window_s,
         r.ran_s,
-        if r.load_args.is_empty() { "(none)" } else { &r.load_args },
+        if r.load_args.is_empty() {
+            "(none)"
+        } else {
+            &r.load_args
+        },
         r.method,
         r.time_scale,
         r.server.as_deref().unwrap_or("synthetic (in-process)")
     );
     let _ = writeln!(m, "## Machine\n");
-    let la = |x: Option<[f64; 3]>| x.map_or("n/a".into(), |a| format!("{:.2} {:.2} {:.2}", a[0], a[1], a[2]));
+    let la = |x: Option<[f64; 3]>| {
+        x.map_or("n/a".into(), |a| {
+            format!("{:.2} {:.2} {:.2}", a[0], a[1], a[2])
+        })
+    };
     let _ = writeln!(
         m,
         "- kernel {} ({}), preemption {}, {} cores\n- load average at start {}, at end {}\n\
@@ -1061,8 +1092,14 @@ pub fn markdown(r: &SoakReport) -> String {
         100.0 * r.steal_share_cyclictest
     );
     let _ = writeln!(m, "## Wake-up latency, pooled (µs)\n");
-    let _ = writeln!(m, "| | samples | p50 | p90 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|---:|---:|");
-    for (name, f) in [("pace execution thread", &r.pace), ("cyclictest", &r.cyclictest)] {
+    let _ = writeln!(
+        m,
+        "| | samples | p50 | p90 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|---:|---:|"
+    );
+    for (name, f) in [
+        ("pace execution thread", &r.pace),
+        ("cyclictest", &r.cyclictest),
+    ] {
         let _ = writeln!(
             m,
             "| {name} | {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.0} |",
@@ -1087,7 +1124,10 @@ pub fn markdown(r: &SoakReport) -> String {
         r.cyclictest_command, r.cyclictest_overflows
     );
     let _ = writeln!(m, "## Deadlines (µs, pooled)\n");
-    let _ = writeln!(m, "| | samples | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|---:|");
+    let _ = writeln!(
+        m,
+        "| | samples | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|---:|"
+    );
     for (name, f) in [
         ("action end lateness", &r.end_lateness),
         ("watchdog cut lateness", &r.cut_lateness),
@@ -1148,7 +1188,10 @@ pub fn markdown(r: &SoakReport) -> String {
         r.rss.warmup_s,
         opt(r.rss.slope_kib_per_min, 1)
     );
-    let _ = writeln!(m, "## Windows\n\n| # | kind | start s | length s | drain s | goals | samples | steal % | note |\n|---:|---|---:|---:|---:|---:|---:|---:|---|");
+    let _ = writeln!(
+        m,
+        "## Windows\n\n| # | kind | start s | length s | drain s | goals | samples | steal % | note |\n|---:|---|---:|---:|---:|---:|---:|---:|---|"
+    );
     for w in &r.windows {
         let _ = writeln!(
             m,

@@ -55,7 +55,11 @@ fn render<DB: DrawingBackend>(
 ) -> Result<(), PlotError> {
     ensure_font()?;
     root.fill(&WHITE).map_err(draw_err)?;
-    let max_us = pace.max().as_micros_f64().max(peer.max().as_micros_f64()).max(10.0);
+    let max_us = pace
+        .max()
+        .as_micros_f64()
+        .max(peer.max().as_micros_f64())
+        .max(10.0);
     let bins = ((max_us / LO_US).log10() * BINS_PER_DECADE).ceil() as usize + 1;
     let series = [
         ("pace execution thread", pace, PACE_COLOR),
@@ -109,7 +113,10 @@ fn render<DB: DrawingBackend>(
                     color.stroke_width(1),
                 )))
                 .map_err(draw_err)?
-                .label(format!("{name} p99 = {}", crate::eval::plot::format_tick(p99)))
+                .label(format!(
+                    "{name} p99 = {}",
+                    crate::eval::plot::format_tick(p99)
+                ))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1))
                 });

@@ -26,10 +26,14 @@ pub enum WindowKind {
 pub enum ScheduleError {
     /// A window that is not a whole number of seconds (cyclictest's `-D` resolution), at
     /// least one.
-    #[error("--window must be a whole number of seconds, at least 1 (cyclictest runs whole seconds), not {0:?}")]
+    #[error(
+        "--window must be a whole number of seconds, at least 1 (cyclictest runs whole seconds), not {0:?}"
+    )]
     Window(Duration),
     /// Not even one pair of windows fits.
-    #[error("--duration {duration:?} holds no pair of {window:?} windows (episodes, then cyclictest)")]
+    #[error(
+        "--duration {duration:?} holds no pair of {window:?} windows (episodes, then cyclictest)"
+    )]
     TooShort {
         /// The duration.
         duration: Duration,
@@ -231,10 +235,7 @@ mod tests {
     fn windows_alternate_in_equal_pairs_within_the_duration() {
         use WindowKind::{Cyclictest as C, Episodes as E};
         let w = Duration::from_secs(5);
-        assert_eq!(
-            schedule(Duration::from_secs(20), w).unwrap(),
-            [E, C, E, C]
-        );
+        assert_eq!(schedule(Duration::from_secs(20), w).unwrap(), [E, C, E, C]);
         // A remainder shorter than a pair is not run (it would not be equal).
         assert_eq!(schedule(Duration::from_secs(29), w).unwrap().len(), 4);
         assert_eq!(
@@ -312,7 +313,11 @@ mod tests {
         assert_eq!(c.gap_causes.get("prefill"), Some(&2));
         assert_eq!(c.bad_lines, 0);
         // A missing step and a torn summary line: two records lost.
-        let torn = full.replace("{\"kind\":\"step\",\"step\":1,\"gap_cause\":\"prefill\"}\n", "")
+        let torn = full
+            .replace(
+                "{\"kind\":\"step\",\"step\":1,\"gap_cause\":\"prefill\"}\n",
+                "",
+            )
             .replace("{\"kind\":\"summary\",\"steps\":3}\n", "{\"kind\":\"summ");
         let c = TraceCheck::of(&torn);
         assert_eq!((c.written(), c.lost(3), c.bad_lines), (2, 2, 1));
@@ -326,7 +331,16 @@ mod tests {
     fn the_rss_slope_leaves_out_the_warm_up() {
         // Growth in the first 20 s (warm-up of a 100 s run), flat after.
         let s: Vec<(f64, f64)> = (0..100)
-            .map(|t| (t as f64, if t < 20 { 1000.0 + 50.0 * t as f64 } else { 2000.0 }))
+            .map(|t| {
+                (
+                    t as f64,
+                    if t < 20 {
+                        1000.0 + 50.0 * t as f64
+                    } else {
+                        2000.0
+                    },
+                )
+            })
             .collect();
         let (warm, slope) = rss_slope(&s, 100.0);
         assert_eq!(warm, 20.0);
