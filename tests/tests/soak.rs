@@ -47,7 +47,12 @@ fn tool(name: &str) -> bool {
 #[test]
 fn a_short_soak_under_cpu_load_reports_both_sides_and_loses_no_record() {
     if !tool("cyclictest") || !tool("stress-ng") {
-        // `pace soak` would install them with apt as root; a test does not.
+        // `pace soak` would install them with apt as root; a test does not. CI
+        // provisions them (tests/run-all.sh), so there a missing tool is a failure.
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "cyclictest or stress-ng is not installed: tests/provision-peer.sh"
+        );
         eprintln!("skipped: cyclictest or stress-ng is not installed (tests/provision-peer.sh)");
         return;
     }
