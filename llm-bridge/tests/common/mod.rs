@@ -216,27 +216,39 @@ pub fn check_hard_budget_exact(t: &Target, budgets: &[u32]) {
 }
 
 /// A deadline cut ends the thought, not before the deadline, and the answer phase returns
-/// text. (How soon after the deadline is measured in `bench/`, not asserted here.)
+/// text. (How soon after the deadline is measured in `bench/`, not asserted here.) A CPU
+/// server on a loaded machine may not stream a token before a short deadline; such a cut,
+/// before the first token, is legitimate, so the deadline doubles (up to 8x) until one
+/// attempt cuts a thought that had started.
 pub fn check_deadline_cut(t: &Target, after: Duration) {
     let mut s = t.session();
     warm_up(&mut s, t);
-    let mut req = t.request(3000);
-    let t0 = Instant::now();
-    req.deadline = Some(t0 + after);
-    let out = s.think(&req).expect("think");
-    assert_eq!(out.stop_reason, StopReason::DeadlineCut, "{out:?}");
-    let thinking = Duration::from_secs_f64(out.timings.thinking_ms / 1e3);
+    let mut cut_mid_thought = None;
+    for attempt in 0..4u32 {
+        let after = after * 2u32.pow(attempt);
+        let mut req = t.request(3000);
+        let t0 = Instant::now();
+        req.deadline = Some(t0 + after);
+        let out = s.think(&req).expect("think");
+        assert_eq!(out.stop_reason, StopReason::DeadlineCut, "{out:?}");
+        let thinking = Duration::from_secs_f64(out.timings.thinking_ms / 1e3);
+        assert!(
+            thinking + Duration::from_millis(2) >= after,
+            "ended before the deadline: {out:?}"
+        );
+        assert!(out.timings.cut_latency_us.is_some(), "{out:?}");
+        assert!(out.thinking_tokens < 3000, "{out:?}");
+        assert!(!out.answer.trim().is_empty(), "{out:?}");
+        assert!(out.timings.cut_to_first_answer_token_ms.is_some());
+        if out.thinking_tokens > 0 {
+            cut_mid_thought = Some(out);
+            break;
+        }
+    }
     assert!(
-        thinking + Duration::from_millis(2) >= after,
-        "ended before the deadline: {out:?}"
+        cut_mid_thought.is_some(),
+        "no thinking token within 8x the deadline {after:?}"
     );
-    assert!(out.timings.cut_latency_us.is_some(), "{out:?}");
-    assert!(
-        out.thinking_tokens > 0 && out.thinking_tokens < 3000,
-        "{out:?}"
-    );
-    assert!(!out.answer.trim().is_empty(), "{out:?}");
-    assert!(out.timings.cut_to_first_answer_token_ms.is_some());
 }
 
 /// Another thread's `Cutter::cut` ends the thought; the answer follows.
