@@ -1,6 +1,7 @@
 //! Server dialects: how a request body is built and a stream chunk is read for each kind
 //! of OpenAI-compatible server.
 
+use crate::constraint::{self, ConstraintField};
 use crate::error::ApiError;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
@@ -195,6 +196,8 @@ pub(crate) struct BodySpec<'a> {
     /// Server-side thinking budget (ServerBudget / LiveControl), with the delimiters.
     pub server_budget: Option<ServerBudgetSpec<'a>>,
     pub live_control: bool,
+    /// The exact texts the answer may be (answer requests only), in the dialect's field.
+    pub choices: Option<&'a [String]>,
 }
 
 #[derive(Debug, Clone)]
@@ -280,10 +283,29 @@ pub(crate) fn build_body(dialect: Dialect, spec: &BodySpec<'_>) -> Value {
             Dialect::OpenAi => {}
         }
     }
+    if let Some(texts) = spec.choices {
+        insert_choices(dialect, &mut m, texts);
+    }
     for (k, v) in &spec.sampling.extra {
         m.insert(k.clone(), v.clone());
     }
     Value::Object(m)
+}
+
+/// Puts answer choices into a body in the dialect's field (none for the generic API).
+fn insert_choices(dialect: Dialect, m: &mut Map<String, Value>, texts: &[String]) {
+    match dialect.constraint_field() {
+        Some(ConstraintField::Grammar) => {
+            m.insert("grammar".into(), json!(constraint::gbnf(texts)));
+        }
+        Some(ConstraintField::StructuredOutputsChoice) => {
+            m.insert("structured_outputs".into(), json!({ "choice": texts }));
+        }
+        Some(ConstraintField::Regex) => {
+            m.insert("regex".into(), json!(constraint::regex(texts)));
+        }
+        None => {}
+    }
 }
 
 /// One chat message.
@@ -308,6 +330,8 @@ pub(crate) struct ChatBodySpec<'a> {
     /// `false`: ask the chat template not to think (`chat_template_kwargs.enable_thinking`,
     /// sent to vLLM, SGLang and llama.cpp only).
     pub thinking: bool,
+    /// The exact texts the answer may be (answer requests only), in the dialect's field.
+    pub choices: Option<&'a [String]>,
 }
 
 pub(crate) fn build_chat_body(dialect: Dialect, spec: &ChatBodySpec<'_>) -> Value {
@@ -357,6 +381,9 @@ pub(crate) fn build_chat_body(dialect: Dialect, spec: &ChatBodySpec<'_>) -> Valu
             "chat_template_kwargs".into(),
             json!({"enable_thinking": false}),
         );
+    }
+    if let Some(texts) = spec.choices {
+        insert_choices(dialect, &mut m, texts);
     }
     for (k, v) in &spec.sampling.extra {
         m.insert(k.clone(), v.clone());
@@ -563,6 +590,7 @@ mod tests {
                     message: "x",
                 }),
                 live_control: false,
+                choices: None,
             },
         );
         assert_eq!(b["max_tokens"], 77);
@@ -579,6 +607,7 @@ mod tests {
                 sampling: &s,
                 server_budget: None,
                 live_control: false,
+                choices: None,
             },
         );
         assert_eq!(n["n_predict"], 5);
@@ -597,6 +626,7 @@ mod tests {
                     message: "x",
                 }),
                 live_control: false,
+                choices: None,
             },
         );
         assert_eq!(sg["custom_params"]["thinking_budget"], 64);
@@ -754,6 +784,7 @@ mod tests {
                     thinking_budget: budget,
                     continue_final: cont,
                     thinking,
+                    choices: None,
                 },
             )
         };
@@ -781,6 +812,66 @@ mod tests {
     }
 
     #[test]
+    fn answer_choices_go_into_each_dialects_field() {
+        let s = Sampling::default();
+        let texts = vec![" a(\"x\")".to_string(), " b".to_string()];
+        let body = |d: Dialect, choices: Option<&[String]>| {
+            build_body(
+                d,
+                &BodySpec {
+                    prompt: "p",
+                    max_tokens: 30,
+                    stop: &[],
+                    model: None,
+                    sampling: &s,
+                    server_budget: None,
+                    live_control: false,
+                    choices,
+                },
+            )
+        };
+        for d in [Dialect::LlamaCpp, Dialect::LlamaCppNative] {
+            assert_eq!(
+                body(d, Some(&texts))["grammar"],
+                r#"root ::= " a(\"x\")" | " b""#
+            );
+        }
+        assert_eq!(
+            body(Dialect::Vllm, Some(&texts))["structured_outputs"],
+            json!({"choice": [" a(\"x\")", " b"]})
+        );
+        assert_eq!(
+            body(Dialect::SgLang, Some(&texts))["regex"],
+            r#" a\("x"\)| b"#
+        );
+        let generic = body(Dialect::OpenAi, Some(&texts));
+        let none = body(Dialect::Vllm, None);
+        for b in [&generic, &none] {
+            for k in ["grammar", "structured_outputs", "regex"] {
+                assert!(b.get(k).is_none(), "{k} in {b}");
+            }
+        }
+        let chat = build_chat_body(
+            Dialect::LlamaCpp,
+            &ChatBodySpec {
+                messages: &[],
+                max_tokens: 30,
+                stop: &[],
+                model: None,
+                sampling: &s,
+                thinking_budget: None,
+                continue_final: true,
+                thinking: true,
+                choices: Some(&texts),
+            },
+        );
+        assert_eq!(
+            chat["grammar"],
+            body(Dialect::LlamaCpp, Some(&texts))["grammar"]
+        );
+    }
+
+    #[test]
     fn sampling_goes_out_as_the_decimals_given() {
         let mut s = Sampling::default();
         let body = |s: &Sampling| {
@@ -794,6 +885,7 @@ mod tests {
                     sampling: s,
                     server_budget: None,
                     live_control: false,
+                    choices: None,
                 },
             ))
             .unwrap()

@@ -33,6 +33,7 @@
 //! assert!(out.answer.contains("Action:"));
 //! ```
 
+pub mod constraint;
 pub mod dialect;
 pub mod error;
 pub mod oracle;
@@ -44,6 +45,7 @@ pub mod sse;
 pub mod synthetic;
 pub mod template;
 
+pub use constraint::ConstraintField;
 pub use dialect::{ChatAnswer, Dialect, Endpoint, Sampling, ThinkEnd};
 pub use error::{
     ApiError, ErrorCode, OracleError, Phase, ProbeError, ServeError, StreamErrorForm, ThinkError,

@@ -12,6 +12,7 @@
 //! connection, which it does as soon as its blocking read returns (the next chunk); the
 //! server sees the disconnect then.
 
+use crate::constraint::{ConstraintField, answer_texts};
 use crate::dialect::{
     BodySpec, ChatAnswer, ChatBodySpec, ChatMessage, ChunkError, Delta, Dialect, Endpoint, Finish,
     Sampling, ServerBudgetSpec, ThinkEnd, build_body, build_chat_body, decode_chunk,
@@ -116,6 +117,14 @@ pub struct ThinkRequest {
     /// non-thinking requests); an in-stream ending (server budget, live control) cannot
     /// inject it.
     pub answer_prefix: String,
+    /// The answers the answer phase may give (e.g. the valid actions), each the text
+    /// after `answer_prefix`; empty: unconstrained. Every request that only asks for the
+    /// answer carries them in the dialect's field ([`Dialect::constraint_field`]: a GBNF
+    /// `grammar`, vLLM `structured_outputs.choice`, SGLang `regex`), never a thinking
+    /// request. An answer that comes in the thinking stream (natural end on the chat
+    /// endpoint, server budget, live control) and the generic dialect stay unconstrained;
+    /// [`ThinkOutcome::answer_constraint`] and its note say which happened.
+    pub answer_choices: Vec<String>,
     /// Sampling parameters.
     pub sampling: Sampling,
     /// Delimiters and early-stopping sentence.
@@ -167,6 +176,7 @@ impl ThinkRequest {
             c_output: 30,
             answer_stop: Vec::new(),
             answer_prefix: String::new(),
+            answer_choices: Vec::new(),
             sampling: Sampling::default(),
             delimiters: Delimiters::default(),
             tag: 0,
@@ -196,6 +206,8 @@ impl ThinkOutcome {
             budget_enforced_by: None,
             budget_note: None,
             chat_answer: None,
+            answer_constraint: None,
+            answer_constraint_note: None,
         }
     }
 }
@@ -330,6 +342,11 @@ pub struct ThinkOutcome {
     /// Chat endpoint: how the answer after a cut thought was asked for (`None`: the answer
     /// came in the thinking stream, or the completions endpoint).
     pub chat_answer: Option<ChatAnswer>,
+    /// The field the answer request carried the request's answer choices in (`None`: no
+    /// choices, or they could not be sent: see the note).
+    pub answer_constraint: Option<ConstraintField>,
+    /// Why the request's answer choices did not constrain the answer.
+    pub answer_constraint_note: Option<String>,
 }
 
 /// Kind of a streamed event.
@@ -625,6 +642,11 @@ impl Session {
         if req.c_output == 0 {
             return Err(ThinkError::InvalidRequest("c_output must be > 0".into()));
         }
+        if let Some(i) = req.answer_choices.iter().position(|c| c.trim().is_empty()) {
+            return Err(ThinkError::InvalidRequest(format!(
+                "answer_choices[{i}] is empty"
+            )));
+        }
         // Arm the cutter: forget cuts aimed at an earlier thought.
         while self.cut_rx.try_recv().is_ok() {}
         {
@@ -686,6 +708,8 @@ impl Session {
                 message: &d.early_stop,
             }),
             live_control: self.cfg.think_end == ThinkEnd::LiveControl,
+            // The thought is free: choices bind the answer only.
+            choices: None,
         };
         let body = build_body(self.cfg.dialect, &spec);
         let stream = self.open(self.cfg.dialect.completions_path(), &body, Phase::Thinking);
@@ -807,6 +831,7 @@ impl Session {
         match end {
             ThinkEnding::InStream { reason, ended_by } => {
                 // Single-stream: the answer was in the same stream.
+                Self::note_in_stream_answer(req, &mut out);
                 out.stop_reason = st.cut_reason.unwrap_or(reason);
                 if st.cut_reason.is_none() {
                     out.ended_by = ended_by;
@@ -911,6 +936,7 @@ impl Session {
                 });
                 out.answer.push_str(&req.answer_prefix);
             }
+            let choices = self.answer_constraint(req, prefixed, &mut out);
             let body = build_chat_body(
                 dialect,
                 &ChatBodySpec {
@@ -922,6 +948,7 @@ impl Session {
                     thinking_budget: None,
                     continue_final: prefixed,
                     thinking: false,
+                    choices: choices.as_deref(),
                 },
             );
             self.answer_stream(&body, path, prefixed, t0, &mut out, on_event)?;
@@ -974,6 +1001,8 @@ impl Session {
                 thinking_budget: server_budget.then_some(req.hard_budget),
                 continue_final: false,
                 thinking: true,
+                // The thought is free: choices bind the answer only.
+                choices: None,
             },
         );
         let stream = self.open(path, &body, Phase::Thinking);
@@ -1100,6 +1129,7 @@ impl Session {
         out.thinking = std::mem::take(&mut st.thinking);
         match end {
             ThinkEnding::InStream { reason, ended_by } => {
+                Self::note_in_stream_answer(req, &mut out);
                 out.stop_reason = reason;
                 out.ended_by = ended_by;
                 out.answer = std::mem::take(&mut st.answer);
@@ -1137,6 +1167,7 @@ impl Session {
                     });
                     out.answer.push_str(&req.answer_prefix);
                     out.chat_answer = Some(ChatAnswer::Continue);
+                    let choices = self.answer_constraint(req, true, &mut out);
                     build_chat_body(
                         dialect,
                         &ChatBodySpec {
@@ -1148,12 +1179,15 @@ impl Session {
                             thinking_budget: None,
                             continue_final: true,
                             thinking: true,
+                            choices: choices.as_deref(),
                         },
                     )
                 } else {
                     let user = messages.last_mut().expect("the user message");
                     user.content = fallback_user_message(&parts.user, &out.thinking, &close, req);
                     out.chat_answer = Some(ChatAnswer::Fallback);
+                    // A fresh answer turn: the model writes the answer prefix itself.
+                    let choices = self.answer_constraint(req, false, &mut out);
                     build_chat_body(
                         dialect,
                         &ChatBodySpec {
@@ -1165,6 +1199,7 @@ impl Session {
                             thinking_budget: None,
                             continue_final: false,
                             thinking: false,
+                            choices: choices.as_deref(),
                         },
                     )
                 };
@@ -1192,6 +1227,7 @@ impl Session {
             out.answer.push_str(&req.answer_prefix);
             &with_prefix
         };
+        let choices = self.answer_constraint(req, true, out);
         let spec = BodySpec {
             prompt,
             max_tokens: req.c_output,
@@ -1200,6 +1236,7 @@ impl Session {
             sampling: &req.sampling,
             server_budget: None,
             live_control: false,
+            choices: choices.as_deref(),
         };
         let body = build_body(self.cfg.dialect, &spec);
         self.answer_stream(
@@ -1210,6 +1247,50 @@ impl Session {
             out,
             on_event,
         )
+    }
+
+    /// The exact answer texts an answer request is constrained to for `req`'s choices
+    /// (`prefix_in_prompt`: the request's prompt already ends with the answer prefix), and
+    /// the record of it in `out`; `None` without choices or without a dialect field.
+    fn answer_constraint(
+        &self,
+        req: &ThinkRequest,
+        prefix_in_prompt: bool,
+        out: &mut ThinkOutcome,
+    ) -> Option<Vec<String>> {
+        if req.answer_choices.is_empty() {
+            return None;
+        }
+        match self.cfg.dialect.constraint_field() {
+            Some(field) => {
+                out.answer_constraint = Some(field);
+                out.answer_constraint_note = None;
+                Some(answer_texts(
+                    &req.answer_choices,
+                    &req.answer_prefix,
+                    prefix_in_prompt,
+                ))
+            }
+            None => {
+                out.answer_constraint_note = Some(format!(
+                    "dialect {:?} has no field for answer choices: the answer was not constrained",
+                    self.cfg.dialect
+                ));
+                None
+            }
+        }
+    }
+
+    /// The answer came in the thinking stream, which carries no constraint (it would bind
+    /// the thought too).
+    fn note_in_stream_answer(req: &ThinkRequest, out: &mut ThinkOutcome) {
+        if !req.answer_choices.is_empty() {
+            out.answer_constraint = None;
+            out.answer_constraint_note = Some(
+                "the answer came in the thinking stream (the thought ended in it, or the server ended it): not constrained"
+                    .into(),
+            );
+        }
     }
 
     /// Streams an answer request's `body` to `path`: the answer text goes into

@@ -434,6 +434,30 @@ fn answer_tokens(action: &str) -> Vec<String> {
     v
 }
 
+/// The action an allowed answer text names: the text after its `Action:`, or all of it.
+fn text_action(text: &str) -> String {
+    crate::oracle::parse_action(text)
+        .unwrap_or(text.trim())
+        .to_string()
+}
+
+/// `text` as tokens of one word each, a word's leading space in its token (the tokens
+/// concatenate to `text`).
+fn word_tokens(text: &str) -> Vec<String> {
+    let mut v: Vec<String> = Vec::new();
+    let mut cur = String::new();
+    for c in text.chars() {
+        if c == ' ' && !cur.trim().is_empty() {
+            v.push(std::mem::take(&mut cur));
+        }
+        cur.push(c);
+    }
+    if !cur.is_empty() {
+        v.push(cur);
+    }
+    v
+}
+
 /// A plan answer: `Plan:`, a newline, then one line per action (its first word without,
 /// every further word with a leading space, one token each), each ended by a newline.
 fn plan_answer_tokens<'a>(actions: impl Iterator<Item = &'a str>) -> Vec<String> {
@@ -634,6 +658,10 @@ fn completions(sh: &Shared, out: &Out, body: &[u8], chat: bool) {
         .or(v["custom_params"]["thinking_budget"].as_u64())
         .map(|b| b.min(u64::from(u32::MAX)) as u32);
     let req_seed = v["seed"].as_u64().unwrap_or(0);
+    let allowed = match answer_constraint(&v) {
+        Ok(a) => a,
+        Err(e) => return error_json(out, 400, &e),
+    };
 
     let planned = match &chat_read {
         Some((user, after, opens, _)) => plan_parts(
@@ -644,8 +672,16 @@ fn completions(sh: &Shared, out: &Out, body: &[u8], chat: bool) {
             *opens,
             thinking_budget,
             req_seed,
+            allowed.as_deref(),
         ),
-        None => plan_request(&sh.cfg, &*sh.oracle, &prompt, thinking_budget, req_seed),
+        None => plan_request(
+            &sh.cfg,
+            &*sh.oracle,
+            &prompt,
+            thinking_budget,
+            req_seed,
+            allowed.as_deref(),
+        ),
     };
     let g = match planned {
         Ok(g) => g,
@@ -943,14 +979,62 @@ fn completions(sh: &Shared, out: &Out, body: &[u8], chat: bool) {
     }
 }
 
+/// The answer texts a request constrains its answer to, from whichever field it uses:
+/// llama.cpp `grammar`, SGLang `regex` or `ebnf` (both in the forms the bridge writes),
+/// vLLM `structured_outputs.choice` or the older `guided_choice`. `Ok(None)`: none; an
+/// error (the 400's message) for two fields, an empty list or a form this server cannot
+/// read.
+fn answer_constraint(v: &Value) -> Result<Option<Vec<String>>, String> {
+    let given: Vec<(&str, &Value)> = [
+        ("grammar", &v["grammar"]),
+        ("ebnf", &v["ebnf"]),
+        ("regex", &v["regex"]),
+        (
+            "structured_outputs.choice",
+            &v["structured_outputs"]["choice"],
+        ),
+        ("guided_choice", &v["guided_choice"]),
+    ]
+    .into_iter()
+    .filter(|(_, x)| !x.is_null())
+    .collect();
+    let (name, x) = match given.as_slice() {
+        [] => return Ok(None),
+        [one] => *one,
+        more => {
+            let names: Vec<&str> = more.iter().map(|(n, _)| *n).collect();
+            return Err(format!(
+                "only one answer constraint per request, got {}",
+                names.join(", ")
+            ));
+        }
+    };
+    let texts = match (name, x) {
+        ("grammar" | "ebnf", Value::String(g)) => crate::constraint::parse_gbnf(g)?,
+        ("regex", Value::String(r)) => crate::constraint::parse_regex(r)?,
+        (_, Value::Array(a)) if name.ends_with("choice") => a
+            .iter()
+            .map(|c| c.as_str().map(str::to_string))
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| format!("{name} must be an array of strings"))?,
+        _ => return Err(format!("{name} has the wrong type")),
+    };
+    if texts.is_empty() {
+        return Err(format!("{name} allows no answer"));
+    }
+    Ok(Some(texts))
+}
+
 /// Reads a completions prompt and draws everything the model will emit for it (the
-/// server's and the in-process [`VirtualModel`]'s shared logic).
+/// server's and the in-process [`VirtualModel`]'s shared logic). `allowed`: the exact
+/// answer texts a constraint permits.
 fn plan_request(
     cfg: &SyntheticConfig,
     oracle: &dyn Oracle,
     prompt: &str,
     thinking_budget: Option<u32>,
     req_seed: u64,
+    allowed: Option<&[String]>,
 ) -> Result<Gen, crate::OracleError> {
     let d = &cfg.delimiters;
     let (user, after) = match prompt.rfind(&d.think_start) {
@@ -974,6 +1058,7 @@ fn plan_request(
         strip_action,
         thinking_budget,
         req_seed,
+        allowed,
     )
 }
 
@@ -982,6 +1067,9 @@ fn plan_request(
 /// `opens_answer`: the request already opened the answer line (`Action:`, or `Plan:` for
 /// a plan request). A user part with [`crate::oracle::PLAN_MARKER`] asks for the whole plan: the oracle's
 /// plan, each action kept with the probability of a right answer (see SYNTHETIC.md).
+/// `allowed`: the answer is exactly one of these texts (a constraint; the thought stays
+/// free, as on servers whose grammar waits for the reasoning end).
+#[allow(clippy::too_many_arguments)] // one request's readings
 fn plan_parts(
     cfg: &SyntheticConfig,
     oracle: &dyn Oracle,
@@ -990,6 +1078,7 @@ fn plan_parts(
     opens_answer: bool,
     thinking_budget: Option<u32>,
     req_seed: u64,
+    allowed: Option<&[String]>,
 ) -> Result<Gen, crate::OracleError> {
     let d = &cfg.delimiters;
     let base = fnv(user.as_bytes()) ^ cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ req_seed;
@@ -1032,6 +1121,19 @@ fn plan_parts(
         None => {}
     }
     let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer);
+    if let Some(texts) = allowed {
+        // The answer is one allowed text, then the end of the sequence.
+        let best = match (&reply, &oracle_plan) {
+            (Some(r), _) => r.best_action.clone(),
+            (None, Some(steps)) => steps.first().map(|s| s.action.clone()).unwrap_or_default(),
+            (None, None) => String::new(),
+        };
+        let actions: Vec<String> = texts.iter().map(|t| text_action(t)).collect();
+        let i = model::choose_allowed(cfg, p, base, g.thinking_for_answer, &best, &actions);
+        g.right = actions[i] == best;
+        g.tail.extend(word_tokens(&texts[i]));
+        return Ok(g);
+    }
     let mut answer = match (reply, oracle_plan) {
         (Some(reply), _) => {
             let choice = model::choose_with(

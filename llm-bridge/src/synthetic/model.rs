@@ -200,6 +200,30 @@ pub(crate) fn choose_with(
     Choice::WrongValid(others[r.below(others.len())].clone())
 }
 
+/// Which of `allowed` (the actions an answer constraint permits) the model answers:
+/// [`choose_with`] over them, with the right action where it is allowed; an answer
+/// outside them (an invalid string, or the right action when it is not allowed) becomes
+/// another allowed action, drawn with its own seed. `allowed` must not be empty.
+pub(crate) fn choose_allowed(
+    cfg: &SyntheticConfig,
+    p: f64,
+    base: u64,
+    t: u32,
+    best: &str,
+    allowed: &[String],
+) -> usize {
+    let c = choose_with(cfg, p, base, t, best, allowed);
+    if let Some(i) = allowed.iter().position(|a| a == c.action()) {
+        return i;
+    }
+    let others: Vec<usize> = (0..allowed.len()).filter(|&i| allowed[i] != best).collect();
+    let mut r = Rng::new(base ^ u64::from(t).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ 0xc4015e);
+    match others.len() {
+        0 => 0,
+        n => others[r.below(n)],
+    }
+}
+
 /// What the model answers to a plan request after `t` thinking tokens: every step of the
 /// oracle's plan drawn as one answer ([`choose`]) with its own seed, so each action is
 /// kept with probability p(t) and otherwise replaced by an invalid string (share

@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use super::{Gen, SyntheticConfig, find_stop, plan_request, push_cache, time_to_first_token};
+use crate::constraint::{ConstraintField, answer_texts};
 use crate::dialect::ThinkEnd;
 use crate::error::{Phase, ServeError, ThinkError};
 use crate::oracle::Oracle;
@@ -145,13 +146,20 @@ impl VirtualModel {
         }
     }
 
-    fn draw(&self, prompt: &str, req: &ThinkRequest) -> Result<Gen, ThinkError> {
+    /// The draws for `prompt`; `allowed`: the answer texts a constraint permits.
+    fn draw(
+        &self,
+        prompt: &str,
+        req: &ThinkRequest,
+        allowed: Option<&[String]>,
+    ) -> Result<Gen, ThinkError> {
         plan_request(
             &self.cfg,
             &*self.oracle,
             prompt,
             None,
             req.sampling.seed.unwrap_or(0),
+            allowed,
         )
         .map_err(|e| ThinkError::BadRequest {
             phase: Phase::Thinking,
@@ -241,7 +249,7 @@ impl VirtualModel {
         }
 
         let d = &req.delimiters;
-        let g = self.draw(&req.prompt, req)?;
+        let g = self.draw(&req.prompt, req, None)?;
         let first_at = time_to_first_token(&self.cfg, &mut cache, &req.prompt);
         prompts.push(req.prompt.clone());
         let e = emit(
@@ -329,13 +337,21 @@ impl VirtualModel {
     ) -> Result<(Option<Duration>, Duration), ThinkError> {
         let with_prefix = format!("{prompt}{}", req.answer_prefix);
         out.answer.push_str(&req.answer_prefix);
-        let g = self.draw(&with_prefix, req).map_err(|e| match e {
-            ThinkError::BadRequest { error, .. } => ThinkError::BadRequest {
-                phase: Phase::Answer,
-                error,
-            },
-            e => e,
-        })?;
+        // As the answer request of a vLLM-dialect session (the executive's against the
+        // synthetic server): the choices after the prompt's answer prefix.
+        let allowed = (!req.answer_choices.is_empty()).then(|| {
+            out.answer_constraint = Some(ConstraintField::StructuredOutputsChoice);
+            answer_texts(&req.answer_choices, &req.answer_prefix, true)
+        });
+        let g = self
+            .draw(&with_prefix, req, allowed.as_deref())
+            .map_err(|e| match e {
+                ThinkError::BadRequest { error, .. } => ThinkError::BadRequest {
+                    phase: Phase::Answer,
+                    error,
+                },
+                e => e,
+            })?;
         let first_at = start + time_to_first_token(&self.cfg, cache, &with_prefix);
         prompts.push(with_prefix.clone());
         let e = emit(
