@@ -95,6 +95,14 @@ pub struct MethodConfig {
     /// Open loop: the answer cap (`max_tokens`) of the plan request, tokens. Default 2048
     /// (the longest oracle plan of the 10 tasks is about 60 actions of 5 to 9 tokens).
     pub max_plan_tokens: u32,
+    /// Whether every answer request is constrained to the valid actions of the state the
+    /// thought is about (the dialect's grammar / choice / regex field: see the bridge's
+    /// README), so the model cannot name an invalid action. Plan requests of open-loop
+    /// methods stay unconstrained. Default false in every preset (the paper's models
+    /// answer freely). Left out of the serialized form while false, so the hashes of
+    /// methods stored before the field existed stay the same.
+    #[serde(skip_serializing_if = "is_false")]
+    pub constrain_answers: bool,
     /// The Dynamic Budget Allocator's parameters (paper defaults).
     pub budget: BudgetParams,
 }
@@ -114,6 +122,7 @@ impl Default for MethodConfig {
             max_exhausted: 3,
             step_limit_factor: 1.5,
             max_plan_tokens: 2048,
+            constrain_answers: false,
             budget: BudgetParams::default(),
         }
     }
@@ -297,6 +306,10 @@ impl MethodConfig {
     }
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 fn merge(into: &mut toml::Table, from: toml::Table) {
     for (k, v) in from {
         match (into.get_mut(&k), v) {
@@ -364,6 +377,23 @@ mod tests {
         let c = MethodConfig::from_toml("schedule = \"open-loop\"\nmax_plan_tokens = 512").unwrap();
         assert!(c.open_loop() && c.max_plan_tokens == 512);
         assert!(MethodConfig::from_toml("schedule = \"open\"").is_err());
+    }
+
+    #[test]
+    fn constrained_answers_are_off_in_every_preset_and_named_only_when_on() {
+        for &p in PRESETS {
+            let name = if p == "fixed-N" { "fixed-1200" } else { p };
+            let c = MethodConfig::preset(name).unwrap();
+            assert!(!c.constrain_answers, "{name}");
+            let text = toml::to_string(&c).unwrap();
+            assert!(!text.contains("constrain_answers"), "{name}: {text}");
+        }
+        let c = MethodConfig::from_toml("base = \"pace\"\nconstrain_answers = true\n").unwrap();
+        assert!(c.constrain_answers);
+        let text = toml::to_string(&c).unwrap();
+        assert!(text.contains("constrain_answers = true"), "{text}");
+        assert!(MethodConfig::from_toml(&text).unwrap().constrain_answers);
+        assert!(MethodConfig::from_toml("constrain_answers = 1").is_err());
     }
 
     #[test]

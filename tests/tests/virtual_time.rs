@@ -361,3 +361,36 @@ fn open_loop_io_in_real_time_takes_the_virtual_run_s_steps() {
         assert!(r.records.first().is_none_or(|x| x.think_s > 0.0));
     }
 }
+
+/// `constrain_answers`: the paper profile names invalid actions, fed back as rejections;
+/// with the answers constrained to the valid actions (virtual time: the in-process model
+/// honours the choices as the server does) there is not one, on the same instances.
+#[test]
+fn constrained_answers_leave_no_invalid_proposal() {
+    let method = std::env::temp_dir().join(format!("pace-constrained-{}.toml", std::process::id()));
+    std::fs::write(
+        &method,
+        "base = \"pace\"\nname = \"pace-constrained\"\nconstrain_answers = true\n",
+    )
+    .unwrap();
+    let (mut free, mut constrained, mut steps) = (0, 0, 0);
+    for seed in [42, 84, 126] {
+        let mut a = virtual_run("pace");
+        a.profile = "paper".into();
+        a.task = "synchronous/3_burger".into();
+        a.seed = seed;
+        free += episode::run(&a).expect("free run").invalid;
+        a.config = Some(method.clone());
+        let s = episode::run(&a).expect("constrained run");
+        assert_eq!(s.method, "pace-constrained");
+        constrained += s.invalid;
+        steps += s.steps;
+    }
+    let _ = std::fs::remove_file(&method);
+    assert!(
+        free > 0,
+        "the paper profile gave no invalid answer to constrain"
+    );
+    assert_eq!(constrained, 0, "{steps} steps");
+    assert!(steps > 10);
+}

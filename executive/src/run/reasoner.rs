@@ -468,6 +468,12 @@ fn request(
         req.c_output = cfg.method.max_plan_tokens.max(1);
     } else {
         req.answer_prefix = "Action:".into();
+        // The valid actions were listed for the prompt already; the answer may name only
+        // one of them. (Plans stay free: a later action's validity depends on the ones
+        // before it.)
+        if cfg.method.constrain_answers {
+            req.answer_choices = valid;
+        }
     }
     // The watchdog cuts at the deadline (see watchdog.rs); the bridge's own deadline
     // stays unset so that every deadline cut is measured the same way.
@@ -540,6 +546,8 @@ mod tests {
             budget_enforced_by: None,
             budget_note: None,
             chat_answer: None,
+            answer_constraint: None,
+            answer_constraint_note: None,
         }
     }
 
@@ -567,6 +575,35 @@ mod tests {
         assert!(!req.thinking);
         assert!(!req.prompt.contains("Thinking budget"));
         assert!(!req.prompt.contains("<think>"));
+    }
+
+    #[test]
+    fn a_method_that_constrains_answers_sends_the_valid_actions_but_never_for_a_plan() {
+        let (core, state) = core();
+        let p = plan(1, 0, GrantReason::First);
+        // The paper's methods: free answers.
+        assert!(core.request(&p, &state).0.answer_choices.is_empty());
+        let mut cfg = core.cfg.clone();
+        cfg.method.constrain_answers = true;
+        let constrained = ReasonCore::new(cfg.clone());
+        let (req, _) = constrained.request(&p, &state);
+        assert_eq!(req.answer_choices, cfg.problem.valid_action_texts(&state));
+        assert!(!req.answer_choices.is_empty());
+        // Without thinking too: the answer request is the only one.
+        let quiet = ThinkPlan {
+            think: false,
+            hard_cap: 0,
+            ..p
+        };
+        assert_eq!(
+            constrained.request(&quiet, &state).0.answer_choices,
+            req.answer_choices
+        );
+        // Open loop: the plan request stays free.
+        cfg.method = MethodConfig::preset("io-think").unwrap();
+        cfg.method.constrain_answers = true;
+        let open = ReasonCore::new(cfg);
+        assert!(open.request(&p, &state).0.answer_choices.is_empty());
     }
 
     #[test]
