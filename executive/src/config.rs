@@ -11,6 +11,9 @@
 //! allocation = { kind = "fixed", tokens = 256 }
 //! ```
 //!
+//! `constrain_answers = true` (default false) constrains every answer to the valid
+//! actions; see [`MethodConfig::constrain_answers`] and `executive/METHODS.md`.
+//!
 //! Presets: `io`, `io-think` (open loop: one request for the whole plan), `io-step`,
 //! `io-think-step`, `react`, `react-think`, `react-think-hb512` (serial), `pace` (= `adaptive`), `pace-a`, `pace-b`, `pace-c`, `pace-hard`, `pace-soft`,
 //! `pace-none`, `fixed-100`, `fixed-300`, `fixed-600`, `fixed-N`, `proportional`,
