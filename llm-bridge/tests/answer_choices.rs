@@ -326,4 +326,9 @@ fn the_virtual_model_answers_the_same_choices_as_the_server() {
             "step {step}"
         );
     }
+    let req = request(1, true, &["pick(robot1, lettuce1)".into(), String::new()]);
+    assert!(matches!(
+        model.think(&req, None),
+        Err(ThinkError::InvalidRequest(m)) if m.contains("answer_choices[1]")
+    ));
 }

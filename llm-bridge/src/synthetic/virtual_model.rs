@@ -225,6 +225,11 @@ impl VirtualModel {
         if req.c_output == 0 {
             return Err(ThinkError::InvalidRequest("c_output must be > 0".into()));
         }
+        if let Some(i) = req.answer_choices.iter().position(|c| c.trim().is_empty()) {
+            return Err(ThinkError::InvalidRequest(format!(
+                "answer_choices[{i}] is empty"
+            )));
+        }
         let iv = self.interval();
         let mut out = ThinkOutcome::empty(req, ThinkEnd::Portable);
         out.token_source = TokenSource::Usage;
