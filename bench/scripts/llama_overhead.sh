@@ -7,7 +7,10 @@
 #
 # Needs the llama-server and model that tests/run-all.sh provisions (PACE_LLAMA_CACHE or
 # .cache/llama). THREADS=1 (llama-server threads), SCALE=1 (time scale), OUT=DIR (keep the
-# summaries, traces and the result lines there).
+# summaries, traces and the result lines there), CONSTRAIN=1 (both methods set
+# `constrain_answers = true`: every answer is one of the valid actions, so a gap is the
+# budget's or the server's, not an invalid answer's), ORDER="after before" (run order; the
+# server and its prompt cache are shared by both runs).
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -16,6 +19,8 @@ TASK="${1:-synchronous/0_cheese_sandwich}"
 SEED="${2:-42}"
 THREADS="${THREADS:-1}"
 SCALE="${SCALE:-1}"
+CONSTRAIN="${CONSTRAIN:-0}"
+ORDER="${ORDER:-before after}"
 CACHE="${PACE_LLAMA_CACHE:-$REPO/.cache/llama}"
 SERVER="$CACHE/bin/llama-server"
 MODEL="$CACHE/models/SmolLM2-135M-Instruct.Q4_1.gguf"
@@ -45,15 +50,22 @@ done
 [[ -n "$PORT" ]] || { echo "llama-server did not start:"; tail -20 "$WORK/server.log"; exit 1; }
 echo "llama-server on port $PORT, $THREADS thread(s), SmolLM2-135M Q4_1"
 
-printf 'base = "pace"\nname = "pace-fixed-overhead"\n[budget]\nlive_overhead = false\n' >"$WORK/before.toml"
-printf 'base = "pace"\nname = "pace-live-overhead"\n' >"$WORK/after.toml"
+EXTRA=""
+SUFFIX=""
+if [[ "$CONSTRAIN" == 1 ]]; then
+    EXTRA='constrain_answers = true\n'
+    SUFFIX="-constrained"
+fi
+printf "base = \"pace\"\nname = \"pace-fixed-overhead$SUFFIX\"\n$EXTRA[budget]\nlive_overhead = false\n" >"$WORK/before.toml"
+printf "base = \"pace\"\nname = \"pace-live-overhead$SUFFIX\"\n$EXTRA" >"$WORK/after.toml"
 
-for run in before after; do
+for run in $ORDER; do
     echo "== $run =="
+    LOAD="$(cut -d' ' -f1-3 /proc/loadavg)"
     "$PACE" run --task "$TASK" --seed "$SEED" --config "$WORK/$run.toml" \
         --server "http://127.0.0.1:$PORT" --dialect llamacpp --time-scale "$SCALE" \
         --trace "$WORK/$run.jsonl" --json >"$WORK/$run.json" 2>"$WORK/$run.err" || true
-    python3 - "$WORK/$run.json" "$WORK/$run.jsonl" "$run" <<'PY'
+    python3 - "$WORK/$run.json" "$WORK/$run.jsonl" "$run" "$TASK" "$SEED" "$LOAD" "$(cut -d' ' -f1-3 /proc/loadavg)" <<'PY'
 import json, sys, collections
 s = json.load(open(sys.argv[1]))
 recs = [json.loads(l) for l in open(sys.argv[2])]
@@ -70,7 +82,9 @@ unstarted = [r for r in answers if r["tokens"] == 0 and r["stop_reason"] in ("de
 clean = [r for r in steps if r["step"] > 0 and r["rejected"] == 0]
 pct = lambda v, p: v[min(len(v) - 1, int(p * len(v)))] if v else None
 out = {
-    "run": sys.argv[3], "end": s["end"], "steps": s["steps"],
+    "run": sys.argv[3], "method": s["method"], "task": sys.argv[4], "seed": int(sys.argv[5]),
+    "load_start": sys.argv[6], "load_end": sys.argv[7],
+    "end": s["end"], "steps": s["steps"], "invalid": s["invalid"],
     "gap_misses": len(gaps), "gap_misses_per_step": round(len(gaps) / max(1, s["steps"]), 3),
     "gap_s_total": round(sum(r["gap_s"] for r in steps), 2), "causes": dict(causes),
     "thoughts": len(answers), "rejected": sum(1 for r in answers if r["kind"] == "rejected"),
