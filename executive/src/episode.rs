@@ -81,6 +81,19 @@ pub struct EpisodeOptions {
     /// and reasoning parser).
     #[arg(long, default_value = "completions")]
     pub endpoint: String,
+    /// A server to ask when the one in use fails (repeatable, asked in order after the
+    /// primary): `URL` (the dialect of --dialect, the endpoint of --endpoint) or
+    /// `DIALECT=URL`, e.g. `llamacpp=http://127.0.0.1:8080` for a local llama-server
+    /// behind a remote GPU server. The primary's health is probed every 5 s while a
+    /// fallback serves; requests return to it when it answers.
+    #[arg(long = "fallback-server", value_name = "[DIALECT=]URL")]
+    pub fallback_servers: Vec<String>,
+    /// How long a failing reasoning server (down, stalled, HTTP 5xx/429, broken stream)
+    /// is retried, with a backoff of 0.1 s doubling to 5 s, before the episode ends with
+    /// `server errors` (wall seconds; 0: after 3 failures in a row). Nothing is
+    /// dispatched meanwhile: the running action finishes and the robot waits.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub server_outage: f64,
     /// Write a JSONL trace (schema: executive/TRACE.md).
     #[arg(long)]
     pub trace: Option<std::path::PathBuf>,
@@ -203,6 +216,7 @@ struct Parsed {
     virtual_clock: bool,
     endpoint: Endpoint,
     params: ModelParams,
+    fallbacks: Vec<ServerConfig>,
 }
 
 /// Checks every option except the instance (task, seed or file) without starting
@@ -246,12 +260,55 @@ fn parse(a: &EpisodeOptions) -> Result<Parsed, EpisodeError> {
         return Err(format!("unknown --actuator {} (sim or iceoryx2)", a.actuator).into());
     }
     let _: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
+    if !(a.server_outage.is_finite() && a.server_outage >= 0.0) {
+        return Err("--server-outage must be >= 0 seconds".into());
+    }
+    if virtual_clock && !a.fallback_servers.is_empty() {
+        return Err("--clock virtual runs the model in process: no --fallback-server".into());
+    }
+    let fallbacks = a
+        .fallback_servers
+        .iter()
+        .map(|f| fallback_server(f, &a.dialect, a.model.as_deref(), endpoint))
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(Parsed {
         method,
         virtual_clock,
         endpoint,
         params,
+        fallbacks,
     })
+}
+
+/// A `--fallback-server` value: `URL` or `DIALECT=URL`. The `model` of --model goes with
+/// a fallback of the primary's dialect only (another server serves another model).
+fn fallback_server(
+    spec: &str,
+    primary_dialect: &str,
+    model: Option<&str>,
+    endpoint: Endpoint,
+) -> Result<ServerConfig, EpisodeError> {
+    let (dialect, url, same) = match spec.split_once('=') {
+        Some((d, url)) if !d.contains('/') => (d, url, false),
+        _ => (primary_dialect, spec, true),
+    };
+    let d = Dialect::parse(dialect).ok_or_else(|| {
+        format!(
+            "--fallback-server {spec}: unknown dialect {dialect} (vllm, llamacpp, sglang or openai)"
+        )
+    })?;
+    if !(url.starts_with("http://") || url.starts_with("https://")) {
+        return Err(format!(
+            "--fallback-server {spec}: the URL must start with http:// or https://"
+        )
+        .into());
+    }
+    let mut c = ServerConfig::new(url, d);
+    c.endpoint = endpoint;
+    if same {
+        c.model = model.map(str::to_owned);
+    }
+    Ok(c)
 }
 
 /// Loads the instance and method, starts the synthetic server unless `server` is given,
@@ -271,6 +328,7 @@ pub fn run_with_stop(
         virtual_clock,
         endpoint,
         params,
+        fallbacks,
     } = parse(a)?;
     let problem = match &a.instance {
         Some(path) => {
@@ -328,6 +386,7 @@ pub fn run_with_stop(
         method,
         time_scale: a.time_scale,
         server: server_cfg,
+        fallbacks,
         template: Template::ChatMl,
         progress: a.progress,
         trace: a.trace.clone(),
@@ -338,6 +397,10 @@ pub fn run_with_stop(
         exec_hook: None,
         recorder_hook: None,
         period: crate::run::PERIOD,
+        server_retry: crate::run::exec::ServerRetry {
+            outage_limit: pace_drivers::time::Nanos::from_secs_f64(a.server_outage),
+            ..crate::run::exec::ServerRetry::DEFAULT
+        },
     };
     let s = if virtual_clock {
         let crate::run::ActuatorChoice::Simulated(faults) = spec.actuator.clone() else {

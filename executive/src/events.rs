@@ -53,6 +53,9 @@ wire_enum! {
         /// Open-loop methods: the next action of the plan the first request returned,
         /// answered without a request (no thinking, no budget).
         PlanNext = 6 => "plan_next",
+        /// The last request failed at the server (down, stalled, an HTTP error, a
+        /// malformed stream): ask again after the backoff, nothing dispatched meanwhile.
+        RetryServer = 10 => "retry_server",
         /// The episode is over: stop thinking, exit.
         Stop = 9 => "stop",
     }
@@ -336,6 +339,9 @@ pub struct Proposal {
     pub answer: Text,
     /// Feedback (invalid) or error text (truncated).
     pub detail: Text,
+    /// Which server of the run's list answered or failed (0: the primary; see
+    /// `RunSpec::fallbacks`).
+    pub server: u8,
 }
 
 impl Proposal {
@@ -359,6 +365,7 @@ impl Proposal {
             live_overhead_s: 0.0,
             answer: Text::new(),
             detail: Text::new(),
+            server: 0,
         }
     }
 

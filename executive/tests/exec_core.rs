@@ -18,7 +18,7 @@ use pace_executive::events::{
     EndReason, ExecEvent, Gap, GapCause, GrantReason, Proposal, ProposalKind, StepOutcome,
     ThinkPlan, ThoughtEnd,
 };
-use pace_executive::run::exec::{ExecConfig, ExecCore, ExecIo, ExecOutcome};
+use pace_executive::run::exec::{ExecConfig, ExecCore, ExecIo, ExecOutcome, ServerRetry};
 use pace_executive::run::reasoner::{ReasonConfig, ReasonCore};
 use pace_llm_bridge::{Dialect, ServerConfig, Template, ThinkEnd, ThinkOutcome};
 use pace_sim::{Problem, State};
@@ -156,6 +156,7 @@ impl Episode {
                 period: PERIOD,
                 time_limit: Nanos::from_secs_f64(3600.0),
                 max_server_errors: 3,
+                server_retry: ServerRetry::DEFAULT,
             },
             clock,
             handle,
@@ -198,6 +199,7 @@ impl Episode {
                 problem: self.cfg.problem.clone(),
                 method: self.cfg.method.clone(),
                 server: ServerConfig::new("http://127.0.0.1:9", Dialect::Vllm),
+                fallbacks: Vec::new(),
                 template: Template::ChatMl,
             }),
             answer: answer.into(),
@@ -374,8 +376,97 @@ fn server_errors_are_retried_then_end_the_episode() {
     assert_eq!(out.end.reason, EndReason::ServerErrors);
     assert!(out.end.detail.as_deref().unwrap().contains("3 in a row"));
     assert_eq!(out.server_errors, 4);
-    // The retry of a failed first thought is a first thought again.
-    assert_eq!(io.plans[1].reason, GrantReason::First);
+    // The retry of a failed first thought is a retry with the first thought's budget.
+    assert_eq!(io.plans[1].reason, GrantReason::RetryServer);
+    assert_eq!(io.plans[1].soft, io.plans[0].soft);
+    assert_eq!(out.records.len(), 1);
+}
+
+/// Instants at which the plans of `io` were issued, relative to the first.
+fn issue_offsets(io: &TestIo) -> Vec<Nanos> {
+    let t0 = io.plans[0].issued;
+    io.plans
+        .iter()
+        .map(|p| p.issued.saturating_since(t0))
+        .collect()
+}
+
+#[test]
+fn a_failing_server_is_retried_after_a_doubling_backoff() {
+    let ep = Episode::new("pace", 10);
+    let core = ep.core(|_| Answer::ServerError(ms(1)));
+    let (out, io) = ep.run(core, 50_000, None);
+    assert_eq!(out.end.reason, EndReason::ServerErrors);
+    // Failure at 1 ms, retry 100 ms later; failure at 102 ms, retry 200 ms later.
+    let t = issue_offsets(&io);
+    let (first, second) = (t[1], t[2] - t[1]);
+    assert!(first >= ms(101) && first <= ms(103), "{first:?}");
+    assert!(second >= ms(201) && second <= ms(203), "{second:?}");
+    assert_eq!(
+        out.records.len(),
+        0,
+        "nothing dispatched without a valid proposal"
+    );
+    let b = ServerRetry::DEFAULT;
+    assert_eq!(
+        (b.backoff(1), b.backoff(2), b.backoff(7), b.backoff(40)),
+        (ms(100), ms(200), ms(5_000), ms(5_000))
+    );
+}
+
+#[test]
+fn an_outage_within_its_limit_holds_the_robot_and_then_resumes() {
+    let mut ep = Episode::new("pace", 6);
+    ep.cfg.server_retry.outage_limit = Nanos::from_secs_f64(2.0);
+    // Step 1's thoughts fail five times in a row (0.1 + 0.2 + 0.4 + 0.8 s of backoff,
+    // inside the 2 s allowance), then the server answers again.
+    let mut failures = 0;
+    let core = ep.core(move |p| {
+        if p.step == 1 && failures < 5 {
+            failures += 1;
+            Answer::ServerError(ms(1))
+        } else {
+            Answer::Right(ms(5))
+        }
+    });
+    let (out, io) = ep.run(core, 200_000, None);
+    assert_eq!(out.end.reason, EndReason::StepLimit, "{:?}", out.end);
+    assert_eq!(out.server_errors, 5);
+    assert_eq!(out.records.len(), 6);
+    // Step 1 started only after the outage, on the proposal of the retry that worked.
+    let retries: Vec<_> = io
+        .plans
+        .iter()
+        .filter(|p| p.reason == GrantReason::RetryServer)
+        .collect();
+    assert_eq!(retries.len(), 5);
+    let ok_job = retries.last().unwrap().job;
+    let s1 = &out.records[1].event;
+    assert_eq!(s1.job, ok_job);
+    assert!(
+        s1.gap >= ms(1_500),
+        "the robot waited out the outage: {:?}",
+        s1.gap
+    );
+}
+
+#[test]
+fn an_outage_beyond_its_limit_ends_the_episode_with_a_typed_reason() {
+    let mut ep = Episode::new("pace", 6);
+    ep.cfg.server_retry.outage_limit = Nanos::from_secs_f64(2.0);
+    let core = ep.core(|p| {
+        if p.step == 0 {
+            Answer::Right(ms(5))
+        } else {
+            Answer::ServerError(ms(1))
+        }
+    });
+    let (out, _io) = ep.run(core, 200_000, None);
+    assert_eq!(out.end.reason, EndReason::ServerErrors);
+    // Six failures (0.1 .. 1.6 s of backoff) pass the 2 s allowance, not three.
+    assert_eq!(out.server_errors, 6);
+    let detail = out.end.detail.unwrap();
+    assert!(detail.contains("6 in a row over"), "{detail}");
     assert_eq!(out.records.len(), 1);
 }
 

@@ -144,6 +144,24 @@ impl ThinkError {
             _ => false,
         }
     }
+
+    /// Whether the server failed rather than the request: it is down, unreachable,
+    /// stalled, overloaded, answered 5xx or sent a broken stream. Another server may
+    /// answer the same request; a refused request (400, other 4xx), an empty answer or
+    /// a request that could not be built would fail there too.
+    pub fn is_server_failure(&self) -> bool {
+        match self {
+            Self::Connect { .. }
+            | Self::Dns { .. }
+            | Self::Timeout { .. }
+            | Self::ServerError { .. }
+            | Self::MalformedSse { .. }
+            | Self::NoDone { .. }
+            | Self::ServerClosed { .. } => true,
+            Self::Http { status, .. } => *status >= 500 || matches!(*status, 408 | 429),
+            Self::BadRequest { .. } | Self::EmptyAnswer | Self::InvalidRequest(_) => false,
+        }
+    }
 }
 
 /// How a server put an error into its event stream.

@@ -482,6 +482,39 @@ impl Session {
 
     /// A session that records into the given estimator (share one per server).
     pub fn with_speed(cfg: ServerConfig, speed: SpeedEstimator) -> Result<Self, ThinkError> {
+        let (agent, key) = Self::connect_parts(&cfg)?;
+        let (tx, cut_rx) = bounded(1);
+        Ok(Self {
+            cfg,
+            agent,
+            key,
+            speed,
+            cut: Arc::new(CutShared {
+                tx,
+                state: Mutex::new(CutState {
+                    active: false,
+                    tag: 0,
+                    cut_at: None,
+                }),
+            }),
+            cut_rx,
+        })
+    }
+
+    /// Points the session at another server (a fallback): new connections, a fresh
+    /// speed estimate (the rate is the server's), the same [`Cutter`]. Must not be called
+    /// while a thought runs (it takes `&mut self`, as [`Session::think`] does).
+    pub fn retarget(&mut self, cfg: ServerConfig) -> Result<(), ThinkError> {
+        let (agent, key) = Self::connect_parts(&cfg)?;
+        self.cfg = cfg;
+        self.agent = agent;
+        self.key = key;
+        self.speed = SpeedEstimator::default();
+        Ok(())
+    }
+
+    /// Checks `cfg` and builds its keep-alive agent and key.
+    fn connect_parts(cfg: &ServerConfig) -> Result<(ureq::Agent, Option<Secret>), ThinkError> {
         if !(cfg.base_url.starts_with("http://") || cfg.base_url.starts_with("https://")) {
             return Err(ThinkError::InvalidRequest(format!(
                 "base URL must start with http:// or https://: {}",
@@ -536,22 +569,7 @@ impl Session {
             .max_idle_age(Duration::from_secs(4))
             .build()
             .into();
-        let (tx, cut_rx) = bounded(1);
-        Ok(Self {
-            cfg,
-            agent,
-            key,
-            speed,
-            cut: Arc::new(CutShared {
-                tx,
-                state: Mutex::new(CutState {
-                    active: false,
-                    tag: 0,
-                    cut_at: None,
-                }),
-            }),
-            cut_rx,
-        })
+        Ok((agent, key))
     }
 
     /// The server configuration.

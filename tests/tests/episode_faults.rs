@@ -113,7 +113,7 @@ fn persistent_http_500_ends_the_episode_with_a_clear_error_and_nothing_dispatche
     assert!(!s.success);
     assert_eq!(s.end, EndReason::ServerErrors);
     let detail = s.end_detail.as_deref().unwrap_or_default();
-    assert!(detail.contains("server error (3 in a row)"), "{detail}");
+    assert!(detail.contains("server error (3 in a row"), "{detail}");
     assert!(detail.contains("500"), "{detail}");
     assert_eq!(s.server_errors, 3);
 }

@@ -46,7 +46,7 @@ pub use crate::events::{ACTION_BYTES, TEXT_BYTES};
 /// without the budget echo. 3: the grant's overhead and the proposal's first-token wait.
 /// 4: open-loop plans (grant reason `plan_next`, proposal kinds `plan_invalid` and
 /// `plan_exhausted`, end reasons `plan exhausted` and `plan invalid`; same layouts).
-pub const BUS_VERSION: u32 = 4;
+pub const BUS_VERSION: u32 = 5;
 /// Bytes reserved for an encoded `pace-sim` state in a grant.
 pub const STATE_BYTES: usize = 8192;
 
@@ -81,6 +81,14 @@ pub enum DecodeError {
     Text {
         /// The field.
         field: &'static str,
+    },
+    /// A number field out of its range.
+    #[error("bus message field `{field}` is out of range: {value}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// The value read.
+        value: u64,
     },
 }
 
@@ -363,6 +371,8 @@ pub struct ProposalMsg {
     pub answer: Text,
     /// Feedback (invalid) or error text (truncated).
     pub detail: Text,
+    /// [`Proposal::server`].
+    pub server: u32,
 }
 
 impl Wire for ProposalMsg {
@@ -388,6 +398,7 @@ impl Wire for ProposalMsg {
             live_overhead_s: p.live_overhead_s,
             answer: p.answer,
             detail: p.detail,
+            server: u32::from(p.server),
         }
     }
     fn decode(&self) -> Result<Proposal, DecodeError> {
@@ -412,6 +423,10 @@ impl Wire for ProposalMsg {
             live_overhead_s: self.live_overhead_s,
             answer: self.answer,
             detail: self.detail,
+            server: u8::try_from(self.server).map_err(|_| DecodeError::Field {
+                field: "server",
+                value: u64::from(self.server),
+            })?,
         })
     }
     fn set_seq(&mut self, seq: u64) {

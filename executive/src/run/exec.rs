@@ -58,6 +58,47 @@ pub struct ExecConfig {
     pub time_limit: Nanos,
     /// Consecutive server errors before the episode ends.
     pub max_server_errors: u32,
+    /// How a failing server is retried, and for how long.
+    pub server_retry: ServerRetry,
+}
+
+/// The retry policy of a failing reasoning server. While the server fails, the robot
+/// holds a safe state: nothing is dispatched without a valid proposal, and the running
+/// action (if any) finishes. The episode ends with `server errors` once at least
+/// `max_server_errors` requests failed in a row *and* the outage has lasted
+/// `outage_limit` (wall time from the first failure of the row).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServerRetry {
+    /// Wait before the first retry; it doubles per failure in a row.
+    pub backoff_initial: Nanos,
+    /// Longest wait between two retries.
+    pub backoff_max: Nanos,
+    /// How long an outage may last before the episode gives up (0: after
+    /// `max_server_errors` failures, however quick).
+    pub outage_limit: Nanos,
+}
+
+impl ServerRetry {
+    /// `pace run`'s policy: retries after 100 ms, 200 ms, ... up to 5 s apart, and no
+    /// outage allowance (three failures in a row end the episode).
+    pub const DEFAULT: ServerRetry = ServerRetry {
+        backoff_initial: Nanos::from_millis(100),
+        backoff_max: Nanos::from_millis(5_000),
+        outage_limit: Nanos::ZERO,
+    };
+
+    /// The wait before retry number `failures_in_row` (1-based).
+    pub fn backoff(&self, failures_in_row: u32) -> Nanos {
+        let doublings = failures_in_row.saturating_sub(1).min(30);
+        let wait = self.backoff_initial.0.saturating_mul(1u64 << doublings);
+        Nanos(wait.min(self.backoff_max.0))
+    }
+}
+
+impl Default for ServerRetry {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
 }
 
 /// Why the execution thread could not start.
@@ -197,6 +238,10 @@ pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     tries: u32,
     exhausted: u32,
     server_errors_in_row: u32,
+    /// When the current run of server errors began (`None`: the server answers).
+    outage_since: Option<MonoTime>,
+    /// No request before this instant (the backoff after a server error).
+    retry_not_before: Option<MonoTime>,
     step_think: Nanos,
     step_rejected: u32,
     last_end: Option<MonoTime>,
@@ -246,6 +291,8 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
             tries: 0,
             exhausted: 0,
             server_errors_in_row: 0,
+            outage_since: None,
+            retry_not_before: None,
             step_think: Nanos::ZERO,
             step_rejected: 0,
             last_end: None,
@@ -300,6 +347,11 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
     /// When the running action is expected to end, if one runs.
     pub fn running_until(&self) -> Option<MonoTime> {
         self.running.as_ref().map(|r| r.expected_end)
+    }
+
+    /// When the backoff after a server error ends, if the core is waiting for it.
+    pub fn retry_at(&self) -> Option<MonoTime> {
+        self.retry_not_before
     }
 }
 
@@ -567,12 +619,12 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             }
             match p.kind {
                 ProposalKind::Valid => {
-                    self.server_errors_in_row = 0;
+                    self.server_answers();
                     self.ready_state.copy_from(&self.job_state);
                     self.ready = Some((p, o.plan));
                 }
                 ProposalKind::Invalid => {
-                    self.server_errors_in_row = 0;
+                    self.server_answers();
                     self.invalid += 1;
                     self.step_rejected += 1;
                     self.tries += 1;
@@ -590,7 +642,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                 // actual state. No retry and no feedback: the episode ends.
                 ProposalKind::PlanExhausted => return self.end_with(EndReason::PlanExhausted),
                 ProposalKind::PlanInvalid => {
-                    self.server_errors_in_row = 0;
+                    self.server_answers();
                     self.invalid += 1;
                     self.end_text = fixed_text(p.detail.as_str());
                     return self.end_with(EndReason::PlanInvalid);
@@ -598,20 +650,34 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                 ProposalKind::ServerError => {
                     self.server_errors += 1;
                     self.server_errors_in_row += 1;
-                    if self.server_errors_in_row >= self.cfg.max_server_errors {
+                    let now = self.clock.now();
+                    let since = *self.outage_since.get_or_insert(p.started.min(now));
+                    let retry = self.cfg.server_retry;
+                    if self.server_errors_in_row >= self.cfg.max_server_errors
+                        && now.saturating_since(since) >= retry.outage_limit
+                    {
                         return self.fail(
                             EndReason::ServerErrors,
                             format!(
-                                "server error ({} in a row): {}",
+                                "server error ({} in a row over {:.1} s): {}",
                                 self.server_errors_in_row,
+                                now.saturating_since(since).as_secs_f64(),
                                 p.detail.as_str()
                             ),
                         );
                     }
-                    self.pending_reason = Some(o.plan.reason);
+                    self.retry_not_before = Some(now + retry.backoff(self.server_errors_in_row));
+                    self.pending_reason = Some(GrantReason::RetryServer);
                 }
             }
         }
+    }
+
+    /// The server answered (validly or not): the outage, if any, is over.
+    fn server_answers(&mut self) {
+        self.server_errors_in_row = 0;
+        self.outage_since = None;
+        self.retry_not_before = None;
     }
 
     fn take_watchdog(&mut self) {
@@ -728,6 +794,10 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
         if self.outstanding.is_some() || self.ready.is_some() {
             return;
         }
+        if self.retry_not_before.is_some_and(|t| now < t) {
+            return; // backing off a failing server
+        }
+        self.retry_not_before = None;
         let m = &self.cfg.method;
         let next_step = self.records.len() as u32;
         let (window, action_end) = match &self.running {

@@ -16,6 +16,7 @@
 
 pub mod bus;
 pub mod exec;
+pub mod failover;
 pub mod reasoner;
 pub mod recorder;
 pub mod report;
@@ -70,8 +71,10 @@ pub struct RunSpec {
     pub method: MethodConfig,
     /// Wall seconds per nominal second.
     pub time_scale: f64,
-    /// The reasoning server.
+    /// The reasoning server (the primary).
     pub server: ServerConfig,
+    /// Servers asked, in order, when the one in use fails (`run/failover.rs`).
+    pub fallbacks: Vec<ServerConfig>,
     /// Chat template.
     pub template: Template,
     /// Print a progress line per step to stderr.
@@ -93,6 +96,8 @@ pub struct RunSpec {
     pub recorder_hook: Option<fn(&recorder::Record)>,
     /// The execution thread's cycle period (default [`PERIOD`], at least [`MIN_PERIOD`]).
     pub period: Nanos,
+    /// How a failing server is retried ([`exec::ServerRetry::DEFAULT`]).
+    pub server_retry: exec::ServerRetry,
 }
 
 impl RunSpec {
@@ -103,6 +108,7 @@ impl RunSpec {
             method,
             time_scale: 0.05,
             server,
+            fallbacks: Vec::new(),
             template: Template::ChatMl,
             progress: false,
             trace: None,
@@ -113,6 +119,7 @@ impl RunSpec {
             exec_hook: None,
             recorder_hook: None,
             period: PERIOD,
+            server_retry: exec::ServerRetry::DEFAULT,
         }
     }
 }
@@ -158,8 +165,12 @@ pub struct Summary {
     pub deadline_cuts: u64,
     /// Cuts of superseded thoughts.
     pub superseded_cuts: u64,
-    /// Server errors (retried; the episode ends after 3 in a row).
+    /// Server errors (retried after a backoff; the episode ends after 3 in a row that
+    /// also outlast `RunSpec::server_retry`'s outage limit).
     pub server_errors: u32,
+    /// Changes of reasoning server: to a fallback after a failure, or back to the
+    /// primary (`RunSpec::fallbacks`).
+    pub server_switches: u32,
     /// Execution cycles that overran their period.
     pub cycle_overruns: u64,
     /// Actions that ended more than one execution period after their expected end
@@ -591,13 +602,10 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         Some(Err(e)) => return Err(e.into()),
         None => return Err(RunError::EndedAtStart("watchdog")),
     };
-    let reasoner_decode_errors = match rs {
-        Ok(r) => r.decode_errors,
-        Err(e) => {
-            tracing::warn!("reasoning thread: {e}");
-            0
-        }
-    };
+    let rs = rs.unwrap_or_else(|e| {
+        tracing::warn!("reasoning thread: {e}");
+        reasoner::ReasonStats::default()
+    });
     let counts = recorded.as_ref().map(|c| *c).unwrap_or_default();
     let s = summarize(
         spec,
@@ -605,8 +613,12 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         outcome,
         &wd,
         counts.lost,
-        counts.decode_errors + reasoner_decode_errors,
+        counts.decode_errors + rs.decode_errors,
     );
+    let s = Summary {
+        server_switches: rs.server_switches,
+        ..s
+    };
     if let Some(path) = &spec.trace {
         append_summary(path, &s)?;
         recorded.map_err(|source| RunError::Trace {
@@ -662,6 +674,7 @@ fn start_reasoning(
         problem: spec.problem.clone(),
         method: spec.method.clone(),
         server: spec.server.clone(),
+        fallbacks: spec.fallbacks.clone(),
         template: spec.template,
     };
     let (prefix, rt) = (prefix.to_owned(), spec.rt);
@@ -756,6 +769,7 @@ fn start_execution(
         time_limit: TimeScale(spec.time_scale).wall(EPISODE_TIME_LIMIT_S)
             + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
         max_server_errors: MAX_SERVER_ERRORS,
+        server_retry: spec.server_retry,
     };
     let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
     let (actuator, rt, scale, hook) = (
@@ -947,6 +961,7 @@ fn summarize(
         deadline_cuts: wd.deadline_cuts,
         superseded_cuts: wd.superseded_cuts,
         server_errors: o.server_errors,
+        server_switches: 0,
         cycle_overruns: o.cycle.overruns,
         actuator_late_ends: late_ends,
         end_lateness_us: Jitter::of(&lateness),

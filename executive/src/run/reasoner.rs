@@ -27,6 +27,7 @@ use pace_sim::{Problem, State};
 
 use super::RunError;
 use super::bus::{self, Bus, GrantMsg};
+use super::failover::{Failover, PRIMARY_RECHECK, PrimaryProbe, Switch, SwitchCause};
 use crate::config::MethodConfig;
 use crate::events::{
     GrantReason, JobId, Phase, Progress, Proposal, ProposalKind, ThinkPlan, ThoughtEnd,
@@ -40,8 +41,10 @@ pub struct ReasonConfig {
     pub problem: Arc<Problem>,
     /// The method.
     pub method: MethodConfig,
-    /// The server.
+    /// The server (the primary).
     pub server: ServerConfig,
+    /// Servers asked, in order, when the one in use fails ([`super::failover`]).
+    pub fallbacks: Vec<ServerConfig>,
     /// Chat template.
     pub template: Template,
 }
@@ -62,6 +65,8 @@ pub struct ReasonStats {
     pub publish_failures: u64,
     /// Grants that did not decode (another bus version, unknown code).
     pub decode_errors: u64,
+    /// Changes of server (to a fallback, or back to the primary).
+    pub server_switches: u32,
 }
 
 /// Instants to `CLOCK_MONOTONIC` nanoseconds (both clocks are the same on Linux; the
@@ -279,15 +284,58 @@ pub fn run(
             return Err(e.into());
         }
     };
-    let mut session = match Session::new(cfg.server.clone()) {
+    let servers: Vec<ServerConfig> = std::iter::once(cfg.server.clone())
+        .chain(cfg.fallbacks.iter().cloned())
+        .collect();
+    // Every server's configuration is checked now, not when the primary first fails.
+    let checked = servers.iter().enumerate().skip(1).try_for_each(|(i, c)| {
+        Session::new(c.clone())
+            .map(drop)
+            .map_err(|e| format!("fallback server {i} ({}): {e}", c.base_url))
+    });
+    let session =
+        checked.and_then(|()| Session::new(cfg.server.clone()).map_err(|e| e.to_string()));
+    let mut session = match session {
         Ok(s) => s,
         Err(e) => {
-            ready(Err(RunError::Session(e.to_string())));
-            return Err(RunError::Session(e.to_string()));
+            ready(Err(RunError::Session(e.clone())));
+            return Err(RunError::Session(e));
         }
     };
     ready(Ok(session.cutter()));
-    let speed = session.speed();
+    let mut failover = Failover::new(servers.len());
+    let probe = (servers.len() > 1)
+        .then(|| PrimaryProbe::start(&servers[0], PRIMARY_RECHECK))
+        .and_then(|p| {
+            p.map_err(|e| tracing::warn!("no health probe of the primary server: {e}"))
+                .ok()
+        });
+    let switch = |session: &mut Session, sw: Switch, stats: &mut ReasonStats| {
+        let to = &servers[sw.to];
+        match session.retarget(to.clone()) {
+            Ok(()) => {
+                stats.server_switches += 1;
+                if let Some(p) = &probe {
+                    p.set_active(sw.to);
+                }
+                match sw.cause {
+                    SwitchCause::Failed => tracing::warn!(
+                        "reasoning server {} ({}) failed: the next request goes to server {} ({})",
+                        sw.from,
+                        servers[sw.from].base_url,
+                        sw.to,
+                        to.base_url
+                    ),
+                    SwitchCause::PrimaryBack => tracing::info!(
+                        "the primary reasoning server ({}) answers again: back to it",
+                        to.base_url
+                    ),
+                }
+            }
+            // Checked at start, so this is not expected; stay where we are.
+            Err(e) => tracing::warn!("cannot switch to server {}: {e}", sw.to),
+        }
+    };
     let clock = MonoMap::new();
     let p = &*cfg.problem;
     let mut core = ReasonCore::new(cfg.clone());
@@ -347,6 +395,11 @@ pub fn run(
             at: clock.at(started),
         };
         progress.publish(&pm);
+        if let Some(sw) = failover.before_request(probe.as_ref().is_some_and(PrimaryProbe::take_up))
+        {
+            switch(&mut session, sw, &mut stats);
+        }
+        out.server = u8::try_from(failover.active()).unwrap_or(u8::MAX);
         let result = session.think_with(&req, &mut |ev| {
             let phase = match ev.kind {
                 EventKind::Thinking => Phase::Thinking,
@@ -373,7 +426,12 @@ pub fn run(
         out.ended = clock.at(ended);
         out.thinking_end = out.ended;
         out.max_token_wait = Nanos(max_wait.as_nanos() as u64);
-        let snap = speed.snapshot();
+        let snap = session.speed().snapshot();
+        if let Err(e) = &result
+            && let Some(sw) = failover.after_error(e)
+        {
+            switch(&mut session, sw, &mut stats);
+        }
         if snap.samples > 0 {
             out.live_tokens_per_s = snap.tokens_per_s;
         }
@@ -496,6 +554,7 @@ mod tests {
             problem,
             method: MethodConfig::preset("pace").unwrap(),
             server: ServerConfig::new("http://127.0.0.1:9", Dialect::Vllm),
+            fallbacks: Vec::new(),
             template: Template::ChatMl,
         };
         (ReasonCore::new(cfg), state)

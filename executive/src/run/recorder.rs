@@ -188,6 +188,7 @@ impl TraceFormat {
             "soft": soft, "hard": hard, "stop_reason": p.end,
             "cut": p.end.is_cut(), "feedback_given": p.feedback,
             "answer": p.answer.as_str(), "detail": p.detail.as_str(),
+            "server": p.server,
             "think_s": self.tb.dur(p.think_time()),
             "cut_latency_us": p.cut_latency.0 as f64 / 1e3,
             "max_token_wait_s": self.tb.dur(p.max_token_wait),

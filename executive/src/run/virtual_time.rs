@@ -405,6 +405,7 @@ impl Scheduler<'_> {
             waiting.then(|| self.now()),
             self.in_flight.as_ref().map(InFlight::done_at),
             self.core.running_until(),
+            self.core.retry_at(),
             self.watchdog_wake,
         ]
         .into_iter()
@@ -429,6 +430,7 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
         period: spec.period,
         time_limit: TimeScale(spec.time_scale).wall(super::EPISODE_TIME_LIMIT_S),
         max_server_errors: super::MAX_SERVER_ERRORS,
+        server_retry: spec.server_retry,
     };
     let world = SimWorld::new(p.clone());
     let mut initial = p.initial_state();
@@ -470,6 +472,7 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
             problem: p.clone(),
             method: spec.method.clone(),
             server: spec.server.clone(),
+            fallbacks: Vec::new(),
             template: spec.template,
         }),
         model,

@@ -15,6 +15,10 @@ pub const DEFAULT_QUEUE_CAPACITY: usize = 8;
 pub const DEFAULT_STATUS_HZ: f64 = 5.0;
 /// Default trace folder.
 pub const DEFAULT_TRACE_DIR: &str = "pace-supervise";
+/// Default `[episode] server_outage`: how long a goal waits out a failing reasoning
+/// server (retrying, nothing dispatched) before it fails, wall seconds. `pace run`'s
+/// default is 0; a supervisor on a robot rides out a restart of its server.
+pub const DEFAULT_SERVER_OUTAGE_S: f64 = 60.0;
 
 /// The supervisor's configuration.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -72,6 +76,11 @@ pub struct EpisodeConfig {
     pub actuator_prefix: Option<String>,
     /// `--actuator-timeout`.
     pub actuator_timeout: Option<f64>,
+    /// `--fallback-server` (each `URL` or `DIALECT=URL`), asked in order when the server
+    /// in use fails.
+    pub fallback_servers: Option<Vec<String>>,
+    /// `--server-outage` (default here [`DEFAULT_SERVER_OUTAGE_S`], not `pace run`'s 0).
+    pub server_outage: Option<f64>,
 }
 
 /// Why the configuration is unusable.
@@ -159,8 +168,10 @@ impl SuperviseConfig {
             profile,
             rt,
             actuator,
-            actuator_prefix
+            actuator_prefix,
+            fallback_servers
         );
+        o.server_outage = e.server_outage.unwrap_or(DEFAULT_SERVER_OUTAGE_S);
         copy!(time_scale, synthetic_tokens_per_s, actuator_timeout);
         if e.server.is_some() {
             o.server = e.server.clone();

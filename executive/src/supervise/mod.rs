@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TryRecvError, bounded};
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2_bb_container::string::String as _;
 use iceoryx2_bb_posix::signal::{FetchableSignal, SignalGuard, SignalHandler};
 use pace_drivers::ipc::Svc;
 use pace_drivers::protocol::service_name;
@@ -101,6 +102,61 @@ fn signal_received() -> Option<Exit> {
     }
 }
 
+/// The name of server `index` of the episodes' list, for status and log.
+fn server_name(servers: &[String], index: u8) -> &str {
+    servers
+        .get(usize::from(index))
+        .map_or("unknown", String::as_str)
+}
+
+/// Follows the reasoning server through the running episode's proposals: an outage
+/// begins with a server error, ends with any answer; a change of server is noted. The
+/// event-log record to write, if the proposal changed something.
+fn follow_server(
+    r: &mut Running,
+    p: &crate::events::Proposal,
+    servers: &[String],
+) -> Option<(&'static str, serde_json::Value)> {
+    use crate::events::ProposalKind;
+    let (goal, step) = (r.goal.id, p.step);
+    let switched = (p.server != r.server).then(|| {
+        let from = std::mem::replace(&mut r.server, p.server);
+        json!({"goal": goal, "step": step, "from": from, "to": p.server,
+               "server": server_name(servers, p.server)})
+    });
+    if p.kind == ProposalKind::ServerError {
+        let detail = p.detail.as_str().to_owned();
+        return match &mut r.outage {
+            Some(o) => {
+                o.errors += 1;
+                o.server = p.server;
+                o.detail = detail;
+                switched.map(|v| ("server_switch", v))
+            }
+            None => {
+                let v = json!({"goal": goal, "step": step, "server": p.server,
+                               "server_name": server_name(servers, p.server), "detail": detail});
+                r.outage = Some(Outage {
+                    since: Instant::now(),
+                    errors: 1,
+                    server: p.server,
+                    detail,
+                });
+                Some(("server_outage", v))
+            }
+        };
+    }
+    match r.outage.take() {
+        Some(o) => Some((
+            "server_recovered",
+            json!({"goal": goal, "step": step, "errors": o.errors,
+                   "outage_s": o.since.elapsed().as_secs_f64(), "server": p.server,
+                   "server_name": server_name(servers, p.server)}),
+        )),
+        None => switched.map(|v| ("server_switch", v)),
+    }
+}
+
 /// The JSONL event log of one supervisor run, flushed after every record.
 #[derive(Debug)]
 struct EventLog {
@@ -155,11 +211,35 @@ struct Running {
     trace: PathBuf,
     stop: Arc<AtomicBool>,
     step: u32,
-    /// Subscribed to the episode's step service before it starts (for the step count).
-    watch: Option<(
-        crate::run::bus::Bus,
-        crate::run::bus::Sub<crate::run::bus::StepMsg>,
-    )>,
+    /// Subscribed to the episode's services before it starts.
+    watch: Option<EpisodeWatch>,
+    /// The reasoning server's outage, while its requests fail.
+    outage: Option<Outage>,
+    /// The server of the last proposal (0: the primary).
+    server: u8,
+}
+
+/// The running episode's step and proposal services, as the status reads them (the
+/// status reports; the episode's execution thread decides).
+struct EpisodeWatch {
+    _bus: crate::run::bus::Bus,
+    steps: crate::run::bus::Sub<crate::run::bus::StepMsg>,
+    proposals: crate::run::bus::Sub<crate::run::bus::ProposalMsg>,
+}
+
+/// A run of failed requests of the running episode.
+#[derive(Debug)]
+struct Outage {
+    since: Instant,
+    errors: u32,
+    server: u8,
+    detail: String,
+}
+
+impl std::fmt::Debug for EpisodeWatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("EpisodeWatch")
+    }
 }
 
 struct Job {
@@ -197,6 +277,8 @@ pub struct Supervisor {
     next_id: u64,
     counters: Counters,
     degraded: Option<String>,
+    /// The episodes' reasoning servers by index (primary first), for status and log.
+    servers: Vec<String>,
     shutting: Option<Exit>,
     stop: Arc<AtomicBool>,
     jobs: Option<Sender<Job>>,
@@ -260,13 +342,21 @@ impl Supervisor {
             .spawn(move || worker(jobs_rx, done_tx))
             .map_err(SuperviseError::Worker)?;
         let base = cfg.episode_options();
+        let servers: Vec<String> = std::iter::once(
+            base.server
+                .clone()
+                .unwrap_or_else(|| "the in-process synthetic server".into()),
+        )
+        .chain(base.fallback_servers.iter().cloned())
+        .collect();
         log.write(
             "start",
             json!({
                 "prefix": prefix, "pid": std::process::id(),
                 "queue_capacity": cfg.queue_capacity, "status_hz": cfg.status_hz,
                 "method": base.method, "time_scale": base.time_scale,
-                "server": base.server, "actuator": base.actuator, "rt": base.rt,
+                "server": base.server, "servers": servers, "server_outage_s": base.server_outage,
+                "actuator": base.actuator, "rt": base.rt,
             }),
         );
         Ok(Supervisor {
@@ -284,6 +374,7 @@ impl Supervisor {
             next_id: 1,
             counters: Counters::default(),
             degraded: None,
+            servers,
             shutting: None,
             stop: Arc::new(AtomicBool::new(false)),
             jobs: Some(jobs_tx),
@@ -479,8 +570,14 @@ impl Supervisor {
         options.progress = false;
         // Subscribed before the episode publishes: the status counts its steps.
         let watch = crate::run::bus::Bus::open(&prefix, &format!("pace-supervise-watch-{}", q.id))
-            .and_then(|b| b.step_sub().map(|s| (b, s)))
-            .map_err(|e| tracing::warn!("status will not count steps: {e}"))
+            .and_then(|b| {
+                Ok(EpisodeWatch {
+                    steps: b.step_sub()?,
+                    proposals: b.proposal_sub()?,
+                    _bus: b,
+                })
+            })
+            .map_err(|e| tracing::warn!("status will not follow the episode: {e}"))
             .ok();
         let stop = Arc::new(AtomicBool::new(false));
         self.log.write(
@@ -501,6 +598,8 @@ impl Supervisor {
             stop,
             step: 0,
             watch,
+            outage: None,
+            server: 0,
         });
         if !sent {
             // The worker is gone (it never panics: episodes run under catch_unwind).
@@ -513,14 +612,28 @@ impl Supervisor {
     }
 
     fn poll_episode(&mut self) {
+        let mut changed = false;
         if let Some(r) = &mut self.running
-            && let Some((_, sub)) = &mut r.watch
+            && let Some(w) = &mut r.watch
         {
-            while let Some(e) = sub.take() {
+            while let Some(e) = w.steps.take() {
                 if let ExecEvent::Step(s) = e {
                     r.step = r.step.max(s.step);
                 }
             }
+            let mut seen = Vec::new();
+            while let Some(p) = w.proposals.take() {
+                seen.push(p);
+            }
+            for p in &seen {
+                if let Some((kind, v)) = follow_server(r, p, &self.servers) {
+                    self.log.write(kind, v);
+                    changed = true;
+                }
+            }
+        }
+        if changed {
+            self.publish_status(true);
         }
         match self.done.try_recv() {
             Ok(d) => self.complete(d),
@@ -624,7 +737,30 @@ impl Supervisor {
                 "stopping: cancelling the running action".to_owned(),
             ),
             (Some(_), None, _) => (State::ShuttingDown, String::new()),
-            (None, Some(_), _) => (State::Running, String::new()),
+            (None, Some(r), _) => match &r.outage {
+                Some(o) => (
+                    State::Degraded,
+                    format!(
+                        "goal {} paused at step {}: reasoning server {} ({}) failing for {:.1} s ({} in a row): {}; retrying, nothing dispatched",
+                        r.goal.id,
+                        r.step,
+                        o.server,
+                        server_name(&self.servers, o.server),
+                        o.since.elapsed().as_secs_f64(),
+                        o.errors,
+                        o.detail
+                    ),
+                ),
+                None if r.server != 0 => (
+                    State::Running,
+                    format!(
+                        "on fallback reasoning server {} ({})",
+                        r.server,
+                        server_name(&self.servers, r.server)
+                    ),
+                ),
+                None => (State::Running, String::new()),
+            },
             (None, None, Some(why)) => (State::Degraded, why.clone()),
             (None, None, None) => (State::Idle, String::new()),
         };
