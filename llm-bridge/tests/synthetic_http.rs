@@ -277,3 +277,56 @@ fn stop_closes_idle_connections_and_ends_streams() {
     }
     assert!(TcpStream::connect(s.addr()).is_err(), "still accepting");
 }
+
+/// One request on a fresh connection.
+fn request(s: &SyntheticServer, method: &str, path: &str, body: &str) -> Reply {
+    let mut c = connect(s);
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    c.write_all(req.as_bytes()).expect("send");
+    read_reply(&mut BufReader::new(c))
+}
+
+#[test]
+fn admin_faults_switch_the_faults_of_a_running_server() {
+    let s = server(|c| {
+        c.tokens_per_s = 0.0;
+        c.admin = true;
+    });
+    let completion = |s: &SyntheticServer| {
+        let mut c = connect(s);
+        c.write_all(stream_request(8, "").as_bytes()).expect("send");
+        read_reply(&mut BufReader::new(c)).status
+    };
+    assert_eq!(completion(&s), 200);
+    let r = request(&s, "POST", "/admin/faults", r#"{"http_status": 503}"#);
+    assert_eq!(r.status, 200, "{:?}", String::from_utf8_lossy(&r.body));
+    assert_eq!(completion(&s), 503);
+    // An erroring server is not healthy.
+    assert_eq!(request(&s, "GET", "/health", "").status, 503);
+    // Bad specs are refused with the reason and change nothing.
+    for (bad, why) in [
+        (r#"{"http_status": 200}"#, "not an error status"),
+        (r#"{"stall_ms": 5}"#, "go together"),
+        (r#"{"stal_ms": 5}"#, "unknown field"),
+        ("{oops", "key must be a string"),
+    ] {
+        let r = request(&s, "POST", "/admin/faults", bad);
+        let body = String::from_utf8_lossy(&r.body).into_owned();
+        assert_eq!(r.status, 400, "{bad}: {body}");
+        assert!(body.contains(why), "{bad}: {body}");
+    }
+    assert_eq!(completion(&s), 503);
+    assert_eq!(request(&s, "POST", "/admin/faults", "{}").status, 200);
+    assert_eq!(completion(&s), 200);
+    assert_eq!(request(&s, "GET", "/health", "").status, 200);
+}
+
+#[test]
+fn admin_faults_are_not_served_unless_enabled() {
+    let s = server(|c| c.tokens_per_s = 0.0);
+    let r = request(&s, "POST", "/admin/faults", r#"{"http_status": 500}"#);
+    assert_eq!(r.status, 404);
+}

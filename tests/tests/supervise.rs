@@ -427,3 +427,75 @@ fn without_a_supervisor_clients_fail_clearly_within_their_timeout() {
         "{err}"
     );
 }
+
+#[test]
+fn a_server_outage_pauses_the_goal_in_status_and_the_goal_resumes_when_it_returns() {
+    use pace_llm_bridge::synthetic::{Faults, Profile, SyntheticServer};
+    let problem =
+        pace_sim::Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+    let oracle = std::sync::Arc::new(pace_executive::oracle::RobotouilleOracle::new(problem));
+    let server = SyntheticServer::start(Profile::Demo.params().config(42, 0.05), oracle).unwrap();
+    let sup = supervise(
+        "outage",
+        &format!(
+            "[episode]\ntime_scale = 0.05\nserver = {:?}\ndialect = \"vllm\"\n",
+            server.url()
+        ),
+    );
+    let p = sup.prefix.clone();
+    let waiter = {
+        let p = p.clone();
+        std::thread::spawn(move || {
+            pace(&[
+                "goal", "--prefix", &p, "--task", "0", "--seed", "42", "--wait", "--json",
+            ])
+        })
+    };
+    status_until(&p, "goal 1 at step 1", |s| {
+        s["state"] == "running" && s["step"].as_u64() >= Some(1)
+    });
+    server.set_faults(Faults {
+        http_status: Some(503),
+        ..Faults::default()
+    });
+    let paused = status_until(&p, "the goal paused", |s| s["state"] == "degraded");
+    let detail = paused["detail"].as_str().unwrap();
+    assert_eq!(paused["goal_id"], 1, "{paused}");
+    assert!(
+        detail.contains("paused")
+            && detail.contains("503")
+            && detail.contains("nothing dispatched"),
+        "{detail}"
+    );
+    server.set_faults(Faults::default());
+    let (code, out, err) = waiter.join().unwrap();
+    assert!(code == 0 || code == 2, "exit {code}: {err}");
+    let v = json(&out);
+    assert!(v["end"].is_string(), "{v}");
+    assert_ne!(v["end"], "server errors", "{v}");
+    assert_ne!(v["end"], "server_errors", "{v}");
+    assert!(v["server_errors"].as_u64().unwrap() >= 1, "{v}");
+    let log = records(&sup.run_dir.join("supervisor.jsonl"));
+    let outage = log.iter().position(|r| r["kind"] == "server_outage");
+    let back = log.iter().position(|r| r["kind"] == "server_recovered");
+    assert!(
+        matches!((outage, back), (Some(a), Some(b)) if a < b),
+        "{log:?}"
+    );
+    let b = &log[back.unwrap()];
+    assert!(
+        b["errors"].as_u64() >= Some(1) && b["outage_s"].as_f64() > Some(0.0),
+        "{b}"
+    );
+    let trace = records(Path::new(v["trace"].as_str().unwrap()));
+    let mut valid = std::collections::HashSet::new();
+    for r in &trace {
+        match r["kind"].as_str() {
+            Some("proposal") => {
+                valid.insert(r["job"].as_u64());
+            }
+            Some("dispatch") => assert!(valid.contains(&r["job"].as_u64()), "{r}"),
+            _ => {}
+        }
+    }
+}

@@ -270,6 +270,12 @@ pub struct ServeSyntheticArgs {
     /// Median wanted thinking length in tokens.
     #[arg(long)]
     pub think_median: Option<f64>,
+    /// Serve `POST /admin/faults` (JSON: `http_status`, `malformed_after`,
+    /// `slow_first_token_ms`, `stall_after_tokens` + `stall_ms`, `drop_after`,
+    /// `end_without_done_after`; `{}` clears): a fault campaign switches this server's
+    /// faults from another process (`pace soak --faults`).
+    #[arg(long)]
+    pub admin: bool,
 }
 
 /// Runs `pace serve-synthetic` until killed.
@@ -292,6 +298,7 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     let mut cfg = SyntheticConfig {
         addr: format!("{}:{}", a.host, a.port),
         tokens_per_s: a.tokens_per_s,
+        admin: a.admin,
         ..params.config(a.draw_seed.unwrap_or(a.seed), 1.0)
     };
     if let Some(ms) = a.ttft_ms {
@@ -323,12 +330,17 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     match SyntheticServer::start(cfg.clone(), oracle) {
         Ok(server) => {
             eprintln!(
-                "pace serve-synthetic: listening on {} (model {}, profile {}, {} tok/s, seed {}; oracle: {oracle_name})",
+                "pace serve-synthetic: listening on {} (model {}, profile {}, {} tok/s, seed {}; oracle: {oracle_name}{})",
                 server.url(),
                 cfg.model_name,
                 params.profile,
                 cfg.tokens_per_s,
-                cfg.seed
+                cfg.seed,
+                if cfg.admin {
+                    "; POST /admin/faults on"
+                } else {
+                    ""
+                }
             );
             server.wait();
             ExitCode::SUCCESS

@@ -275,8 +275,25 @@ async fn handle(
         }
     }
     let chat = match (&head.method, head.uri.path()) {
+        // A server that answers requests with an error status is not healthy either.
         (&Method::GET, "/health") => {
-            return Ok(json_response(200, r#"{"status":"ok"}"#.into(), None));
+            return Ok(match sh.faults.lock().http_status {
+                Some(status) => error_response(status, "injected fault"),
+                None => json_response(200, r#"{"status":"ok"}"#.into(), None),
+            });
+        }
+        (&Method::POST, "/admin/faults") if sh.cfg.admin => {
+            let spec = serde_json::from_slice::<super::FaultsSpec>(&body)
+                .map_err(|e| e.to_string())
+                .and_then(|f| f.faults());
+            return Ok(match spec {
+                Ok(f) => {
+                    tracing::info!("faults now {f:?}");
+                    *sh.faults.lock() = f;
+                    json_response(200, r#"{"status":"ok"}"#.into(), None)
+                }
+                Err(e) => error_response(400, &format!("faults: {e}")),
+            });
         }
         (&Method::GET, "/v1/models") => {
             let body = json!({"object": "list", "data": [{"id": sh.cfg.model_name, "object": "model", "owned_by": "pace"}]}).to_string();

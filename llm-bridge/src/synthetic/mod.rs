@@ -126,6 +126,56 @@ pub struct SyntheticConfig {
     /// Chat endpoint: tokens per stream chunk (vLLM `--stream-interval`); 1 = one token
     /// per chunk. A chunk never mixes thought and answer.
     pub chunk_tokens: u32,
+    /// Serve `POST /admin/faults` (a fault campaign switches the faults of a server in
+    /// another process: the body is [`FaultsSpec`] JSON; `{}` clears them). Off: 404.
+    pub admin: bool,
+}
+
+/// The JSON body of `POST /admin/faults`: the [`Faults`] with durations in
+/// milliseconds. Unknown fields are refused (HTTP 400).
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsSpec {
+    /// [`Faults::stall`]: after this many tokens ...
+    pub stall_after_tokens: Option<u32>,
+    /// ... stall this long (ms).
+    pub stall_ms: Option<u64>,
+    /// [`Faults::malformed_after`].
+    pub malformed_after: Option<u32>,
+    /// [`Faults::http_status`].
+    pub http_status: Option<u16>,
+    /// [`Faults::end_without_done_after`].
+    pub end_without_done_after: Option<u32>,
+    /// [`Faults::drop_after`].
+    pub drop_after: Option<u32>,
+    /// [`Faults::slow_first_token`], ms.
+    pub slow_first_token_ms: Option<u64>,
+}
+
+impl FaultsSpec {
+    /// The faults, or why the spec is inconsistent.
+    pub fn faults(&self) -> Result<Faults, String> {
+        let stall = match (self.stall_after_tokens, self.stall_ms) {
+            (Some(n), Some(ms)) => Some((n, Duration::from_millis(ms))),
+            (None, None) => None,
+            _ => return Err("stall_after_tokens and stall_ms go together".into()),
+        };
+        if let Some(s) = self.http_status
+            && !(400..=599).contains(&s)
+        {
+            return Err(format!(
+                "http_status {s} is not an error status (400..=599)"
+            ));
+        }
+        Ok(Faults {
+            stall,
+            malformed_after: self.malformed_after,
+            http_status: self.http_status,
+            end_without_done_after: self.end_without_done_after,
+            drop_after: self.drop_after,
+            slow_first_token: self.slow_first_token_ms.map(Duration::from_millis),
+        })
+    }
 }
 
 impl Default for SyntheticConfig {
@@ -153,6 +203,7 @@ impl Default for SyntheticConfig {
             api_key: None,
             reasoning_field: ReasoningField::default(),
             chunk_tokens: 1,
+            admin: false,
         }
     }
 }
