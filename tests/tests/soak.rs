@@ -129,3 +129,66 @@ fn a_short_soak_under_cpu_load_reports_both_sides_and_loses_no_record() {
     assert!(md.contains("ratio pace / cyclictest"), "{md}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
+    if !tool("cyclictest") {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "cyclictest is not installed: tests/provision-peer.sh"
+        );
+        eprintln!("skipped: cyclictest is not installed (tests/provision-peer.sh)");
+        return;
+    }
+    let dir = tmp("faults");
+    let out = dir.join("out");
+    let wrapper = pace_wrapper(&dir);
+    let args = [
+        "soak",
+        "--duration",
+        "20s",
+        "--window",
+        "5s",
+        "--faults",
+        "--out",
+        out.to_str().unwrap(),
+        "--pace-bin",
+        wrapper.to_str().unwrap(),
+    ];
+    let o = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pace", "--ignored", "--nocapture"])
+        .args(["--test-threads", "1", "--quiet"])
+        .env(CHILD_ENV, args.join("\x1f"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    // Two episode windows: the server killed, then HTTP 500; SIGTERM at the end.
+    let faults = r["faults"].as_array().unwrap();
+    let kinds: Vec<&str> = faults.iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["server_kill", "http500", "supervisor_term"], "{r}");
+    for f in faults {
+        assert_eq!(f["survived"], true, "{f}");
+    }
+    assert_eq!(r["faults_injected"], 3);
+    assert_eq!(r["faults_survived"], 3);
+    assert_eq!(r["unvalidated_dispatches"], 0);
+    assert_eq!(r["lost_records"], 0);
+    assert!(r["goals_done"].as_u64().unwrap() > 0);
+    // The goals are the server's instance.
+    for g in r["goals"].as_array().unwrap() {
+        assert_eq!(g["task"], "synchronous/0_cheese_sandwich", "{g}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Faults"), "{md}");
+    let log = std::fs::read_to_string(out.join("server.log")).unwrap();
+    assert_eq!(
+        log.matches("listening on").count(),
+        2,
+        "started and restarted: {log}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

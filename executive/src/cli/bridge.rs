@@ -276,6 +276,12 @@ pub struct ServeSyntheticArgs {
     /// faults from another process (`pace soak --faults`).
     #[arg(long)]
     pub admin: bool,
+    /// Wall seconds per nominal second, as `pace run --time-scale`: the decode rate
+    /// (--tokens-per-s, nominal), the prefill rate and the profile's time to first token
+    /// are scaled with it, so a client at the same scale sees the timing `pace run`'s
+    /// in-process server gives. `--ttft-ms` stays wall time.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
 }
 
 /// Runs `pace serve-synthetic` until killed.
@@ -284,6 +290,13 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
         eprintln!(
             "pace serve-synthetic: --tokens-per-s must be >= 0 (got {})",
             a.tokens_per_s
+        );
+        return ExitCode::FAILURE;
+    }
+    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+        eprintln!(
+            "pace serve-synthetic: --time-scale must be > 0 (got {})",
+            a.time_scale
         );
         return ExitCode::FAILURE;
     }
@@ -297,9 +310,9 @@ pub fn serve_synthetic(a: ServeSyntheticArgs) -> ExitCode {
     };
     let mut cfg = SyntheticConfig {
         addr: format!("{}:{}", a.host, a.port),
-        tokens_per_s: a.tokens_per_s,
+        tokens_per_s: a.tokens_per_s / a.time_scale,
         admin: a.admin,
-        ..params.config(a.draw_seed.unwrap_or(a.seed), 1.0)
+        ..params.config(a.draw_seed.unwrap_or(a.seed), a.time_scale)
     };
     if let Some(ms) = a.ttft_ms {
         cfg.ttft_base = Duration::from_millis(ms);

@@ -56,6 +56,13 @@ pub struct SoakArgs {
     /// Output folder (report.md, report.json, latency.svg/png, the supervisor's files).
     #[arg(long)]
     pub out: PathBuf,
+    /// Run the fault campaign: the reasoning server is a `pace serve-synthetic --admin`
+    /// child of the soak, and in each episode window one fault is injected into it and
+    /// cleared (SIGKILL and restart, HTTP 500, malformed SSE, a stall beyond the
+    /// deadlines, HTTP 429, in turn), then SIGTERM to the supervisor at the end; the
+    /// report judges each from the traces. The goals are the first task and seed only.
+    #[arg(long)]
+    pub faults: bool,
     /// The `pace` executable that runs `pace supervise` (default: this one).
     #[arg(long, hide = true)]
     pub pace_bin: Option<PathBuf>,
@@ -124,6 +131,7 @@ pub fn run(a: SoakArgs) -> ExitCode {
         seeds: a.seeds,
         out: a.out,
         pace_bin,
+        faults: a.faults,
     };
     match crate::soak::run(&spec) {
         Ok(r) => {

@@ -7,6 +7,7 @@
 //! the traces' records written against expected and the machine's facts
 //! (`DIR/report.md`, `DIR/report.json`, `DIR/latency.svg` and `.png`).
 
+pub mod faults;
 pub mod plot;
 pub mod report;
 
@@ -58,6 +59,10 @@ pub struct SoakSpec {
     pub out: PathBuf,
     /// The `pace` executable that runs `pace supervise`.
     pub pace_bin: PathBuf,
+    /// Run the fault campaign ([`faults`]): the reasoning server is the soak's own
+    /// `pace serve-synthetic` child, and the goals are the first task and seed only (its
+    /// oracle's instance).
+    pub faults: bool,
 }
 
 /// Why a soak could not run (or its report could not be written).
@@ -167,6 +172,8 @@ pub struct GoalRecord {
     pub end: Option<String>,
     /// Steps executed.
     pub steps: u32,
+    /// Submitted, seconds since the soak's start.
+    pub start_s: f64,
     /// Wall seconds from submission to result.
     pub wall_s: f64,
     /// The episode's trace.
@@ -382,10 +389,14 @@ pub struct SoakReport {
     pub trace: TraceFigures,
     /// Expected trace records missing (0 expected).
     pub lost_records: u64,
-    /// Faults injected (the fault campaign is not part of this increment).
+    /// Faults injected (`--faults`; 0 without).
     pub faults_injected: u64,
-    /// Faults survived.
+    /// Faults survived ([`faults::judge`]).
     pub faults_survived: u64,
+    /// Each fault, with its evidence.
+    pub faults: Vec<faults::FaultRecord>,
+    /// `dispatch` records without a valid proposal, over every trace (must be 0).
+    pub unvalidated_dispatches: u64,
     /// Supervisor RSS.
     pub rss: RssFigures,
     /// RSS slope after warm-up, KiB / min.
@@ -557,6 +568,7 @@ struct Feeder {
     next: usize,
     method: Option<String>,
     records: Vec<GoalRecord>,
+    t0: Instant,
 }
 
 impl Feeder {
@@ -609,13 +621,21 @@ impl Feeder {
             }
             Err(e) => return Err(e.into()),
         };
+        let start_s = started.saturating_duration_since(self.t0).as_secs_f64();
         self.records
-            .push(record(window, &task, seed, &r, started.elapsed()));
+            .push(record(window, &task, seed, &r, start_s, started.elapsed()));
         Ok(Some(()))
     }
 }
 
-fn record(window: usize, task: &str, seed: u64, r: &GoalResult, wall: Duration) -> GoalRecord {
+fn record(
+    window: usize,
+    task: &str,
+    seed: u64,
+    r: &GoalResult,
+    start_s: f64,
+    wall: Duration,
+) -> GoalRecord {
     let ran = matches!(r.outcome, Outcome::Succeeded | Outcome::Failed);
     let check = if ran {
         std::fs::read_to_string(&r.trace)
@@ -643,6 +663,7 @@ fn record(window: usize, task: &str, seed: u64, r: &GoalResult, wall: Duration) 
         outcome: r.outcome.as_str().to_owned(),
         end: r.end.map(|e| e.to_string()),
         steps: r.steps,
+        start_s,
         wall_s: wall.as_secs_f64(),
         trace: r.trace.clone(),
         wake_samples,
@@ -674,7 +695,12 @@ fn steal_over(pairs: &[(CpuTimes, CpuTimes)]) -> f64 {
 /// Runs the soak and writes its report (also when interrupted: then of what ran).
 pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let windows = report::schedule(spec.duration, spec.window)?;
-    let goals = goal_list(&spec.tasks, &spec.seeds)?;
+    let mut goals = goal_list(&spec.tasks, &spec.seeds)?;
+    if spec.faults && spec.episode.server.is_some() {
+        return Err(SoakError::Usage(
+            "--faults injects into the soak's own synthetic server: no --server".into(),
+        ));
+    }
     let rt_name = spec.episode.rt.clone().unwrap_or_else(|| "off".into());
     let rt: RtPolicy = rt_name
         .parse()
@@ -693,6 +719,40 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     .ok();
     let config = out.join("supervisor.toml");
     let traces = out.join("traces");
+    let time_scale = spec.episode.time_scale.unwrap_or(0.05);
+    // The fault campaign's server: one instance (its oracle plans on it), the episodes
+    // pointed at it.
+    let (server, spec) = if spec.faults {
+        goals.truncate(1);
+        let (task, seed) = goals
+            .first()
+            .cloned()
+            .ok_or_else(|| SoakError::Usage("no goal to run".into()))?;
+        let profile = spec
+            .episode
+            .profile
+            .clone()
+            .unwrap_or_else(|| "demo".into());
+        let srv = faults::ServerChild::start(
+            &spec.pace_bin,
+            &task,
+            seed,
+            &profile,
+            time_scale,
+            &out.join("server.log"),
+        )?;
+        eprintln!(
+            "pace soak: fault campaign against {} ({task} seed {seed})",
+            srv.url()
+        );
+        let mut eff = spec.clone();
+        eff.episode.server = Some(srv.url());
+        eff.episode.dialect = Some("vllm".into());
+        (Some(Arc::new(parking_lot::Mutex::new(srv))), eff)
+    } else {
+        (None, spec.clone())
+    };
+    let spec = &spec;
     std::fs::write(&config, supervisor_toml(spec, &traces)).map_err(io_err(&config))?;
     let unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -721,6 +781,8 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         spec.load.stress_args().join(" ")
     );
     let t0 = Instant::now();
+    let mut fault_records = Vec::new();
+    let mut episode_windows = 0usize;
     let stop_rss = Arc::new(AtomicBool::new(false));
     let sampler = rss_sampler(sup.child.id(), t0, stop_rss.clone());
     let cpu0 = CpuTimes::read().ok();
@@ -730,6 +792,7 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         next: 0,
         method: spec.episode.method.clone(),
         records: Vec::new(),
+        t0,
     };
     let mut peer_hist = LatencyHistogram::new();
     let mut overflows = 0u64;
@@ -745,6 +808,14 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         let (mut goals_in, mut samples, mut note, mut measured) = (0u32, 0u64, None, spec.window);
         match kind {
             WindowKind::Episodes => {
+                let injector = server.as_ref().map(|srv| {
+                    let kind = faults::CYCLE[episode_windows % faults::CYCLE.len()];
+                    let (srv, length) = (srv.clone(), spec.window);
+                    std::thread::spawn(move || {
+                        faults::inject(kind, index, &srv, t0, start, length, time_scale)
+                    })
+                });
+                episode_windows += 1;
                 while start.elapsed() < spec.window && !interrupted() {
                     match feeder.run_one(index, &mut sup) {
                         Ok(Some(())) => {
@@ -760,6 +831,25 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
                     }
                 }
                 measured = start.elapsed().min(spec.window);
+                if let Some(h) = injector {
+                    match h.join() {
+                        Ok(f) => {
+                            eprintln!(
+                                "pace soak: fault {} in window {} ({:.1}-{:.1} s){}",
+                                f.name,
+                                index + 1,
+                                f.injected_s,
+                                f.cleared_s,
+                                f.injector_error
+                                    .as_deref()
+                                    .map(|e| format!(": {e}"))
+                                    .unwrap_or_default()
+                            );
+                            fault_records.push(f);
+                        }
+                        Err(_) => note = Some("the fault injector panicked".into()),
+                    }
+                }
             }
             WindowKind::Cyclictest => match peer::spawn_cyclictest(&ct_spec) {
                 Ok(mut c) => {
@@ -832,8 +922,42 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let ran_s = t0.elapsed().as_secs_f64();
     let cpu1 = CpuTimes::read().ok();
     drop(load);
+    let term_at = t0.elapsed().as_secs_f64();
     let exit = sup.terminate();
     stop_rss.store(true, Ordering::Relaxed);
+    if let Some(srv) = &server {
+        let views: Vec<faults::GoalView<'_>> = feeder
+            .records
+            .iter()
+            .map(|g| faults::GoalView {
+                start_s: g.start_s,
+                end_s: g.start_s + g.wall_s,
+                check: &g.check,
+                time_scale,
+            })
+            .collect();
+        let stall_s = (20.0 * time_scale).max(1.0);
+        for f in &mut fault_records {
+            faults::judge(f, &views, stall_s);
+        }
+        // The last fault: SIGTERM, survived with exit 0 and no unsafe dispatch anywhere.
+        let clean = exit.is_some_and(|s| s.code() == Some(0));
+        let safe = views.iter().all(|g| g.check.unvalidated_dispatches == 0);
+        fault_records.push(faults::FaultRecord {
+            kind: faults::FaultKind::SupervisorTerm,
+            name: faults::FaultKind::SupervisorTerm.name(),
+            window: window_records.len().saturating_sub(1),
+            injected_s: term_at,
+            cleared_s: t0.elapsed().as_secs_f64(),
+            injector_error: None,
+            observed: exit.is_some(),
+            evidence: exit.map_or("no exit status".into(), |s| format!("supervisor {s}")),
+            safe,
+            recovered: clean,
+            survived: clean && safe,
+        });
+        srv.lock().kill();
+    }
     let rss_samples = sampler.join().unwrap_or_default();
     let supervisor = BTreeMap::from([
         ("prefix".to_owned(), prefix),
@@ -872,6 +996,7 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
             machine,
             rt: rt_facts,
             supervisor,
+            faults: fault_records,
         },
     );
     plot::write_latency(
@@ -918,6 +1043,7 @@ struct Collected {
     machine: Machine,
     rt: RtFacts,
     supervisor: BTreeMap<String, String>,
+    faults: Vec<faults::FaultRecord>,
 }
 
 fn dump_at(summary: &Option<Value>, name: &str) -> Option<HistogramDump> {
@@ -1017,8 +1143,10 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         counts,
         lost_records: trace.lost_records,
         trace,
-        faults_injected: 0,
-        faults_survived: 0,
+        faults_injected: c.faults.len() as u64,
+        faults_survived: c.faults.iter().filter(|f| f.survived).count() as u64,
+        unvalidated_dispatches: c.goals.iter().map(|g| g.check.unvalidated_dispatches).sum(),
+        faults: c.faults.clone(),
         rss_slope_kib_per_min: rss.slope_kib_per_min,
         rss,
         steal_share: c.steal_share,
@@ -1177,6 +1305,34 @@ pub fn markdown(r: &SoakReport) -> String {
         r.faults_injected,
         r.faults_survived
     );
+    if !r.faults.is_empty() {
+        let _ = writeln!(
+            m,
+            "## Faults\n\n{} dispatches without a valid proposal over all traces.\n\n| window | fault | injected s | cleared s | seen | safe | recovered | survived | evidence |\n|---:|---|---:|---:|---|---|---|---|---|",
+            r.unvalidated_dispatches
+        );
+        let yn = |b: bool| if b { "yes" } else { "**no**" };
+        for f in &r.faults {
+            let _ = writeln!(
+                m,
+                "| {} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {}{} |",
+                f.window,
+                f.name,
+                f.injected_s,
+                f.cleared_s,
+                yn(f.observed),
+                yn(f.safe),
+                yn(f.recovered),
+                yn(f.survived),
+                f.evidence.replace('|', "/"),
+                f.injector_error
+                    .as_deref()
+                    .map(|e| format!(" (injector: {e})"))
+                    .unwrap_or_default()
+            );
+        }
+        let _ = writeln!(m);
+    }
     let _ = writeln!(
         m,
         "## Supervisor memory\n\nRSS {} KiB first, {} KiB last, {} KiB max over {} samples (1 s); \

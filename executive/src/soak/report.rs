@@ -158,18 +158,51 @@ pub struct TraceCheck {
     pub bad_lines: u64,
     /// Step records with a gap cause, by cause.
     pub gap_causes: BTreeMap<String, u64>,
+    /// `dispatch` records whose job had no valid `proposal` before them (the safe-state
+    /// rule: must be 0).
+    pub unvalidated_dispatches: u64,
+    /// `server_error` records: (`t_s`, detail).
+    pub server_errors_at: Vec<(f64, String)>,
+    /// `gap` records caused by a waiting server (`prefill`, `server_stall`): `ready_s`.
+    pub stall_gaps_at: Vec<f64>,
+    /// Valid `proposal` records: `t_s`.
+    pub valid_at: Vec<f64>,
 }
 
 impl TraceCheck {
     /// Reads a JSONL trace (`executive/TRACE.md`).
     pub fn of(text: &str) -> Self {
         let mut c = TraceCheck::default();
+        let mut valid_jobs = std::collections::BTreeSet::new();
+        let t = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(0.0);
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
                 c.bad_lines += 1;
                 continue;
             };
+            let job = v.get("job").and_then(|j| j.as_u64());
             match v.get("kind").and_then(|k| k.as_str()) {
+                Some("proposal") => {
+                    valid_jobs.insert(job);
+                    c.valid_at.push(t(&v, "t_s"));
+                }
+                Some("dispatch") => {
+                    if !valid_jobs.contains(&job) {
+                        c.unvalidated_dispatches += 1;
+                    }
+                }
+                Some("server_error") => {
+                    let detail = v.get("detail").and_then(|d| d.as_str()).unwrap_or("");
+                    c.server_errors_at.push((t(&v, "t_s"), detail.to_owned()));
+                }
+                Some("gap") => {
+                    if matches!(
+                        v.get("cause").and_then(|x| x.as_str()),
+                        Some("prefill" | "server_stall")
+                    ) {
+                        c.stall_gaps_at.push(t(&v, "ready_s"));
+                    }
+                }
                 Some("step") => {
                     c.step_records += 1;
                     if let Some(cause) = v.get("gap_cause").and_then(|g| g.as_str()) {
@@ -325,6 +358,25 @@ mod tests {
         assert_eq!((c.lost_samples, c.lost(0)), (4, 1));
         // More records than steps is not a negative loss.
         assert_eq!(TraceCheck::of(full).lost(1), 0);
+    }
+
+    #[test]
+    fn the_safe_state_rule_and_the_fault_evidence_are_read_from_the_trace() {
+        let t = concat!(
+            "{\"kind\":\"server_error\",\"job\":1,\"t_s\":0.5,\"detail\":\"HTTP 500\"}\n",
+            "{\"kind\":\"proposal\",\"job\":2,\"t_s\":1.5}\n",
+            "{\"kind\":\"dispatch\",\"job\":2,\"t_s\":1.6}\n",
+            "{\"kind\":\"gap\",\"job\":3,\"cause\":\"prefill\",\"ready_s\":2.5}\n",
+            "{\"kind\":\"gap\",\"job\":3,\"cause\":\"misprediction\",\"ready_s\":2.6}\n",
+            "{\"kind\":\"rejected\",\"job\":3,\"t_s\":2.7}\n",
+            "{\"kind\":\"dispatch\",\"job\":3,\"t_s\":2.8}\n",
+        );
+        let c = TraceCheck::of(t);
+        assert_eq!(c.server_errors_at, vec![(0.5, "HTTP 500".to_owned())]);
+        assert_eq!(c.valid_at, vec![1.5]);
+        assert_eq!(c.stall_gaps_at, vec![2.5]);
+        // Job 3 was dispatched on a rejected answer: a breach of the rule.
+        assert_eq!(c.unvalidated_dispatches, 1);
     }
 
     #[test]
