@@ -76,6 +76,8 @@ struct Supervisor {
     proc_: Proc,
     prefix: String,
     run_dir: PathBuf,
+    /// `host:port` of the metrics endpoint, when the configuration turned it on.
+    metrics: Option<String>,
 }
 
 /// Starts `pace supervise` with `config` (TOML) under a fresh prefix and waits for its
@@ -101,9 +103,13 @@ fn supervise(name: &str, config: &str) -> Supervisor {
     .expect("spawn pace supervise");
     let stderr = child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
+    let (mtx, mrx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines() {
             let Ok(line) = line else { break };
+            if let Some(rest) = line.strip_prefix("pace supervise: metrics on http://") {
+                let _ = mtx.send(rest.trim_end_matches("/metrics").to_owned());
+            }
             if let Some(rest) = line.strip_prefix("pace supervise: serving goals on ") {
                 let dir = rest
                     .split_once("(traces in ")
@@ -120,7 +126,22 @@ fn supervise(name: &str, config: &str) -> Supervisor {
         proc_: Proc(child),
         prefix,
         run_dir: PathBuf::from(run_dir),
+        metrics: mrx.try_recv().ok(),
     }
+}
+
+/// `GET /metrics` from `addr` (the body).
+fn scrape(addr: &str) -> String {
+    use std::io::Write as _;
+    let mut c = std::net::TcpStream::connect(addr).expect("connect to the metrics endpoint");
+    c.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+        .unwrap();
+    let mut out = String::new();
+    c.read_to_string(&mut out).unwrap();
+    assert!(out.starts_with("HTTP/1.1 200"), "{out}");
+    out.split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_owned())
+        .unwrap_or_default()
 }
 
 fn records(path: &Path) -> Vec<serde_json::Value> {
@@ -159,7 +180,10 @@ fn status_until(
 
 #[test]
 fn goals_run_and_bad_goals_are_rejected_while_the_supervisor_goes_on() {
-    let sup = supervise("goals", "[episode]\ntime_scale = 0.02\n");
+    let sup = supervise(
+        "goals",
+        "metrics = \"127.0.0.1:0\"\n[episode]\ntime_scale = 0.02\n",
+    );
     let p = sup.prefix.as_str();
     let idle = status(p);
     assert_eq!(idle["state"], "idle", "{idle}");
@@ -259,6 +283,29 @@ fn goals_run_and_bad_goals_are_rejected_while_the_supervisor_goes_on() {
         (1, Some(5)),
         "{after}"
     );
+
+    // The Prometheus endpoint counts the same.
+    let metrics = scrape(sup.metrics.as_deref().expect("metrics line"));
+    let value = |name: &str| -> f64 {
+        metrics
+            .lines()
+            .filter(|l| l.starts_with(name))
+            .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+            .sum()
+    };
+    assert_eq!(value("pace_goals_total{"), 1.0, "{metrics}");
+    assert_eq!(value("pace_goals_rejected_total{"), 5.0, "{metrics}");
+    assert_eq!(
+        value("pace_goals_rejected_total{verdict=\"malformed\"}"),
+        1.0,
+        "{metrics}"
+    );
+    assert_eq!(value("pace_steps_total"), steps as f64, "{metrics}");
+    assert!(
+        value("pace_wake_up_latency_seconds_count") > 0.0,
+        "{metrics}"
+    );
+    assert_eq!(value("pace_state{state=\"idle\"}"), 1.0, "{metrics}");
 
     // SIGINT: as `pace run`, exit 130.
     sup.proc_.signal(libc::SIGINT);

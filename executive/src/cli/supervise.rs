@@ -34,6 +34,10 @@ pub struct SuperviseArgs {
     /// Service prefix of the supervisor's goal, result and status services.
     #[arg(long, default_value = DEFAULT_PREFIX)]
     pub prefix: String,
+    /// Serve Prometheus metrics on this loopback address (`GET /metrics`; port 0 picks
+    /// one, printed at start). Overrides the configuration's `metrics`.
+    #[arg(long, value_name = "127.0.0.1:PORT")]
+    pub metrics: Option<std::net::SocketAddr>,
 }
 
 /// Runs `pace supervise`.
@@ -42,6 +46,13 @@ pub fn supervise(a: SuperviseArgs) -> ExitCode {
         Some(p) => SuperviseConfig::load(p),
         None => Ok(SuperviseConfig::default()),
     };
+    let cfg = cfg.and_then(|mut c| {
+        if a.metrics.is_some() {
+            c.metrics = a.metrics;
+            c.validate()?;
+        }
+        Ok(c)
+    });
     let sup = match cfg
         .map_err(Into::into)
         .and_then(|c| Supervisor::new(c, &a.prefix))
@@ -52,6 +63,9 @@ pub fn supervise(a: SuperviseArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if let Some(addr) = sup.metrics_addr() {
+        eprintln!("pace supervise: metrics on http://{addr}/metrics");
+    }
     // The readiness line (tests and scripts wait for it): goals are taken from here on.
     eprintln!(
         "pace supervise: serving goals on {} (traces in {})",

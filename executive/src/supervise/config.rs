@@ -32,6 +32,9 @@ pub struct SuperviseConfig {
     /// Folder of the traces: each supervisor run writes `run-<unix s>-<pid>/` in it, with
     /// `supervisor.jsonl` and one `goal-<id>.jsonl` per episode.
     pub trace_dir: PathBuf,
+    /// The Prometheus text endpoint (`GET /metrics`), loopback only; absent: off
+    /// (`pace supervise --metrics` overrides).
+    pub metrics: Option<std::net::SocketAddr>,
     /// The episodes' options (those of `pace run`; left out: `pace run`'s default).
     pub episode: EpisodeConfig,
 }
@@ -42,6 +45,7 @@ impl Default for SuperviseConfig {
             queue_capacity: DEFAULT_QUEUE_CAPACITY,
             status_hz: DEFAULT_STATUS_HZ,
             trace_dir: PathBuf::from(DEFAULT_TRACE_DIR),
+            metrics: None,
             episode: EpisodeConfig::default(),
         }
     }
@@ -142,6 +146,14 @@ impl SuperviseConfig {
             return bad(
                 "status_hz",
                 format!("must be in (0, 1000], not {}", self.status_hz),
+            );
+        }
+        if let Some(a) = self.metrics
+            && !a.ip().is_loopback()
+        {
+            return bad(
+                "metrics",
+                format!("{a}: only a loopback address (127.0.0.1 or ::1) is served"),
             );
         }
         crate::episode::check(&self.episode_options()).map_err(|e| ConfigError::Invalid {

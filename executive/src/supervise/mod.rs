@@ -10,6 +10,7 @@
 
 pub mod client;
 pub mod config;
+pub mod metrics;
 pub mod proto;
 
 use std::collections::VecDeque;
@@ -65,6 +66,9 @@ pub enum SuperviseError {
     /// The episode worker thread could not be spawned.
     #[error("cannot spawn the episode worker: {0}")]
     Worker(std::io::Error),
+    /// The metrics endpoint could not start.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
 }
 
 /// How the supervisor ended.
@@ -279,6 +283,8 @@ pub struct Supervisor {
     degraded: Option<String>,
     /// The episodes' reasoning servers by index (primary first), for status and log.
     servers: Vec<String>,
+    metrics: metrics::Metrics,
+    metrics_server: Option<metrics::MetricsServer>,
     shutting: Option<Exit>,
     stop: Arc<AtomicBool>,
     jobs: Option<Sender<Job>>,
@@ -341,6 +347,11 @@ impl Supervisor {
             .name("pace-supervise-episodes".into())
             .spawn(move || worker(jobs_rx, done_tx))
             .map_err(SuperviseError::Worker)?;
+        let metrics_ = metrics::Metrics::new();
+        let metrics_server = cfg
+            .metrics
+            .map(|addr| metrics::MetricsServer::start(addr, metrics_.clone()))
+            .transpose()?;
         let base = cfg.episode_options();
         let servers: Vec<String> = std::iter::once(
             base.server
@@ -375,6 +386,8 @@ impl Supervisor {
             counters: Counters::default(),
             degraded: None,
             servers,
+            metrics: metrics_,
+            metrics_server,
             shutting: None,
             stop: Arc::new(AtomicBool::new(false)),
             jobs: Some(jobs_tx),
@@ -390,6 +403,13 @@ impl Supervisor {
     /// The folder of this run's event log and traces.
     pub fn run_dir(&self) -> &Path {
         &self.run_dir
+    }
+
+    /// Where the metrics endpoint listens, if it is on.
+    pub fn metrics_addr(&self) -> Option<std::net::SocketAddr> {
+        self.metrics_server
+            .as_ref()
+            .map(metrics::MetricsServer::addr)
     }
 
     /// Set to stop the supervisor as SIGTERM does (for programs that embed it).
@@ -494,6 +514,7 @@ impl Supervisor {
         let pid = std::process::id();
         let reject = |s: &mut Self, verdict: Verdict, detail: String, goal: Option<&Goal>| {
             s.counters.rejected += 1;
+            s.metrics.rejected(verdict.as_str());
             s.log.write(
                 "goal_rejected",
                 json!({"verdict": verdict, "detail": detail,
@@ -627,6 +648,9 @@ impl Supervisor {
             }
             for p in &seen {
                 if let Some((kind, v)) = follow_server(r, p, &self.servers) {
+                    if kind == "server_outage" {
+                        self.metrics.outage();
+                    }
                     self.log.write(kind, v);
                     changed = true;
                 }
@@ -659,6 +683,7 @@ impl Supervisor {
         let r = match d.result {
             Ok(s) => {
                 self.degraded = None;
+                self.metrics.episode(&s);
                 if s.success {
                     self.counters.done += 1;
                 } else {
@@ -701,6 +726,7 @@ impl Supervisor {
 
     /// Logs a goal's end and publishes its result.
     fn finish(&mut self, q: &Queued, r: &GoalResult) {
+        self.metrics.goal_ended(r.outcome.as_str());
         self.log.write(
             "goal_finished",
             json!({"goal": q.id, "task": q.task, "seed": q.seed, "method": q.method,
@@ -798,6 +824,7 @@ impl Supervisor {
     /// when `now`.
     fn publish_status(&mut self, now: bool) {
         let s = self.status();
+        self.metrics.status(s.state.as_str(), self.queue.len());
         let period = Duration::from_secs_f64(1.0 / self.cfg.status_hz);
         let due = match &self.last_status {
             None => true,
