@@ -417,6 +417,29 @@ pub trait Actuator {
     fn poll(&mut self) -> Result<ActuatorStatus, PollError>;
     /// The status as of the last `poll` / `submit` / `cancel`.
     fn status(&self) -> ActuatorStatus;
+    /// Blocks until the actuator may have news (an external actuator published a state)
+    /// or until `until`, whichever is first; `true` if it waited. Returns `false` at once
+    /// when the status only changes by polling (the in-process actuator, the default), so
+    /// a caller never spins on it. Lets the execution thread take an external action's
+    /// end when it arrives instead of at its next cycle.
+    fn wait_for_news(&mut self, until: MonoTime) -> bool {
+        let _ = until;
+        false
+    }
+    /// After [`ActuatorStatus::Lost`]: `Ok(Some(status))` once the actuator is heard again
+    /// (a restarted process publishing its state); the loss is over and `status` is the
+    /// one it reports. `Ok(None)` while it is still silent. Without a loss: the current
+    /// status. An in-process actuator is never lost (the default: its status).
+    fn reconnect(&mut self) -> Result<Option<ActuatorStatus>, PollError> {
+        self.poll().map(Some)
+    }
+    /// The world fingerprint the actuator reports now: after its last ended action, or
+    /// its initial world before any (a restarted process reports the world it restarted
+    /// with). `None` if it reports none. A real driver reports its real world here, so
+    /// that an executive resuming after a loss can tell whether its model still holds.
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        None
+    }
 }
 
 impl<A: Actuator + ?Sized> Actuator for Box<A> {
@@ -431,6 +454,15 @@ impl<A: Actuator + ?Sized> Actuator for Box<A> {
     }
     fn status(&self) -> ActuatorStatus {
         (**self).status()
+    }
+    fn wait_for_news(&mut self, until: MonoTime) -> bool {
+        (**self).wait_for_news(until)
+    }
+    fn reconnect(&mut self) -> Result<Option<ActuatorStatus>, PollError> {
+        (**self).reconnect()
+    }
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        (**self).world_fingerprint()
     }
 }
 

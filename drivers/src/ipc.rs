@@ -23,7 +23,7 @@ use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe 
 
 use crate::api::{
     Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, PollError, Step, SubmitError,
-    TransportFailure,
+    TransportFailure, WorldFingerprint,
 };
 use crate::protocol::{
     CMD_CANCEL, CMD_EXECUTE, COMMAND_SERVICE, CommandMsg, STATE_SERVICE, StateMsg, service_name,
@@ -196,6 +196,67 @@ fn port_err(name: &str, e: &dyn core::fmt::Debug) -> SetupError {
     SetupError::Port {
         name: name.to_owned(),
         reason: format!("{e:?}"),
+    }
+}
+
+/// Waits until `listener` is notified or the absolute `deadline` (`CLOCK_MONOTONIC`)
+/// passes, whichever comes first, and consumes the notifications; returns whether one
+/// came (the caller then reads its subscriber).
+///
+/// Not the listener's own `timed_wait`: that timeout is a socket receive timeout with the
+/// scheduler tick's granularity (4 ms at HZ=250; the actuator's action ends were 7 ms
+/// late on it). Here the listener's descriptor is waited on with `ppoll`, whose timeout
+/// is a high-resolution timer, so a notification still wakes the wait at once and the
+/// deadline is met to the timer's slack; a timeout that returns before the deadline is
+/// finished with `clock_nanosleep` on the deadline itself.
+pub fn wait_event(listener: &Listener<Svc>, deadline: MonoTime) -> Result<bool, TransportFailure> {
+    use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+    let clock = MonotonicClock;
+    let mut notified = false;
+    // A notification already pending: no wait (and its datagram is consumed).
+    listener
+        .try_wait(|_| notified = true)
+        .map_err(|_| TransportFailure::Event)?;
+    if notified {
+        return Ok(true);
+    }
+    // SAFETY: the descriptor belongs to the listener, which outlives this call; it is
+    // only polled, never closed or read here.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    loop {
+        let now = clock.now();
+        if now >= deadline {
+            return Ok(false);
+        }
+        let left = deadline.saturating_since(now);
+        let ts = libc::timespec {
+            tv_sec: (left.0 / 1_000_000_000) as libc::time_t,
+            tv_nsec: (left.0 % 1_000_000_000) as libc::c_long,
+        };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: `pfd` is one valid pollfd, `ts` a valid timespec; a null signal mask
+        // keeps the thread's mask.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        if rc > 0 {
+            listener
+                .try_wait(|_| notified = true)
+                .map_err(|_| TransportFailure::Event)?;
+            // Readable without an activation (a stale datagram): report it anyway, the
+            // caller's receive finds nothing and waits again.
+            return Ok(true);
+        }
+        if rc == 0 {
+            // The timer may round; never return before the deadline.
+            clock.sleep_until(deadline);
+            return Ok(false);
+        }
+        if std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+            return Err(TransportFailure::Event);
+        }
     }
 }
 
@@ -393,10 +454,12 @@ impl<C: Clock> Iceoryx2Actuator<C> {
         &self.cfg
     }
 
-    /// Reads every pending state message; keeps the newest.
-    fn drain(&mut self) -> Result<(), TransportFailure> {
+    /// Reads every pending state message; keeps the newest. Returns how many of this
+    /// protocol version arrived.
+    fn drain(&mut self) -> Result<u32, TransportFailure> {
         // Consume the wake-up notifications so they do not pile up.
         let _ = self.state_listener.try_wait(|_| {});
+        let mut n = 0u32;
         loop {
             match self.state_sub.receive() {
                 Ok(Some(sample)) => {
@@ -404,9 +467,10 @@ impl<C: Clock> Iceoryx2Actuator<C> {
                     if msg.version == crate::protocol::PROTOCOL_VERSION {
                         self.last = Some(msg);
                         self.last_heard = self.clock.now();
+                        n = n.saturating_add(1);
                     }
                 }
-                Ok(None) => return Ok(()),
+                Ok(None) => return Ok(n),
                 Err(_) => return Err(TransportFailure::Receive),
             }
         }
@@ -462,8 +526,10 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             if now >= until {
                 return Err(AckWait::Timeout);
             }
+            // Woken by the acknowledging state's notification (the bound is on the real
+            // clock; with an injected mock clock it only paces the loop).
             let wait = until.saturating_since(now).min(Nanos::from_millis(1));
-            let _ = self.state_listener.timed_wait(|_| {}, wait.to_std());
+            let _ = wait_event(&self.state_listener, MonotonicClock.now() + wait);
         }
     }
 }
@@ -522,6 +588,45 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
 
     fn status(&self) -> ActuatorStatus {
         self.status
+    }
+
+    /// Waits on the state event until `until` (`CLOCK_MONOTONIC`, whatever clock the
+    /// liveness uses).
+    fn wait_for_news(&mut self, until: MonoTime) -> bool {
+        wait_event(&self.state_listener, until).is_ok()
+    }
+
+    /// A state message received after the loss ends it: the connection is live again
+    /// (commands numbered on after both sides' last sequence numbers, no pending
+    /// `*_nowait` command), and its status is the new process's.
+    fn reconnect(&mut self) -> Result<Option<ActuatorStatus>, PollError> {
+        if self.lost_since.is_none() {
+            return self.poll().map(Some);
+        }
+        if self.drain().map_err(PollError::Transport)? == 0 {
+            return Ok(None);
+        }
+        let Some(last) = self.last else {
+            return Ok(None);
+        };
+        let status = last.to_status().map_err(PollError::Transport)?;
+        self.lost_since = None;
+        self.pending = None;
+        self.seq = self.seq.max(last.ack_seq);
+        self.status = status;
+        tracing::info!(
+            "actuator under prefix {:?} heard again (pid {})",
+            self.cfg.prefix,
+            last.pid
+        );
+        Ok(Some(status))
+    }
+
+    /// The `world` field of the last state message (0, "none reported", is `None`).
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        self.last
+            .map(|m| WorldFingerprint(m.world))
+            .filter(|w| w.0 != 0)
     }
 }
 
@@ -609,6 +714,9 @@ impl<A: Actuator> ActuatorServer<A> {
             .map_err(|e| port_err(&full, &e))?;
         let mut msg = StateMsg::idle(std::process::id(), cfg.heartbeat);
         msg.set_status(&actuator.status());
+        if let Some(w) = actuator.world_fingerprint() {
+            msg.world = w.0;
+        }
         let mut me = ActuatorServer {
             actuator,
             cfg,
@@ -690,12 +798,9 @@ impl<A: Actuator> ActuatorServer<A> {
         if let ActuatorStatus::Running { expected_end, .. } = self.actuator.status() {
             wake = wake.min(expected_end);
         }
-        let wait = wake.saturating_since(now);
-        if wait > Nanos::ZERO {
-            let _ = self.command_listener.timed_wait(|_| {}, wait.to_std());
-        } else {
-            let _ = self.command_listener.try_wait(|_| {});
-        }
+        // Commands wake the wait at once; the action's end and the heartbeat are met on
+        // their absolute instants (not the listener's tick-granular timeout).
+        wait_event(&self.command_listener, wake).map_err(ServeError::Transport)?;
         let before = (self.msg.ack_seq, self.actuator.status());
         loop {
             match self.command_sub.receive() {
@@ -710,6 +815,11 @@ impl<A: Actuator> ActuatorServer<A> {
         }
         let status = self.actuator.poll().map_err(ServeError::Poll)?;
         self.msg.set_status(&status);
+        // The world it reports when idle too: a restarted actuator tells the executive
+        // which world it restarted with.
+        if let Some(w) = self.actuator.world_fingerprint() {
+            self.msg.world = w.0;
+        }
         let changed = before != (self.msg.ack_seq, status);
         if changed || self.clock.now() >= self.last_published + self.cfg.heartbeat {
             self.publish().map_err(ServeError::Transport)?;
@@ -717,8 +827,13 @@ impl<A: Actuator> ActuatorServer<A> {
         Ok(())
     }
 
-    /// Serves until `stop` is set or the process receives SIGINT / SIGTERM.
+    /// Serves until `stop` is set or the process receives SIGINT / SIGTERM. Sets the
+    /// calling thread's timer slack to 1 us first: a normal thread's timers fire up to
+    /// 50 us late by default, and the action ends are timed by them.
     pub fn run(&mut self, stop: &AtomicBool) -> Result<ServeStats, ServeError> {
+        // SAFETY: PR_SET_TIMERSLACK takes a plain value and changes only this thread's
+        // timer slack; a failure leaves the default, so the result is not needed.
+        let _ = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1000 as libc::c_ulong) };
         while !stop.load(Ordering::Relaxed) {
             if self.node.wait(Duration::ZERO).is_err() {
                 break;

@@ -281,6 +281,10 @@ impl<W: World, C: Clock> Actuator for SimActuator<W, C> {
     fn status(&self) -> ActuatorStatus {
         self.status
     }
+
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        Some(self.world.fingerprint(&self.state))
+    }
 }
 
 /// Time left until the running action's expected end (`None` unless running); sizes waits

@@ -112,6 +112,12 @@ pub struct EpisodeOptions {
     /// Seconds to wait for the external actuator at start.
     #[arg(long, default_value_t = 5.0)]
     pub actuator_timeout: f64,
+    /// Seconds (wall) a lost external actuator may take to come back (e.g. restarted)
+    /// before the episode ends; meanwhile nothing is dispatched, and it resumes only if
+    /// the world the actuator reports matches the model. 0: a loss ends the episode at
+    /// once (actuator fault).
+    #[arg(long = "actuator-recovery", default_value_t = 0.0)]
+    pub actuator_recovery_timeout: f64,
     /// Service prefix of this run's grant/progress/proposal/gap/step services (default:
     /// `pace/<pid>-<n>`); `pace monitor --prefix P` attaches to it.
     #[arg(long)]
@@ -315,9 +321,13 @@ pub fn run_with_stop(
             if !(a.actuator_timeout.is_finite() && a.actuator_timeout >= 0.0) {
                 return Err("--actuator-timeout must be >= 0".into());
             }
+            if !(a.actuator_recovery_timeout.is_finite() && a.actuator_recovery_timeout >= 0.0) {
+                return Err("--actuator-recovery must be >= 0".into());
+            }
             crate::run::ActuatorChoice::External {
                 prefix: a.actuator_prefix.clone(),
                 connect_timeout: Duration::from_secs_f64(a.actuator_timeout),
+                recovery: Duration::from_secs_f64(a.actuator_recovery_timeout),
             }
         }
         other => return Err(format!("unknown --actuator {other} (sim or iceoryx2)").into()),

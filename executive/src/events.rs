@@ -183,6 +183,9 @@ wire_enum! {
         Failed = 2 => "failed",
         /// It was cancelled (the episode ended while it ran).
         Cancelled = 3 => "cancelled",
+        /// The actuator was lost while it ran: how it ended is unknown, the world model
+        /// is left unchanged, and the step is planned again once the actuator is back.
+        Lost = 4 => "lost",
     }
 }
 
@@ -224,6 +227,42 @@ wire_enum! {
         /// action text), or the plan had no action at all (detail: why).
         PlanInvalid = 11 => "plan invalid",
     }
+}
+
+wire_enum! {
+    /// How the execution thread handles a lost actuator (`actuator_recovery`): each is
+    /// a trace record of this kind.
+    pub enum ActuatorChange {
+        /// Lost (no state for the liveness timeout): the robot holds its safe state,
+        /// nothing is dispatched until `actuator_resumed`; the running step is `lost`.
+        Lost = 1 => "actuator_lost",
+        /// Heard again (e.g. a restarted process); resumed once it is ready and its
+        /// world is checked.
+        Back = 2 => "actuator_back",
+        /// Its world fingerprint matches the model: dispatching resumes.
+        Resumed = 3 => "actuator_resumed",
+        /// Its world fingerprint does not match the model (or it reports none): the
+        /// episode ends `world diverged`.
+        Diverged = 4 => "actuator_diverged",
+        /// Not back and ready within the recovery timeout: the episode ends
+        /// `actuator fault`.
+        Timeout = 5 => "actuator_timeout",
+    }
+}
+
+/// A change of the actuator's liveness as the execution thread handled it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActuatorEvent {
+    /// What changed.
+    pub change: ActuatorChange,
+    /// The step it is about: the lost one, or else the next step to dispatch.
+    pub step: u32,
+    /// When.
+    pub at: MonoTime,
+    /// The world fingerprint the actuator reports (0: none, or not known yet).
+    pub world: u64,
+    /// The model's world fingerprint at that moment.
+    pub model: u64,
 }
 
 /// The resolved budget decision for one thought: everything the reasoning thread needs
@@ -506,6 +545,8 @@ pub enum ExecEvent {
     Step(StepEvent),
     /// The episode ended.
     End(EpisodeEnd),
+    /// The actuator was lost, came back, resumed, diverged or did not come back.
+    Actuator(ActuatorEvent),
 }
 
 #[cfg(test)]
@@ -522,6 +563,11 @@ mod tests {
         assert_round_trips(CutCause::ALL, CutCause::code, CutCause::as_str);
         assert_round_trips(GapCause::ALL, GapCause::code, GapCause::as_str);
         assert_round_trips(StepOutcome::ALL, StepOutcome::code, StepOutcome::as_str);
+        assert_round_trips(
+            ActuatorChange::ALL,
+            ActuatorChange::code,
+            ActuatorChange::as_str,
+        );
         assert_round_trips(EndReason::ALL, EndReason::code, EndReason::as_str);
         assert_round_trips(Tier::ALL, Tier::code, Tier::as_str);
         let e = GapCause::try_from(99).unwrap_err();
@@ -539,6 +585,15 @@ mod tests {
         }
         for r in GrantReason::ALL {
             assert!(documented(r.as_str()), "TRACE.md lacks grant reason {r}");
+        }
+        for c in ActuatorChange::ALL {
+            assert!(
+                trace_md.contains(&format!("| `{}` |", c.as_str())),
+                "TRACE.md has no row for record kind {c}"
+            );
+        }
+        for o in StepOutcome::ALL {
+            assert!(documented(o.as_str()), "TRACE.md lacks step outcome {o}");
         }
         for k in ProposalKind::ALL {
             assert!(

@@ -617,11 +617,11 @@ fn act_bar(d: &mut Doc, g: Geom, r: &StepRecord, x: &impl Fn(f64) -> f64, end: f
     let (x0, x1) = (x(r.start_s), x(t1));
     let w = (x1 - x0).max(1.0);
     let (class, fill, stroke, note) = match (r.outcome, open) {
-        (StepOutcome::Failed, _) => (
+        (StepOutcome::Failed | StepOutcome::Lost, _) => (
             "act failed",
             FAILED_COLOR,
             DEADLINE_COLOR,
-            "failed".to_string(),
+            r.outcome.to_string(),
         ),
         (_, true) => (
             "act open",

@@ -7,7 +7,10 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use iceoryx2_bb_container::string::String as _;
-use pace_drivers::api::fixed_text;
+use pace_drivers::api::{
+    Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, PollError, Step, SubmitError,
+    WorldFingerprint, fixed_text,
+};
 use pace_drivers::cycle::CycleEngine;
 use pace_drivers::sim::SimActuator;
 use pace_drivers::time::{Clock, MockClock, MockClockHandle, MonoTime, Nanos};
@@ -15,8 +18,8 @@ use pace_drivers::timeline::{FaultPlan, TimeModel, TimelineConfig};
 use pace_drivers::world::{SimWorld, action_id};
 use pace_executive::config::MethodConfig;
 use pace_executive::events::{
-    EndReason, ExecEvent, Gap, GapCause, GrantReason, Proposal, ProposalKind, StepOutcome,
-    ThinkPlan, ThoughtEnd,
+    ActuatorChange, EndReason, ExecEvent, Gap, GapCause, GrantReason, Proposal, ProposalKind,
+    StepOutcome, ThinkPlan, ThoughtEnd,
 };
 use pace_executive::run::exec::{ExecConfig, ExecCore, ExecIo, ExecOutcome};
 use pace_executive::run::reasoner::{ReasonConfig, ReasonCore};
@@ -156,6 +159,7 @@ impl Episode {
                 period: PERIOD,
                 time_limit: Nanos::from_secs_f64(3600.0),
                 max_server_errors: 3,
+                actuator_recovery: Nanos::ZERO,
             },
             clock,
             handle,
@@ -209,9 +213,9 @@ impl Episode {
 
     /// Runs cycles until the core ends or `max_cycles` pass; `stop_at` requests a stop
     /// from that instant on.
-    fn run(
+    fn run<A: Actuator>(
         &self,
-        mut core: Core<'_>,
+        mut core: ExecCore<'_, A, MockClock, TestIo>,
         max_cycles: u64,
         stop_at: Option<MonoTime>,
     ) -> (ExecOutcome, TestIo) {
@@ -637,4 +641,364 @@ fn an_open_loop_plan_longer_than_the_step_limit_stops_at_the_limit() {
         io.open.as_ref().unwrap().core.plan_left().count(),
         plan.len() - 4
     );
+}
+
+/// What the test does to the [`Flaky`] actuator.
+#[derive(Debug, Default)]
+struct FlakyCtl {
+    /// The process is gone: nothing is heard.
+    down: bool,
+    /// When it comes back, it is a fresh process at the instance's initial world (a
+    /// restarted `pace actuator`); otherwise the same one (it had stalled).
+    restarted: bool,
+}
+
+/// The simulated actuator as an external process that can die and come back: lost
+/// (sticky, as `Iceoryx2Actuator`) once `down`, heard again through `reconnect` once not.
+struct Flaky {
+    inner: SimActuator<SimWorld, MockClock>,
+    fresh: Box<dyn Fn() -> SimActuator<SimWorld, MockClock>>,
+    ctl: std::rc::Rc<std::cell::RefCell<FlakyCtl>>,
+    lost: Option<MonoTime>,
+    clock: MockClock,
+}
+
+impl Actuator for Flaky {
+    fn submit(&mut self, cmd: &ActionCommand) -> Result<Accepted, SubmitError> {
+        if self.lost.is_some() || self.ctl.borrow().down {
+            return Err(SubmitError::Lost);
+        }
+        self.inner.submit(cmd)
+    }
+    fn cancel(&mut self, step: Step) -> Result<(), CancelError> {
+        if self.lost.is_some() || self.ctl.borrow().down {
+            return Err(CancelError::Lost);
+        }
+        self.inner.cancel(step)
+    }
+    fn poll(&mut self) -> Result<ActuatorStatus, PollError> {
+        if self.ctl.borrow().down && self.lost.is_none() {
+            self.lost = Some(self.clock.now());
+        }
+        // A stalled process keeps running its timeline meanwhile.
+        let s = self.inner.poll()?;
+        Ok(match self.lost {
+            Some(since) => ActuatorStatus::Lost { since },
+            None => s,
+        })
+    }
+    fn status(&self) -> ActuatorStatus {
+        match self.lost {
+            Some(since) => ActuatorStatus::Lost { since },
+            None => self.inner.status(),
+        }
+    }
+    fn reconnect(&mut self) -> Result<Option<ActuatorStatus>, PollError> {
+        if self.lost.is_none() {
+            return self.poll().map(Some);
+        }
+        let ctl = self.ctl.borrow();
+        if ctl.down {
+            return Ok(None);
+        }
+        if ctl.restarted {
+            self.inner = (self.fresh)();
+        }
+        drop(ctl);
+        self.lost = None;
+        self.inner.poll().map(Some)
+    }
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        if self.lost.is_some() {
+            return None;
+        }
+        self.inner.world_fingerprint()
+    }
+}
+
+impl Episode {
+    /// A core over a [`Flaky`] actuator that waits `recovery` for a lost one; the
+    /// returned handle takes it down and brings it back.
+    fn flaky_core(
+        &mut self,
+        recovery: Nanos,
+        script: impl FnMut(&ThinkPlan) -> Answer + 'static,
+    ) -> (
+        ExecCore<'_, Flaky, MockClock, TestIo>,
+        std::rc::Rc<std::cell::RefCell<FlakyCtl>>,
+    ) {
+        self.cfg.actuator_recovery = recovery;
+        let (problem, clock) = (self.cfg.problem.clone(), self.clock.clone());
+        let fresh = move || {
+            let mut initial = problem.initial_state();
+            SimWorld::prepare(&mut initial);
+            SimActuator::new(
+                SimWorld::new(problem.clone()),
+                initial,
+                clock.clone(),
+                TimelineConfig {
+                    model: TimeModel::scaled(SCALE),
+                    ..TimelineConfig::default()
+                },
+            )
+        };
+        let ctl = std::rc::Rc::new(std::cell::RefCell::new(FlakyCtl::default()));
+        let act = Flaky {
+            inner: fresh(),
+            fresh: Box::new(fresh),
+            ctl: ctl.clone(),
+            lost: None,
+            clock: self.clock.clone(),
+        };
+        let io = TestIo {
+            clock: self.clock.clone(),
+            problem: self.cfg.problem.clone(),
+            script: Box::new(script),
+            plans: Vec::new(),
+            events: Vec::new(),
+            due: VecDeque::new(),
+            gaps: VecDeque::new(),
+            open: None,
+        };
+        (ExecCore::new(&self.cfg, act, self.clock.clone(), io), ctl)
+    }
+}
+
+/// Runs `core` cycle by cycle; `at_cycle(i, now, ctl)` may take the actuator down or
+/// bring it back.
+fn run_flaky(
+    ep_clock: &MockClock,
+    mut core: ExecCore<'_, Flaky, MockClock, TestIo>,
+    ctl: &std::cell::RefCell<FlakyCtl>,
+    max_cycles: u64,
+    mut at_cycle: impl FnMut(&ExecCore<'_, Flaky, MockClock, TestIo>, &mut FlakyCtl),
+) -> (ExecOutcome, Vec<ExecEvent>) {
+    let mut engine = CycleEngine::new(ep_clock.clone(), PERIOD).unwrap();
+    core.start();
+    for _ in 0..max_cycles {
+        let tick = engine.wait();
+        at_cycle(&core, &mut ctl.borrow_mut());
+        if core.cycle(&tick, false).is_break() {
+            break;
+        }
+        engine.end_cycle();
+    }
+    let out = core.finish(engine.stats());
+    (out, core.io().events.clone())
+}
+
+fn actuator_changes(events: &[ExecEvent]) -> Vec<(ActuatorChange, u32)> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            ExecEvent::Actuator(a) => Some((a.change, a.step)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// No dispatch between a loss and the following resume.
+fn assert_held_while_down(events: &[ExecEvent]) {
+    let mut down = false;
+    for e in events {
+        match e {
+            ExecEvent::Actuator(a) => {
+                down = !matches!(a.change, ActuatorChange::Resumed);
+            }
+            ExecEvent::Step(s) if s.end.is_none() => {
+                assert!(
+                    !down,
+                    "step {} dispatched while the actuator was down",
+                    s.step
+                );
+            }
+            _ => {}
+        }
+    }
+}
+
+#[test]
+fn without_a_recovery_timeout_a_lost_actuator_ends_the_episode_at_once() {
+    let mut ep = Episode::new("pace", 20);
+    let clock = ep.clock.clone();
+    let (core, ctl) = ep.flaky_core(Nanos::ZERO, |_| Answer::Right(ms(5)));
+    let (out, events) = run_flaky(&clock, core, &ctl, 20_000, |c, ctl| {
+        if c.steps().len() == 2 {
+            ctl.down = true;
+        }
+    });
+    assert_eq!(out.end.reason, EndReason::ActuatorFault);
+    assert_eq!(out.end.detail.as_deref(), Some("actuator lost"));
+    assert!(actuator_changes(&events).is_empty(), "no recovery events");
+}
+
+#[test]
+fn a_lost_actuator_is_awaited_and_a_restart_with_the_models_world_resumes_the_episode() {
+    let mut ep = Episode::new("pace", 20);
+    let clock = ep.clock.clone();
+    let (core, ctl) = ep.flaky_core(ms(500), |_| Answer::Right(ms(5)));
+    let mut down_at = None;
+    let (out, events) = run_flaky(&clock, core, &ctl, 50_000, |c, ctl| {
+        let now = clock.now();
+        // Lost while step 0 runs (nothing has changed the world yet); back 200 ms later
+        // as a fresh process at the initial world.
+        if c.steps().len() == 1 && down_at.is_none() {
+            ctl.down = true;
+            ctl.restarted = true;
+            down_at = Some(now);
+        }
+        if down_at.is_some_and(|t| now >= t + ms(200)) {
+            ctl.down = false;
+        }
+    });
+    assert_eq!(out.end.reason, EndReason::Goal, "{:?}", out.end);
+    assert_eq!(out.records[0].event.outcome, StepOutcome::Lost);
+    assert_eq!(
+        actuator_changes(&events),
+        vec![
+            (ActuatorChange::Lost, 0),
+            (ActuatorChange::Back, 1),
+            (ActuatorChange::Resumed, 1)
+        ]
+    );
+    assert_held_while_down(&events);
+    // The lost step is planned again (a misprediction: its predicted result never came)
+    // and dispatched as step 1, the same action, after the resume.
+    assert_eq!(out.records[1].event.action, out.records[0].event.action);
+    assert!(out.mispredictions >= 1);
+    let resumed = events
+        .iter()
+        .find_map(|e| match e {
+            ExecEvent::Actuator(a) if a.change == ActuatorChange::Resumed => Some(*a),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(resumed.world, resumed.model);
+    assert!(resumed.at >= down_at.unwrap() + ms(200));
+    assert!(out.records[1].event.start >= resumed.at);
+}
+
+#[test]
+fn a_restarted_actuator_whose_world_is_not_the_models_ends_the_episode_world_diverged() {
+    let mut ep = Episode::new("pace", 20);
+    let clock = ep.clock.clone();
+    let (core, ctl) = ep.flaky_core(ms(500), |_| Answer::Right(ms(5)));
+    let mut down_at = None;
+    let (out, events) = run_flaky(&clock, core, &ctl, 50_000, |c, ctl| {
+        let now = clock.now();
+        // Lost while step 2 runs: two actions had changed the world; the restarted
+        // process starts at the initial one.
+        if c.steps().len() == 3 && down_at.is_none() {
+            ctl.down = true;
+            ctl.restarted = true;
+            down_at = Some(now);
+        }
+        if down_at.is_some_and(|t| now >= t + ms(100)) {
+            ctl.down = false;
+        }
+    });
+    assert_eq!(out.end.reason, EndReason::WorldDiverged, "{:?}", out.end);
+    assert!(
+        out.end
+            .detail
+            .as_deref()
+            .unwrap()
+            .contains("came back with world"),
+        "{:?}",
+        out.end
+    );
+    assert_eq!(out.records.len(), 3, "nothing dispatched after the loss");
+    assert_eq!(out.records[2].event.outcome, StepOutcome::Lost);
+    assert_eq!(
+        actuator_changes(&events),
+        vec![
+            (ActuatorChange::Lost, 2),
+            (ActuatorChange::Back, 3),
+            (ActuatorChange::Diverged, 3)
+        ]
+    );
+    let diverged = events
+        .iter()
+        .find_map(|e| match e {
+            ExecEvent::Actuator(a) if a.change == ActuatorChange::Diverged => Some(*a),
+            _ => None,
+        })
+        .unwrap();
+    assert_ne!(diverged.world, diverged.model);
+    assert_eq!(diverged.model, out.records[1].event.world);
+}
+
+#[test]
+fn a_stalled_actuator_that_is_heard_again_idle_with_the_same_world_resumes() {
+    let mut ep = Episode::new("react", 20);
+    let clock = ep.clock.clone();
+    // Serial: the actuator idles while the model thinks (20 ms); it stalls then.
+    let (core, ctl) = ep.flaky_core(ms(500), |_| Answer::Right(ms(20)));
+    let mut down_at = None;
+    let (out, events) = run_flaky(&clock, core, &ctl, 50_000, |c, ctl| {
+        let now = clock.now();
+        let idle = c.actuator().inner.status().is_ready();
+        if c.steps().len() == 2 && idle && down_at.is_none() {
+            ctl.down = true;
+            down_at = Some(now);
+        }
+        if down_at.is_some_and(|t| now >= t + ms(60)) {
+            ctl.down = false;
+        }
+    });
+    assert_eq!(out.end.reason, EndReason::Goal, "{:?}", out.end);
+    assert_eq!(
+        actuator_changes(&events),
+        vec![
+            (ActuatorChange::Lost, 2),
+            (ActuatorChange::Back, 2),
+            (ActuatorChange::Resumed, 2)
+        ]
+    );
+    assert_held_while_down(&events);
+    assert!(
+        out.records
+            .iter()
+            .all(|r| r.event.outcome == StepOutcome::Succeeded)
+    );
+}
+
+#[test]
+fn an_actuator_not_back_by_the_recovery_deadline_ends_the_episode_actuator_fault() {
+    let mut ep = Episode::new("pace", 20);
+    let clock = ep.clock.clone();
+    let (core, ctl) = ep.flaky_core(ms(300), |_| Answer::Right(ms(5)));
+    let mut down_at = None;
+    let (out, events) = run_flaky(&clock, core, &ctl, 50_000, |c, ctl| {
+        if c.steps().len() == 2 && down_at.is_none() {
+            ctl.down = true;
+            down_at = Some(clock.now());
+        }
+    });
+    assert_eq!(out.end.reason, EndReason::ActuatorFault);
+    assert!(
+        out.end
+            .detail
+            .as_deref()
+            .unwrap()
+            .contains("not back within 0.300 s"),
+        "{:?}",
+        out.end
+    );
+    assert_eq!(
+        actuator_changes(&events),
+        vec![(ActuatorChange::Lost, 1), (ActuatorChange::Timeout, 2)]
+    );
+    assert_held_while_down(&events);
+    let timeout = events
+        .iter()
+        .find_map(|e| match e {
+            ExecEvent::Actuator(a) if a.change == ActuatorChange::Timeout => Some(a.at),
+            _ => None,
+        })
+        .unwrap();
+    // Detected lost in the cycle it went down; given up one period after the deadline
+    // at the latest.
+    let lost_at = down_at.unwrap();
+    assert!(timeout >= lost_at + ms(300) && timeout <= lost_at + ms(300) + PERIOD + PERIOD);
 }

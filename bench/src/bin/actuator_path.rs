@@ -121,6 +121,7 @@ fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Fi
         period: Nanos::from_millis(1),
         time_limit: Nanos::from_secs(600),
         max_server_errors: 3,
+        actuator_recovery: Nanos::ZERO,
     };
     let io = OracleIo {
         actions,
@@ -133,6 +134,9 @@ fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Fi
     let never = AtomicBool::new(false);
     engine.run(&never, |tick| core.cycle(tick, false));
     let out = core.finish(engine.stats());
+    if !out.success {
+        eprintln!("episode ended without the goal: {:?}", out.end);
+    }
     fig.handover.merge(&out.handover);
     fig.wake.merge(engine.histogram());
     if out.success {

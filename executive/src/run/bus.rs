@@ -33,9 +33,9 @@ use pace_drivers::time::{MonoTime, Nanos};
 
 use crate::budget::Tier;
 use crate::events::{
-    ActionText, Cut, CutCause, EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId,
-    Phase, Progress, Proposal, ProposalKind, StepEvent, StepOutcome, Text, ThinkPlan, ThoughtEnd,
-    WatchdogEvent,
+    ActionText, ActuatorChange, ActuatorEvent, Cut, CutCause, EndReason, EpisodeEnd, ExecEvent,
+    Gap, GapCause, GrantReason, JobId, Phase, Progress, Proposal, ProposalKind, StepEvent,
+    StepOutcome, Text, ThinkPlan, ThoughtEnd, WatchdogEvent,
 };
 use crate::wire::{UnknownCode, wire_enum};
 
@@ -525,6 +525,10 @@ wire_enum! {
         EpisodeStart = 2 => "episode_start",
         /// The episode ended.
         EpisodeEnd = 3 => "episode_end",
+        /// The actuator's liveness changed ([`ActuatorEvent`]): `outcome` is the
+        /// [`ActuatorChange`] code, `end_ns` its instant, `world` the actuator's
+        /// fingerprint, `job` the model's.
+        Actuator = 4 => "actuator",
     }
 }
 
@@ -643,6 +647,14 @@ impl Wire for StepMsg {
                 m.world = end.world;
                 m.action = end.detail;
             }
+            ExecEvent::Actuator(a) => {
+                m.kind = StepKind::Actuator.code();
+                m.step = a.step;
+                m.outcome = a.change.code();
+                m.end_ns = a.at.0;
+                m.world = a.world;
+                m.job = a.model;
+            }
         }
         m
     }
@@ -680,6 +692,13 @@ impl Wire for StepMsg {
                 at: MonoTime(self.end_ns),
                 world: self.world,
                 detail: self.action,
+            }),
+            StepKind::Actuator => ExecEvent::Actuator(ActuatorEvent {
+                change: ActuatorChange::try_from(self.outcome)?,
+                step: self.step,
+                at: MonoTime(self.end_ns),
+                world: self.world,
+                model: self.job,
             }),
         })
     }
@@ -1049,6 +1068,16 @@ mod tests {
         assert_eq!(StepMsg::encode(&end).decode(), Ok(end));
         let start = ExecEvent::Start { at: MonoTime(1) };
         assert_eq!(StepMsg::encode(&start).decode(), Ok(start));
+        for change in ActuatorChange::ALL {
+            let a = ExecEvent::Actuator(ActuatorEvent {
+                change,
+                step: 3,
+                at: MonoTime(7),
+                world: 0xabc,
+                model: 0xdef,
+            });
+            assert_eq!(StepMsg::encode(&a).decode(), Ok(a));
+        }
         // The open-loop codes (BUS_VERSION 4).
         let next = ThinkPlan {
             reason: GrantReason::PlanNext,

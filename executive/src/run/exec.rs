@@ -19,7 +19,7 @@ use iceoryx2_bb_container::string::String as _;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use pace_drivers::api::{Actuator, ActuatorStatus, Outcome};
+use pace_drivers::api::{Actuator, ActuatorStatus, Outcome, SubmitError};
 use pace_drivers::cycle::{CycleEngine, CycleStats, Tick};
 use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::time::{Clock, MonoTime, MonotonicClock, Nanos, TimeScale};
@@ -31,13 +31,15 @@ use super::bus::{self, Bus, BusError, GrantMsg, ProposalMsg, StepMsg, WatchdogMs
 use crate::budget::{BudgetAllocator, LiveSpeed};
 use crate::config::MethodConfig;
 use crate::events::{
-    ActionText, EndReason, EpisodeEnd, ExecEvent, Gap, GapCause, GrantReason, JobId, Proposal,
-    ProposalKind, StepEvent, StepOutcome, ThinkPlan, WatchdogEvent,
+    ActionText, ActuatorChange, ActuatorEvent, EndReason, EpisodeEnd, ExecEvent, Gap, GapCause,
+    GrantReason, JobId, Proposal, ProposalKind, StepEvent, StepOutcome, ThinkPlan, WatchdogEvent,
 };
 use pace_drivers::api::fixed_text;
 
 /// How long the end of an episode waits for the actuator to confirm a cancel (wall).
 pub const CANCEL_CONFIRM_WAIT: Nanos = Nanos::from_millis(500);
+/// A cycle waiting for an external action's end stops this long before the next tick.
+const NEWS_MARGIN: Nanos = Nanos::from_micros(100);
 
 /// What the execution thread needs.
 #[derive(Debug, Clone)]
@@ -58,6 +60,9 @@ pub struct ExecConfig {
     pub time_limit: Nanos,
     /// Consecutive server errors before the episode ends.
     pub max_server_errors: u32,
+    /// How long (wall) the episode waits for a lost actuator to come back, holding the
+    /// robot's safe state; zero: a loss ends the episode at once (`actuator fault`).
+    pub actuator_recovery: Nanos,
 }
 
 /// Why the execution thread could not start.
@@ -141,6 +146,16 @@ struct Outstanding {
     plan: ThinkPlan,
 }
 
+/// A lost actuator the episode waits for (`ExecConfig::actuator_recovery`): nothing is
+/// dispatched meanwhile.
+#[derive(Debug, Clone, Copy)]
+struct Recovery {
+    /// The episode ends if it is not back and ready by then.
+    until: MonoTime,
+    /// `actuator_back` was reported.
+    back: bool,
+}
+
 #[derive(Debug)]
 struct Running {
     step: u32,
@@ -206,6 +221,8 @@ pub struct ExecCore<'a, A: Actuator, C: Clock, I: ExecIo> {
     invalid: u32,
     server_errors: u32,
     end: Option<Ending>,
+    /// Set while a lost actuator is awaited.
+    recovery: Option<Recovery>,
     /// The detail of an ending decided without allocating (open loop's `plan invalid`),
     /// moved into the [`Ending`] by [`ExecCore::finish`].
     end_text: ActionText,
@@ -255,6 +272,7 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
             invalid: 0,
             server_errors: 0,
             end: None,
+            recovery: None,
             end_text: ActionText::new(),
         }
     }
@@ -438,6 +456,18 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             self.clock.sleep_until(r.expected_end);
             self.step_cycle(self.clock.now(), stop);
         }
+        // An external actuator's end arrives after its expected end (its own wake-up and
+        // the state message): take it when it arrives, not at the next cycle. Bounded
+        // short of the next tick so the cycle engine keeps its own schedule.
+        let wait_until = MonoTime(next.0.saturating_sub(NEWS_MARGIN.0));
+        while self.end.is_none()
+            && let Some(r) = &self.running
+            && r.expected_end <= self.clock.now()
+            && self.clock.now() < wait_until
+            && self.act.wait_for_news(wait_until)
+        {
+            self.step_cycle(self.clock.now(), stop);
+        }
         if self.end.is_some() {
             ControlFlow::Break(())
         } else {
@@ -465,13 +495,22 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
         if now.saturating_since(self.t0) > self.cfg.time_limit {
             return self.end_with(EndReason::TimeLimit);
         }
+        if self.recovery.is_some() {
+            self.await_actuator(now);
+            if self.end.is_some() {
+                return;
+            }
+        }
         let status = match self.act.poll() {
             Ok(s) => s,
             Err(e) => return self.fail(EndReason::ActuatorFault, format!("actuator: {e}")),
         };
         match status {
-            ActuatorStatus::Lost { .. } => {
-                return self.fail(EndReason::ActuatorFault, "actuator lost".into());
+            ActuatorStatus::Lost { .. } if self.recovery.is_none() => {
+                self.actuator_lost(now);
+                if self.end.is_some() {
+                    return;
+                }
             }
             ActuatorStatus::Done {
                 step,
@@ -493,11 +532,106 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             return;
         }
         self.take_watchdog();
-        self.dispatch();
+        // The safe state: nothing is dispatched while the actuator is awaited (thoughts
+        // go on, and the ready proposal waits).
+        if self.recovery.is_none() {
+            self.dispatch();
+        }
         if self.end.is_some() {
             return;
         }
         self.keep_reasoning_busy(now);
+    }
+
+    /// The actuator is lost. Without a recovery timeout the episode ends (`actuator
+    /// fault`). With one, the robot holds its safe state: the running step is recorded
+    /// `lost` (its outcome is unknown, the world model is left unchanged, so the
+    /// thought or proposal about its predicted result is a misprediction and the step is
+    /// planned again) and [`ExecCore::await_actuator`] waits for the actuator.
+    fn actuator_lost(&mut self, now: MonoTime) {
+        if self.cfg.actuator_recovery == Nanos::ZERO {
+            return self.fail(EndReason::ActuatorFault, "actuator lost".into());
+        }
+        let step = match self.running.take() {
+            Some(r) => {
+                let start = self
+                    .records
+                    .get(r.step as usize)
+                    .map_or(now, |s| s.event.start);
+                self.record_end(r.step, StepOutcome::Lost, start, now);
+                self.check_speculation();
+                r.step
+            }
+            None => self.records.len() as u32,
+        };
+        self.recovery = Some(Recovery {
+            until: now + self.cfg.actuator_recovery,
+            back: false,
+        });
+        self.actuator_event(ActuatorChange::Lost, step, now);
+    }
+
+    /// While the actuator is awaited: once it is heard again and ready, dispatching
+    /// resumes if the world it reports is the model's; a different (or no) world ends
+    /// the episode `world diverged`, no actuator by the deadline `actuator fault`.
+    fn await_actuator(&mut self, now: MonoTime) {
+        let Some(rec) = self.recovery else { return };
+        let step = self.records.len() as u32;
+        let status = match self.act.reconnect() {
+            Ok(s) => s,
+            Err(e) => return self.fail(EndReason::ActuatorFault, format!("actuator: {e}")),
+        };
+        if let Some(s) = status.filter(|s| !matches!(s, ActuatorStatus::Lost { .. })) {
+            if !rec.back {
+                self.actuator_event(ActuatorChange::Back, step, now);
+                self.recovery = Some(Recovery { back: true, ..rec });
+            }
+            // A stalled (not restarted) actuator may still run the lost action: wait.
+            if s.is_ready() {
+                let model = self.actual.fingerprint();
+                let world = self.act.world_fingerprint().map_or(0, |w| w.0);
+                if world == model {
+                    self.recovery = None;
+                    self.actuator_event(ActuatorChange::Resumed, step, now);
+                    // Gaps and hand-overs of the next step count from here.
+                    if !self.records.is_empty() {
+                        self.last_end = Some(now);
+                    }
+                    return;
+                }
+                self.actuator_event(ActuatorChange::Diverged, step, now);
+                return self.fail(
+                    EndReason::WorldDiverged,
+                    format!(
+                        "the actuator came back with world {world:#x}, the model says {model:#x}"
+                    ),
+                );
+            }
+        }
+        if now >= rec.until {
+            self.actuator_event(ActuatorChange::Timeout, step, now);
+            self.fail(
+                EndReason::ActuatorFault,
+                format!(
+                    "actuator lost and not back within {:.3} s",
+                    self.cfg.actuator_recovery.as_secs_f64()
+                ),
+            );
+        }
+    }
+
+    fn actuator_event(&mut self, change: ActuatorChange, step: u32, at: MonoTime) {
+        let world = match change {
+            ActuatorChange::Lost | ActuatorChange::Timeout => 0,
+            _ => self.act.world_fingerprint().map_or(0, |w| w.0),
+        };
+        self.io.event(&ExecEvent::Actuator(ActuatorEvent {
+            change,
+            step,
+            at,
+            world,
+            model: self.actual.fingerprint(),
+        }));
     }
 
     fn action_ended(&mut self, outcome: Outcome, start: MonoTime, end: MonoTime, world: u64) {
@@ -516,7 +650,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                 self.actual.fingerprint()
             ));
         }
-        self.record_end(r.step, &outcome, start, end);
+        self.record_end(r.step, (&outcome).into(), start, end);
         self.last_end = Some(end);
         self.alloc.record(ok);
         if self.p.is_goal(&self.actual) {
@@ -525,8 +659,12 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
         if self.records.len() as u32 >= self.cfg.limit {
             return self.end_with(EndReason::StepLimit);
         }
-        // Speculation check: the thought in flight, or the ready proposal, was about the
-        // predicted state.
+        self.check_speculation();
+    }
+
+    /// Speculation check: the thought in flight, or the ready proposal, was about the
+    /// predicted state; against the actual one it is superseded.
+    fn check_speculation(&mut self) {
         if self.outstanding.is_some() && !self.job_state.same_observable(&self.actual) {
             self.mispredictions += 1;
             self.outstanding = None; // superseded: the watchdog cuts it on the next grant
@@ -540,11 +678,11 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
     }
 
     /// Marks step `step` ended and publishes it.
-    fn record_end(&mut self, step: u32, outcome: &Outcome, start: MonoTime, end: MonoTime) {
+    fn record_end(&mut self, step: u32, outcome: StepOutcome, start: MonoTime, end: MonoTime) {
         let world = self.actual.fingerprint();
         if let Some(slot) = self.records.get_mut(step as usize) {
             let e = &mut slot.event;
-            e.outcome = outcome.into();
+            e.outcome = outcome;
             e.start = start;
             e.end = Some(end);
             e.world = world;
@@ -650,6 +788,11 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
         let cmd = command_for(p, step, &action, &self.model);
         let acc = match self.act.submit(&cmd) {
             Ok(a) => a,
+            // Lost before it accepted: the proposal waits for the actuator to come back.
+            Err(SubmitError::Lost) if self.cfg.actuator_recovery > Nanos::ZERO => {
+                self.ready = Some((prop, plan));
+                return self.actuator_lost(self.clock.now());
+            }
             Err(e) => {
                 return self.fail(
                     EndReason::ActuatorFault,
@@ -822,7 +965,7 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
                     end,
                     ..
                 }) if step == r.step => {
-                    self.record_end(step, &outcome, start, end);
+                    self.record_end(step, (&outcome).into(), start, end);
                     return None;
                 }
                 Ok(_) => {}

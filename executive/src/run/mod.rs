@@ -58,6 +58,9 @@ pub enum ActuatorChoice {
         prefix: String,
         /// How long to wait for it at start.
         connect_timeout: Duration,
+        /// How long a lost actuator may take to come back before the episode ends
+        /// (`ExecConfig::actuator_recovery`; zero: a loss ends it at once).
+        recovery: Duration,
     },
 }
 
@@ -756,6 +759,10 @@ fn start_execution(
         time_limit: TimeScale(spec.time_scale).wall(EPISODE_TIME_LIMIT_S)
             + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
         max_server_errors: MAX_SERVER_ERRORS,
+        actuator_recovery: match &spec.actuator {
+            ActuatorChoice::External { recovery, .. } => Nanos::from(*recovery),
+            ActuatorChoice::Simulated(_) => Nanos::ZERO,
+        },
     };
     let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
     let (actuator, rt, scale, hook) = (
@@ -838,6 +845,7 @@ fn run_execution(
         ActuatorChoice::External {
             prefix,
             connect_timeout,
+            ..
         } => {
             let mut c = ClientConfig::new(&prefix);
             c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);

@@ -244,6 +244,15 @@ impl TraceFormat {
                     line: Some(line),
                 }
             }
+            // Flushed: a fault campaign reads from the file when the robot was held.
+            ExecEvent::Actuator(a) => Record {
+                flush: true,
+                ..plain(
+                    json!({"kind": a.change, "step": a.step, "t_s": self.tb.at(a.at),
+                    "world": format!("{:016x}", a.world),
+                    "model_world": format!("{:016x}", a.model)}),
+                )
+            },
             ExecEvent::End(end) => Record {
                 value: json!({"kind": "episode_end", "end": end.reason, "steps": end.steps,
                     "detail": end.detail.as_str(), "t_s": self.tb.at(end.at),

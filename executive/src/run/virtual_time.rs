@@ -429,6 +429,8 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
         period: spec.period,
         time_limit: TimeScale(spec.time_scale).wall(super::EPISODE_TIME_LIMIT_S),
         max_server_errors: super::MAX_SERVER_ERRORS,
+        // The simulated actuator is never lost.
+        actuator_recovery: Nanos::ZERO,
     };
     let world = SimWorld::new(p.clone());
     let mut initial = p.initial_state();

@@ -72,6 +72,8 @@ pub struct EpisodeConfig {
     pub actuator_prefix: Option<String>,
     /// `--actuator-timeout`.
     pub actuator_timeout: Option<f64>,
+    /// `--actuator-recovery` (seconds a lost external actuator may take to come back).
+    pub actuator_recovery_timeout: Option<f64>,
 }
 
 /// Why the configuration is unusable.
@@ -161,7 +163,12 @@ impl SuperviseConfig {
             actuator,
             actuator_prefix
         );
-        copy!(time_scale, synthetic_tokens_per_s, actuator_timeout);
+        copy!(
+            time_scale,
+            synthetic_tokens_per_s,
+            actuator_timeout,
+            actuator_recovery_timeout
+        );
         if e.server.is_some() {
             o.server = e.server.clone();
         }
