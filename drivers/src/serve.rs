@@ -1,7 +1,9 @@
 //! `pace actuator`: an external actuator process that serves the iceoryx2 protocol backed by
 //! the simulated actuator. This is the template to copy for a real robot driver: replace
 //! the [`SimActuator`] by a type that implements [`crate::api::Actuator`] for the robot and
-//! keep [`ActuatorServer`] as it is.
+//! keep [`ActuatorServer`] as it is. Its `world_fingerprint` must report the robot's real
+//! world: a restarted `pace actuator` starts with the instance's initial world, which an
+//! executive recovering from the restart accepts only if nothing had changed the world.
 
 use std::sync::atomic::AtomicBool;
 

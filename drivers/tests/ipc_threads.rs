@@ -139,3 +139,50 @@ fn nowait_submission_is_acknowledged_in_a_later_poll() {
     stop.store(true, Ordering::Relaxed);
     server.join().unwrap();
 }
+
+#[test]
+fn a_lost_actuator_is_heard_again_through_reconnect_and_reports_its_world() {
+    use pace_drivers::sim::World as _;
+    let prefix = common::unique_prefix("reconnect");
+    let w = common::world();
+    let initial = w.fingerprint(&w.initial_state());
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = spawn_server(&prefix, stop.clone());
+    let (clock, handle) = MockClock::mock();
+    let mut a = Iceoryx2Actuator::connect_with_clock(ClientConfig::new(&prefix), clock).unwrap();
+    assert_eq!(a.poll().unwrap(), ActuatorStatus::Idle);
+    // The server publishes the world it starts with, idle as it is.
+    assert_eq!(a.world_fingerprint().map(|f| f.0), Some(initial.0));
+    assert_eq!(
+        a.reconnect().unwrap(),
+        Some(ActuatorStatus::Idle),
+        "not lost"
+    );
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap();
+    a.poll().unwrap();
+    handle.advance(Nanos::from_millis(51));
+    assert!(matches!(a.poll().unwrap(), ActuatorStatus::Lost { .. }));
+    assert_eq!(a.reconnect().unwrap(), None, "nobody publishes");
+    // Another server under the same prefix: heard again, the loss is over.
+    let stop2 = Arc::new(AtomicBool::new(false));
+    let server2 = spawn_server(&prefix, stop2.clone());
+    let t = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = a.reconnect().unwrap() {
+            break s;
+        }
+        assert!(t.elapsed().as_secs() < 10, "never heard again");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    };
+    assert_eq!(status, ActuatorStatus::Idle);
+    assert_eq!(a.poll().unwrap(), ActuatorStatus::Idle, "no longer lost");
+    assert_eq!(a.world_fingerprint().map(|f| f.0), Some(initial.0));
+    // Commands work again.
+    let p = w.problem().clone();
+    let act = p.valid_actions(&w.initial_state())[0];
+    let cmd = pace_drivers::world::command_for(&p, 0, &act, &TimeModel::scaled(common::TIME_SCALE));
+    a.submit(&cmd).unwrap();
+    stop2.store(true, Ordering::Relaxed);
+    server2.join().unwrap();
+}

@@ -231,6 +231,9 @@ fn parse(a: &EpisodeOptions) -> Result<Parsed, EpisodeError> {
             )
         })?,
     };
+    if !(a.actuator_recovery_timeout.is_finite() && a.actuator_recovery_timeout >= 0.0) {
+        return Err("--actuator-recovery must be >= 0".into());
+    }
     let virtual_clock = match a.clock.as_str() {
         "real" => false,
         "virtual" => true,
@@ -320,9 +323,6 @@ pub fn run_with_stop(
             }
             if !(a.actuator_timeout.is_finite() && a.actuator_timeout >= 0.0) {
                 return Err("--actuator-timeout must be >= 0".into());
-            }
-            if !(a.actuator_recovery_timeout.is_finite() && a.actuator_recovery_timeout >= 0.0) {
-                return Err("--actuator-recovery must be >= 0".into());
             }
             crate::run::ActuatorChoice::External {
                 prefix: a.actuator_prefix.clone(),

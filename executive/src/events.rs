@@ -592,7 +592,8 @@ mod tests {
                 "TRACE.md has no row for record kind {c}"
             );
         }
-        for o in StepOutcome::ALL {
+        // `running` is a dispatch, never the outcome of a `step` record.
+        for o in StepOutcome::ALL.into_iter().skip(1) {
             assert!(documented(o.as_str()), "TRACE.md lacks step outcome {o}");
         }
         for k in ProposalKind::ALL {

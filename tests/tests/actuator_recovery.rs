@@ -123,7 +123,7 @@ fn episode_with_a_kill(tag: &str, kill_when: impl Fn(&[Value]) -> bool) -> (Stri
         .join()
         .unwrap()
         .expect("the episode runs to a typed end");
-    (s.end, pace_tests::take_trace(&trace))
+    (s.end.to_string(), pace_tests::take_trace(&trace))
 }
 
 /// The kinds of the trace's actuator records, in order.

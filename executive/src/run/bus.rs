@@ -1070,7 +1070,7 @@ mod tests {
         assert_eq!(StepMsg::encode(&start).decode(), Ok(start));
         for change in ActuatorChange::ALL {
             let a = ExecEvent::Actuator(ActuatorEvent {
-                change,
+                change: *change,
                 step: 3,
                 at: MonoTime(7),
                 world: 0xabc,

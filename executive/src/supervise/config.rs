@@ -219,6 +219,17 @@ mod tests {
                 ..
             })
         ));
+        let c = SuperviseConfig::parse("[episode]\nactuator_recovery_timeout = 2.5").unwrap();
+        assert_eq!(c.episode_options().actuator_recovery_timeout, 2.5);
+        c.validate().unwrap();
+        let c = SuperviseConfig::parse("[episode]\nactuator_recovery_timeout = -1.0").unwrap();
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::Invalid {
+                field: "episode",
+                ..
+            })
+        ));
         let c = SuperviseConfig::parse("queue_capacity = 0").unwrap();
         assert!(matches!(
             c.validate(),
