@@ -593,7 +593,7 @@ mod tests {
             );
         }
         // `running` is a dispatch, never the outcome of a `step` record.
-        for o in StepOutcome::ALL.into_iter().skip(1) {
+        for o in StepOutcome::ALL.iter().skip(1) {
             assert!(documented(o.as_str()), "TRACE.md lacks step outcome {o}");
         }
         for k in ProposalKind::ALL {

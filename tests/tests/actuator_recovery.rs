@@ -6,7 +6,7 @@
 //! diverged` (it is not).
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -97,7 +97,7 @@ fn kind(r: &Value) -> &str {
 /// restarted 0.3 s later; returns the summary's end and the whole trace.
 fn episode_with_a_kill(tag: &str, kill_when: impl Fn(&[Value]) -> bool) -> (String, Vec<Value>) {
     let prefix = format!("pace-tests-recovery-{tag}-{}", std::process::id());
-    let trace = PathBuf::from(std::env::temp_dir()).join(format!("{prefix}.jsonl"));
+    let trace = std::env::temp_dir().join(format!("{prefix}.jsonl"));
     let _ = std::fs::remove_file(&trace);
     let mut first = actuator(&prefix);
     let opts = EpisodeOptions {
