@@ -431,6 +431,8 @@ pub fn run_virtual(spec: &RunSpec, setup: VirtualSetup) -> Result<Summary, RunEr
         time_limit: TimeScale(spec.time_scale).wall(super::EPISODE_TIME_LIMIT_S),
         max_server_errors: super::MAX_SERVER_ERRORS,
         server_retry: spec.server_retry,
+        // The simulated actuator is never lost.
+        actuator_recovery: Nanos::ZERO,
     };
     let world = SimWorld::new(p.clone());
     let mut initial = p.initial_state();

@@ -85,6 +85,8 @@ pub struct EpisodeConfig {
     pub fallback_servers: Option<Vec<String>>,
     /// `--server-outage` (default here [`DEFAULT_SERVER_OUTAGE_S`], not `pace run`'s 0).
     pub server_outage: Option<f64>,
+    /// `--actuator-recovery` (seconds a lost external actuator may take to come back).
+    pub actuator_recovery_timeout: Option<f64>,
 }
 
 /// Why the configuration is unusable.
@@ -184,7 +186,12 @@ impl SuperviseConfig {
             fallback_servers
         );
         o.server_outage = e.server_outage.unwrap_or(DEFAULT_SERVER_OUTAGE_S);
-        copy!(time_scale, synthetic_tokens_per_s, actuator_timeout);
+        copy!(
+            time_scale,
+            synthetic_tokens_per_s,
+            actuator_timeout,
+            actuator_recovery_timeout
+        );
         if e.server.is_some() {
             o.server = e.server.clone();
         }
@@ -228,6 +235,17 @@ mod tests {
         let e = SuperviseConfig::parse("[episode]\nseed = 3").unwrap_err();
         assert!(e.contains("unknown field"), "{e}");
         let c = SuperviseConfig::parse("[episode]\nmethod = \"nope\"").unwrap();
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::Invalid {
+                field: "episode",
+                ..
+            })
+        ));
+        let c = SuperviseConfig::parse("[episode]\nactuator_recovery_timeout = 2.5").unwrap();
+        assert_eq!(c.episode_options().actuator_recovery_timeout, 2.5);
+        c.validate().unwrap();
+        let c = SuperviseConfig::parse("[episode]\nactuator_recovery_timeout = -1.0").unwrap();
         assert!(matches!(
             c.validate(),
             Err(ConfigError::Invalid {
