@@ -19,7 +19,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 root="$(dirname "$here")"
 cd "$root"
 
-all=(sse domain_json problem_json answer method_toml bus_decode actuator_decode)
+all=(sse domain_json problem_json answer method_toml bus_decode actuator_decode goal_decode)
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=("${all[@]}")
 

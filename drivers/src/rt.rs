@@ -44,7 +44,8 @@ pub struct RtConfig {
     pub fifo_priority: i32,
     /// Policy for `SCHED_FIFO`.
     pub fifo: RtPolicy,
-    /// Policy for `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    /// Policy for `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)` (and the calling
+    /// thread's stack faulted in; [`unlock_memory`] ends it).
     pub mlockall: RtPolicy,
 }
 
@@ -148,10 +149,53 @@ impl fmt::Display for RtFailure {
 #[error("real-time policy is strict and could not be applied: {0}")]
 pub struct RtError(pub RtFailure);
 
+/// A core number that names no online core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("core {core} does not exist: this machine has {cores} online cores (0..={})", .cores.saturating_sub(1))]
+pub struct NoSuchCore {
+    /// The requested core.
+    pub core: usize,
+    /// Online cores.
+    pub cores: usize,
+}
+
+/// Online cores (`sysconf(_SC_NPROCESSORS_ONLN)`): every core a thread may be pinned to,
+/// isolated ones (`isolcpus=`) included, whatever the process's own affinity mask.
+pub fn online_cores() -> usize {
+    // SAFETY: sysconf takes a name constant and has no memory-safety preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if n > 0 {
+        n as usize
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    }
+}
+
+/// `Ok` when `core` is an online core (checked before anything starts), else which
+/// cores exist.
+pub fn check_core(core: usize) -> Result<(), NoSuchCore> {
+    let cores = online_cores();
+    // The affinity set holds CPU_SETSIZE cores; beyond it there is nothing to pin to.
+    if core < cores && core < libc::CPU_SETSIZE as usize {
+        Ok(())
+    } else {
+        Err(NoSuchCore { core, cores })
+    }
+}
+
+/// The core the calling thread runs on now (`sched_getcpu`), `None` if the call fails.
+pub fn current_cpu() -> Option<usize> {
+    // SAFETY: sched_getcpu takes no arguments and touches no memory of ours.
+    let c = unsafe { libc::sched_getcpu() };
+    usize::try_from(c).ok()
+}
+
+// Checked against the online cores, not the process's affinity mask: on a robot computer
+// the execution core is isolated (`isolcpus=`, systemd `CPUAffinity=` of the
+// housekeeping cores), so it is outside the mask the process starts with, and
+// `sched_setaffinity` still moves a thread there.
 fn pin(core: usize) -> Result<(), RtFailure> {
-    let ok = core_affinity::get_core_ids()
-        .map(|ids| ids.iter().any(|c| c.id == core))
-        .unwrap_or(false)
+    let ok = check_core(core).is_ok()
         && core_affinity::set_for_current(core_affinity::CoreId { id: core });
     if ok {
         Ok(())
@@ -184,15 +228,61 @@ fn fifo(priority: i32) -> Result<(), RtFailure> {
     }
 }
 
+/// Stack the calling thread faults in (and so locks) right after `mlockall`: more than
+/// the execution loop uses, so its cycles never fault on a new stack page.
+pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
+
+// MCL_ONFAULT: pages are locked as they are touched, not populated when mapped. Without
+// it a long-running process (`pace supervise`) keeps every later mapping whole and
+// resident: each new thread's 2 MiB stack (glibc caches up to 40 MiB of them), each
+// episode's iceoryx2 segments, every arena's reserve (bench/SOAK.md measured it). The
+// calling thread's stack is faulted in at once instead.
 fn lock_memory() -> Result<(), RtFailure> {
     // SAFETY: mlockall takes flags only and has no memory-safety preconditions.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) };
     if rc == 0 {
+        prefault_stack();
         Ok(())
     } else {
         Err(RtFailure::Mlockall {
             errno: std::io::Error::last_os_error().raw_os_error().unwrap_or(0),
         })
+    }
+}
+
+/// Touches [`PREFAULT_STACK_BYTES`] of the calling thread's stack, one write per page.
+#[inline(never)]
+fn prefault_stack() {
+    let mut buf = [0u8; PREFAULT_STACK_BYTES];
+    for i in (0..PREFAULT_STACK_BYTES).step_by(4096) {
+        // SAFETY: `i` is inside `buf`; the volatile write keeps the touch from being
+        // optimised away.
+        unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+    }
+    std::hint::black_box(&buf);
+}
+
+/// Ends the memory lock of [`apply`] (`munlockall`), for a process that outlives its
+/// real-time phase: `pace supervise` between episodes, so that freed memory can go back
+/// to the kernel (glibc's `MADV_DONTNEED` fails on locked pages). Returns whether the
+/// call succeeded.
+pub fn unlock_memory() -> bool {
+    // SAFETY: munlockall takes no arguments and has no memory-safety preconditions.
+    unsafe { libc::munlockall() == 0 }
+}
+
+/// Returns the free memory of every malloc arena to the kernel (glibc's
+/// `malloc_trim(0)`); `false` when nothing was released or the C library has no such
+/// call.
+pub fn trim_heap() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: malloc_trim takes a size and only works on glibc's own heap state.
+        unsafe { libc::malloc_trim(0) == 1 }
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        false
     }
 }
 
@@ -280,6 +370,75 @@ mod tests {
             apply(&cfg),
             Err(RtError(RtFailure::BadPriority { priority: 1000 }))
         );
+    }
+
+    #[test]
+    fn a_core_beyond_the_online_ones_is_refused_naming_how_many_exist() {
+        let n = online_cores();
+        assert!(n >= 1);
+        assert_eq!(check_core(n - 1), Ok(()));
+        let e = check_core(n).unwrap_err();
+        assert_eq!(e, NoSuchCore { core: n, cores: n });
+        assert!(e.to_string().contains(&format!("{n} online cores")), "{e}");
+        assert!(check_core(usize::MAX).is_err());
+    }
+
+    #[test]
+    fn a_thread_pins_to_the_last_core_from_outside_its_affinity_mask() {
+        // As an isolated execution core: the thread starts confined to core 0 and pins
+        // itself to the last core all the same; sched_getcpu then reports that core.
+        let last = online_cores() - 1;
+        std::thread::spawn(move || {
+            assert!(core_affinity::set_for_current(core_affinity::CoreId {
+                id: 0
+            }));
+            assert_eq!(current_cpu(), Some(0));
+            let cfg = RtConfig {
+                core: last,
+                pin: RtPolicy::Strict,
+                ..RtConfig::default()
+            };
+            assert_eq!(apply(&cfg).unwrap().pin, RtItem::Applied);
+            assert_eq!(current_cpu(), Some(last));
+        })
+        .join()
+        .unwrap();
+    }
+
+    fn status_kib(key: &str) -> u64 {
+        std::fs::read_to_string("/proc/self/status")
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|r| r.split_whitespace().next()?.parse().ok())
+            .unwrap()
+    }
+
+    #[test]
+    fn the_memory_lock_populates_nothing_new_and_ends_on_unlock() {
+        let cfg = RtConfig {
+            mlockall: RtPolicy::Warn,
+            ..RtConfig::default()
+        };
+        if apply(&cfg).unwrap().mlockall != RtItem::Applied {
+            // Without CAP_IPC_LOCK or RLIMIT_MEMLOCK there is no lock to check.
+            eprintln!("mlockall not permitted here; nothing to check");
+            return;
+        }
+        assert!(status_kib("VmLck:") > 0);
+        // A fresh 64 MiB mapping (glibc mmaps an allocation this large), untouched: with
+        // MCL_ONFAULT it is locked as it is touched, not populated whole (without the flag
+        // the RSS would grow by the whole 64 MiB).
+        let before = status_kib("VmRSS:");
+        let v: Vec<u8> = Vec::with_capacity(64 << 20);
+        let grown = status_kib("VmRSS:").saturating_sub(before);
+        drop(v);
+        assert!(
+            grown < 32 << 10,
+            "RSS grew {grown} KiB for an untouched mapping"
+        );
+        assert!(unlock_memory());
+        assert_eq!(status_kib("VmLck:"), 0);
     }
 
     #[test]

@@ -99,6 +99,12 @@ pub struct EpisodeOptions {
     /// Real-time policy of the execution thread: off, warn or strict.
     #[arg(long, default_value = "off")]
     pub rt: String,
+    /// Core of the execution thread and the watchdog (pinned unless --rt off).
+    #[arg(long, default_value_t = crate::run::DEFAULT_EXEC_CORE)]
+    pub exec_core: usize,
+    /// Core of the reasoning thread (pinned unless --rt off).
+    #[arg(long, default_value_t = crate::run::DEFAULT_REASON_CORE)]
+    pub reason_core: usize,
     /// Make the simulated actuator fail this step (repeatable; fault injection).
     #[arg(long = "fail-step")]
     pub fail_steps: Vec<u32>,
@@ -246,6 +252,8 @@ fn parse(a: &EpisodeOptions) -> Result<Parsed, EpisodeError> {
         return Err(format!("unknown --actuator {} (sim or iceoryx2)", a.actuator).into());
     }
     let _: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
+    pace_drivers::rt::check_core(a.exec_core).map_err(|e| format!("--exec-core: {e}"))?;
+    pace_drivers::rt::check_core(a.reason_core).map_err(|e| format!("--reason-core: {e}"))?;
     Ok(Parsed {
         method,
         virtual_clock,
@@ -338,6 +346,8 @@ pub fn run_with_stop(
         exec_hook: None,
         recorder_hook: None,
         period: crate::run::PERIOD,
+        exec_core: a.exec_core,
+        reason_core: a.reason_core,
     };
     let s = if virtual_clock {
         let crate::run::ActuatorChoice::Simulated(faults) = spec.actuator.clone() else {

@@ -716,6 +716,7 @@ mod tests {
             end: EndReason::Goal,
             end_detail: None,
             model: None,
+            cores: Default::default(),
             records,
         }
     }

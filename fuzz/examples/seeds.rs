@@ -429,10 +429,136 @@ fn answers() {
     }
 }
 
+/// Writes a `Utf8Text<N>` at `offset` (`#[repr(C)]`: the `u32` length, then the bytes).
+fn utf8(l: &mut Layout, offset: usize, s: &str) {
+    l.put(offset, &(s.len() as u32).to_ne_bytes());
+    l.put(offset + 4, s.as_bytes());
+}
+
+/// The supervisor's messages (`goal_decode`): requests, responses, a result, a status.
+fn goals() {
+    use pace_executive::supervise::proto::{
+        Goal, GoalRequest, GoalResponse, ResultMsg, SUPERVISOR_VERSION, StatusMsg,
+    };
+    let t = "goal_decode";
+    let request = |name: &str, task: &str, seed: u64, method: &str, dataset: &str| {
+        let mut l = Layout::new::<GoalRequest>();
+        l.put(
+            offset_of!(GoalRequest, version),
+            &SUPERVISOR_VERSION.to_ne_bytes(),
+        );
+        l.put(offset_of!(GoalRequest, client_ref), &7u64.to_ne_bytes());
+        l.put(offset_of!(GoalRequest, seed), &seed.to_ne_bytes());
+        utf8(&mut l, offset_of!(GoalRequest, task), task);
+        utf8(&mut l, offset_of!(GoalRequest, method), method);
+        utf8(&mut l, offset_of!(GoalRequest, dataset), dataset);
+        let bytes = with_kind(0, l.into_bytes());
+        let g = from_bytes::<GoalRequest>(&bytes[1..])
+            .decode()
+            .expect("seed decodes");
+        let want = Goal {
+            task: task.into(),
+            seed,
+            method: (!method.is_empty()).then(|| method.into()),
+            dataset: (!dataset.is_empty()).then(|| dataset.into()),
+            client_ref: 7,
+        };
+        assert_eq!(g, want);
+        write(t, name, &bytes);
+    };
+    request(
+        "request_full_name",
+        "synchronous/0_cheese_sandwich",
+        42,
+        "pace",
+        "",
+    );
+    request("request_index", "3", 84, "", "asynchronous");
+    request(
+        "request_unknown_method",
+        "0_cheese_sandwich",
+        42,
+        "nope",
+        "",
+    );
+    let mut l = Layout::new::<GoalResponse>();
+    l.put(
+        offset_of!(GoalResponse, version),
+        &SUPERVISOR_VERSION.to_ne_bytes(),
+    );
+    l.put(offset_of!(GoalResponse, verdict), &3u32.to_ne_bytes());
+    l.put(offset_of!(GoalResponse, pid), &1234u32.to_ne_bytes());
+    utf8(
+        &mut l,
+        offset_of!(GoalResponse, detail),
+        "task has no instance with seed 43",
+    );
+    let bytes = with_kind(1, l.into_bytes());
+    assert!(from_bytes::<GoalResponse>(&bytes[1..]).decode().is_ok());
+    write(t, "response_unknown_seed", &bytes);
+    let mut l = Layout::new::<ResultMsg>();
+    l.put(
+        offset_of!(ResultMsg, version),
+        &SUPERVISOR_VERSION.to_ne_bytes(),
+    );
+    l.put(offset_of!(ResultMsg, outcome), &1u32.to_ne_bytes());
+    l.put(offset_of!(ResultMsg, goal_id), &1u64.to_ne_bytes());
+    l.put(
+        offset_of!(ResultMsg, end),
+        &EndReason::Goal.code().to_ne_bytes(),
+    );
+    l.put(offset_of!(ResultMsg, steps), &10u32.to_ne_bytes());
+    utf8(
+        &mut l,
+        offset_of!(ResultMsg, trace),
+        "/var/lib/pace/goal-1.jsonl",
+    );
+    utf8(
+        &mut l,
+        offset_of!(ResultMsg, summary),
+        r#"{"success":true,"steps":10,"end":"goal"}"#,
+    );
+    // Only the fields' bytes: the summary's unused capacity is zeros the target pads.
+    let mut bytes = with_kind(2, l.into_bytes());
+    bytes.truncate(1 + offset_of!(ResultMsg, summary) + 4 + 64);
+    assert!(
+        Box::new(from_bytes::<ResultMsg>(&bytes[1..]))
+            .decode()
+            .is_ok()
+    );
+    write(t, "result_succeeded", &bytes);
+    let mut l = Layout::new::<StatusMsg>();
+    l.put(
+        offset_of!(StatusMsg, version),
+        &SUPERVISOR_VERSION.to_ne_bytes(),
+    );
+    l.put(offset_of!(StatusMsg, state), &2u32.to_ne_bytes());
+    l.put(offset_of!(StatusMsg, goal_id), &1u64.to_ne_bytes());
+    l.put(
+        offset_of!(StatusMsg, period_ns),
+        &200_000_000u64.to_ne_bytes(),
+    );
+    utf8(
+        &mut l,
+        offset_of!(StatusMsg, task),
+        "synchronous/0_cheese_sandwich",
+    );
+    utf8(&mut l, offset_of!(StatusMsg, method), "pace");
+    utf8(
+        &mut l,
+        offset_of!(StatusMsg, episode_prefix),
+        "pace/supervisor/episode/1",
+    );
+    let bytes = with_kind(3, l.into_bytes());
+    assert!(from_bytes::<StatusMsg>(&bytes[1..]).decode().is_ok());
+    write(t, "status_running", &bytes);
+}
+
 fn main() {
     bus();
     actuator();
     answers();
+    goals();
     // Every committed seed runs through its target without a finding.
     for t in pace_fuzz::TARGETS {
         for e in std::fs::read_dir(corpus(t)).expect("corpus folder") {

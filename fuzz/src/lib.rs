@@ -12,6 +12,7 @@ pub mod actuator_decode;
 pub mod answer;
 pub mod bus_decode;
 pub mod domain_json;
+pub mod goal_decode;
 pub mod method_toml;
 pub mod problem_json;
 pub mod raw;
@@ -28,6 +29,7 @@ pub const TARGETS: &[&str] = &[
     "method_toml",
     "bus_decode",
     "actuator_decode",
+    "goal_decode",
 ];
 
 /// Runs target `name` on `data` (the replay test and the seed check).
@@ -40,6 +42,7 @@ pub fn run_target(name: &str, data: &[u8]) {
         "method_toml" => method_toml::run(data),
         "bus_decode" => bus_decode::run(data),
         "actuator_decode" => actuator_decode::run(data),
+        "goal_decode" => goal_decode::run(data),
         other => panic!("no fuzz target {other}"),
     }
 }

@@ -9,6 +9,7 @@ use iceoryx2_bb_container::string::String as _;
 use pace_drivers::api::StaticString;
 use pace_drivers::protocol::{CommandMsg, StateMsg};
 use pace_executive::run::bus::{GrantMsg, ProgressMsg, ProposalMsg, StepMsg, WatchdogMsg};
+use pace_executive::supervise::proto::{GoalRequest, GoalResponse, ResultMsg, StatusMsg};
 
 /// A message type for which every initialised bit pattern of `size_of::<Self>()` bytes
 /// is a valid value (its fields are integers, floats, byte arrays and
@@ -34,6 +35,14 @@ unsafe impl AnyBits for ProposalMsg {}
 unsafe impl AnyBits for WatchdogMsg {}
 // SAFETY: u32, u64, f64 and `StaticString` fields only.
 unsafe impl AnyBits for StepMsg {}
+// SAFETY: u32, u64 and `Utf8Text` fields (a u32 and a byte array) only.
+unsafe impl AnyBits for GoalRequest {}
+// SAFETY: u32, u64 and `Utf8Text` fields only.
+unsafe impl AnyBits for GoalResponse {}
+// SAFETY: u32, u64 and `Utf8Text` fields only.
+unsafe impl AnyBits for ResultMsg {}
+// SAFETY: u32, u64 and `Utf8Text` fields only.
+unsafe impl AnyBits for StatusMsg {}
 
 /// The message in the first `size_of::<T>()` bytes of `data` (zero-padded when `data`
 /// is shorter).

@@ -171,3 +171,52 @@ fn pace_run_over_the_chat_endpoint() {
     v.endpoint = "chat".into();
     assert!(episode::run(&v).is_err());
 }
+
+#[test]
+fn the_threads_run_on_the_configured_cores() {
+    // The execution thread and the watchdog on the last core, the reasoning thread on
+    // core 0 (the reverse of the defaults on a two-core machine); pinning under `warn`
+    // needs no privilege. Each thread reports sched_getcpu when it ends.
+    let last = pace_drivers::rt::online_cores() - 1;
+    let a = EpisodeOptions {
+        rt: "warn".into(),
+        exec_core: last,
+        reason_core: 0,
+        ..args("pace", 0.01)
+    };
+    let s = episode::run(&a).expect("run");
+    let c = &s.cores;
+    assert_eq!((c.exec_core, c.reason_core), (last, 0));
+    assert_eq!(c.exec_ran_on, Some(last), "{c:?}");
+    assert_eq!(c.watchdog_ran_on, Some(last), "{c:?}");
+    assert_eq!(c.reason_ran_on, Some(0), "{c:?}");
+    let v = serde_json::to_value(&s).unwrap();
+    assert_eq!(v["cores"]["exec_ran_on"], serde_json::json!(last));
+}
+
+#[test]
+fn a_core_that_does_not_exist_is_refused_before_the_run_naming_the_cores() {
+    let n = pace_drivers::rt::online_cores();
+    for (a, option) in [
+        (
+            EpisodeOptions {
+                exec_core: n,
+                ..args("pace", 0.01)
+            },
+            "--exec-core",
+        ),
+        (
+            EpisodeOptions {
+                reason_core: n + 7,
+                ..args("pace", 0.01)
+            },
+            "--reason-core",
+        ),
+    ] {
+        let e = episode::check(&a).unwrap_err().to_string();
+        assert!(e.contains(option), "{e}");
+        assert!(e.contains(&format!("{n} online cores")), "{e}");
+        let e = episode::run(&a).unwrap_err().to_string();
+        assert!(e.contains(option), "{e}");
+    }
+}

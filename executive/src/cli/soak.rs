@@ -47,6 +47,12 @@ pub struct SoakArgs {
     /// Real-time policy of the episodes' execution thread (cyclictest follows it).
     #[arg(long, default_value = "warn")]
     pub rt: String,
+    /// Core of the episodes' execution thread and watchdog (cyclictest runs there too).
+    #[arg(long)]
+    pub exec_core: Option<usize>,
+    /// Core of the episodes' reasoning thread.
+    #[arg(long)]
+    pub reason_core: Option<usize>,
     /// Synchronous tasks to cycle over (comma-separated names or indices; default all).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
@@ -118,6 +124,8 @@ pub fn run(a: SoakArgs) -> ExitCode {
             endpoint: a.endpoint,
             profile: a.profile,
             rt: Some(a.rt),
+            exec_core: a.exec_core,
+            reason_core: a.reason_core,
             ..EpisodeConfig::default()
         },
         tasks: a.tasks,

@@ -2,14 +2,15 @@
 //!
 //! Threads (DESIGN.md section 3), each with its own iceoryx2 node on the run's services
 //! ([`bus`]):
-//! - **execution** ([`exec`], core 0, the real-time policy applied): the drivers'
-//!   [`CycleEngine`](pace_drivers::cycle::CycleEngine) at 1 kHz drives the actuator
-//!   (in-process simulated, or an external process over iceoryx2), checks speculation at
-//!   hand-over, dispatches validated proposals and publishes budget grants. No allocation
-//!   after start-up; never waits for another thread.
-//! - **reasoning** ([`reasoner`], core 1): the bridge session; grant in, proposal out.
-//! - **watchdog** ([`watchdog`], core 0 one `SCHED_FIFO` priority below execution): deadline
-//!   cuts, superseded-thought cuts, gap misses.
+//! - **execution** ([`exec`], on `RunSpec::exec_core`, default 0, the real-time policy
+//!   applied): the drivers' [`CycleEngine`](pace_drivers::cycle::CycleEngine) at 1 kHz
+//!   drives the actuator (in-process simulated, or an external process over iceoryx2),
+//!   checks speculation at hand-over, dispatches validated proposals and publishes budget
+//!   grants. No allocation after start-up; never waits for another thread.
+//! - **reasoning** ([`reasoner`], on `RunSpec::reason_core`, default 1): the bridge
+//!   session; grant in, proposal out.
+//! - **watchdog** ([`watchdog`], on the execution core, one `SCHED_FIFO` priority below
+//!   execution): deadline cuts, superseded-thought cuts, gap misses.
 //! - **recorder** ([`recorder`]): the JSONL trace and the progress lines.
 //! - the calling thread supervises: it turns Ctrl-C (SIGINT/SIGTERM, caught by iceoryx2)
 //!   into a stop request, joins everything and builds the [`Summary`].
@@ -93,6 +94,10 @@ pub struct RunSpec {
     pub recorder_hook: Option<fn(&recorder::Record)>,
     /// The execution thread's cycle period (default [`PERIOD`], at least [`MIN_PERIOD`]).
     pub period: Nanos,
+    /// The core of the execution thread and the watchdog (pinned unless `rt` is off).
+    pub exec_core: usize,
+    /// The core of the reasoning thread (pinned unless `rt` is off).
+    pub reason_core: usize,
 }
 
 impl RunSpec {
@@ -113,6 +118,8 @@ impl RunSpec {
             exec_hook: None,
             recorder_hook: None,
             period: PERIOD,
+            exec_core: DEFAULT_EXEC_CORE,
+            reason_core: DEFAULT_REASON_CORE,
         }
     }
 }
@@ -193,8 +200,27 @@ pub struct Summary {
     /// The synthetic model's parameters and profile, when it was the reasoner (set by
     /// [`crate::episode::run`] and `pace eval`; `None` for a real server).
     pub model: Option<pace_llm_bridge::synthetic::ModelParams>,
+    /// The cores the threads were given and the ones they ran on.
+    pub cores: Cores,
     /// Per-step records.
     pub records: Vec<StepRecord>,
+}
+
+/// The cores of an episode's threads: as configured, and where each thread ran when it
+/// ended (`sched_getcpu`; `None` on the virtual clock or when the call failed). A pinned
+/// thread reports its core; with `rt` off the threads float.
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+pub struct Cores {
+    /// `RunSpec::exec_core`.
+    pub exec_core: usize,
+    /// `RunSpec::reason_core`.
+    pub reason_core: usize,
+    /// The execution thread's core after its last cycle.
+    pub exec_ran_on: Option<usize>,
+    /// The watchdog's core when it ended.
+    pub watchdog_ran_on: Option<usize>,
+    /// The reasoning thread's core when it ended.
+    pub reason_ran_on: Option<usize>,
 }
 
 /// Latency percentiles in microseconds.
@@ -287,6 +313,11 @@ pub const PERIOD: Nanos = Nanos::from_millis(1);
 /// The shortest cycle period the engine keeps on these machines (the kernel's timer
 /// slack and wake-up latency are tens of microseconds).
 pub const MIN_PERIOD: Nanos = Nanos::from_micros(100);
+
+/// The execution thread's (and the watchdog's) core unless configured.
+pub const DEFAULT_EXEC_CORE: usize = 0;
+/// The reasoning thread's core unless configured.
+pub const DEFAULT_REASON_CORE: usize = 1;
 
 /// `SCHED_FIFO` priority of the execution thread (the watchdog runs one below it).
 pub const EXEC_FIFO_PRIORITY: i32 = 80;
@@ -471,6 +502,14 @@ impl RunSpec {
                 "must be >= 1".into(),
             );
         }
+        // Before anything starts: a core that does not exist would otherwise only show
+        // as a degraded (warn) or refused (strict) pin inside a started thread.
+        if let Err(e) = pace_drivers::rt::check_core(self.exec_core) {
+            return bad("exec_core", e.to_string());
+        }
+        if let Err(e) = pace_drivers::rt::check_core(self.reason_core) {
+            return bad("reason_core", e.to_string());
+        }
         if self.period < MIN_PERIOD {
             return bad(
                 "period",
@@ -585,12 +624,20 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
     }
     recorder_stop.store(true, Ordering::Relaxed);
     let recorded = join(recorder, "recorder")?;
-    let outcome = outcome?;
-    let wd = match wd {
-        Some(Ok(s)) => s,
-        Some(Err(e)) => return Err(e.into()),
+    // The real-time phase is over: the execution thread's mlockall (process-wide) ends
+    // with the episode, so a long-running caller's memory between episodes is not
+    // locked. Another episode running concurrently in this process (tests) loses its
+    // lock too; `pace run` and `pace supervise` run one at a time.
+    if spec.rt != RtPolicy::Off {
+        pace_drivers::rt::unlock_memory();
+    }
+    let (outcome, exec_ran_on) = outcome?;
+    let (wd, watchdog_ran_on) = match wd {
+        Some((Ok(s), cpu)) => (s, cpu),
+        Some((Err(e), _)) => return Err(e.into()),
         None => return Err(RunError::EndedAtStart("watchdog")),
     };
+    let (rs, reason_ran_on) = rs;
     let reasoner_decode_errors = match rs {
         Ok(r) => r.decode_errors,
         Err(e) => {
@@ -599,7 +646,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         }
     };
     let counts = recorded.as_ref().map(|c| *c).unwrap_or_default();
-    let s = summarize(
+    let mut s = summarize(
         spec,
         &prefix,
         outcome,
@@ -607,6 +654,9 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         counts.lost,
         counts.decode_errors + reasoner_decode_errors,
     );
+    s.cores.exec_ran_on = exec_ran_on;
+    s.cores.watchdog_ran_on = watchdog_ran_on;
+    s.cores.reason_ran_on = reason_ran_on;
     if let Some(path) = &spec.trace {
         append_summary(path, &s)?;
         recorded.map_err(|source| RunError::Trace {
@@ -646,28 +696,24 @@ fn start_recorder(
     Ok(handle)
 }
 
-/// The reasoning stage (pinned to core 1 unless the policy is off); ready with its
-/// session's cutter.
+type ReasoningHandle = JoinHandle<(Result<reasoner::ReasonStats, RunError>, Option<usize>)>;
+
+/// The reasoning stage (pinned to `reason_core` unless the policy is off); ready with its
+/// session's cutter. The thread returns its stats and the core it ended on.
 fn start_reasoning(
     spec: &RunSpec,
     prefix: &str,
-) -> Result<
-    (
-        JoinHandle<Result<reasoner::ReasonStats, RunError>>,
-        pace_llm_bridge::Cutter,
-    ),
-    RunError,
-> {
+) -> Result<(ReasoningHandle, pace_llm_bridge::Cutter), RunError> {
     let cfg = reasoner::ReasonConfig {
         problem: spec.problem.clone(),
         method: spec.method.clone(),
         server: spec.server.clone(),
         template: spec.template,
     };
-    let (prefix, rt) = (prefix.to_owned(), spec.rt);
+    let (prefix, rt, core) = (prefix.to_owned(), spec.rt, spec.reason_core);
     spawn_stage("reasoning", move |ready| {
         let pin = RtConfig {
-            core: 1,
+            core,
             pin: if rt == RtPolicy::Off {
                 RtPolicy::Off
             } else {
@@ -676,7 +722,7 @@ fn start_reasoning(
             ..RtConfig::default()
         };
         let _ = pace_drivers::rt::apply(&pin);
-        match bus::Bus::open(&prefix, "pace-reasoning") {
+        let r = match bus::Bus::open(&prefix, "pace-reasoning") {
             Ok(b) => reasoner::run(&cfg, &b, |r| match r {
                 Ok(c) => ready.ok(c),
                 Err(e) => ready.fail(e),
@@ -685,11 +731,17 @@ fn start_reasoning(
                 ready.fail(e.into());
                 Ok(Default::default())
             }
-        }
+        };
+        (r, pace_drivers::rt::current_cpu())
     })
 }
 
-type WatchdogHandle = JoinHandle<Option<Result<watchdog::WatchdogStats, bus::BusError>>>;
+type WatchdogHandle = JoinHandle<
+    Option<(
+        Result<watchdog::WatchdogStats, bus::BusError>,
+        Option<usize>,
+    )>,
+>;
 
 /// The watchdog stage: on the execution thread's core, one `SCHED_FIFO` priority below
 /// it (a cut must not wait behind ordinary threads under load).
@@ -698,14 +750,14 @@ fn start_watchdog(
     prefix: &str,
     cutter: pace_llm_bridge::Cutter,
 ) -> Result<WatchdogHandle, RunError> {
-    let (prefix, rt) = (prefix.to_owned(), spec.rt);
+    let (prefix, rt, core) = (prefix.to_owned(), spec.rt, spec.exec_core);
     let cfg = watchdog::WatchdogConfig {
         stall_limit: TimeScale(spec.time_scale).wall(STALL_LIMIT_S),
         cut_latency_limit: CUT_LATENCY_LIMIT,
     };
     let (handle, ()) = spawn_stage("watchdog", move |ready| {
         let rt_cfg = RtConfig {
-            core: 0,
+            core,
             pin: rt,
             fifo: rt,
             fifo_priority: WATCHDOG_FIFO_PRIORITY,
@@ -729,15 +781,15 @@ fn start_watchdog(
             Ok(()) => ready.ok(()),
             Err(e) => ready.fail(e.into()),
         });
-        Some(r)
+        Some((r, pace_drivers::rt::current_cpu()))
     })?;
     Ok(handle)
 }
 
-type ExecStage = (
-    JoinHandle<bool>,
-    crossbeam_channel::Receiver<Result<ExecOutcome, RunError>>,
-);
+/// The execution thread's outcome and the core it ran on after its last cycle.
+type ExecResult = Result<(ExecOutcome, Option<usize>), RunError>;
+
+type ExecStage = (JoinHandle<bool>, crossbeam_channel::Receiver<ExecResult>);
 
 /// The execution stage: its outcome (or why it could not start) comes on the channel;
 /// the thread returns whether it failed before publishing a stop plan.
@@ -757,17 +809,19 @@ fn start_execution(
             + Nanos(EPISODE_TIME_SLACK.as_nanos() as u64),
         max_server_errors: MAX_SERVER_ERRORS,
     };
-    let (exec_tx, exec_rx) = bounded::<Result<ExecOutcome, RunError>>(1);
-    let (actuator, rt, scale, hook) = (
+    let (exec_tx, exec_rx) = bounded::<ExecResult>(1);
+    let (actuator, rt, scale, hook, core) = (
         spec.actuator.clone(),
         spec.rt,
         spec.time_scale,
         spec.exec_hook,
+        spec.exec_core,
     );
     let handle = std::thread::Builder::new()
         .name("pace-exec".into())
         .spawn(move || {
-            let r = run_execution(&exec_cfg, actuator, rt, scale, &stop, hook);
+            let r = run_execution(&exec_cfg, actuator, rt, core, scale, &stop, hook)
+                .map(|o| (o, pace_drivers::rt::current_cpu()));
             let failed = r.is_err();
             let _ = exec_tx.send(r);
             failed
@@ -803,12 +857,13 @@ fn run_execution(
     cfg: &ExecConfig,
     actuator: ActuatorChoice,
     rt: RtPolicy,
+    core: usize,
     scale: f64,
     stop: &AtomicBool,
     hook: Option<exec::ExecHook>,
 ) -> Result<ExecOutcome, RunError> {
     let report =
-        pace_drivers::rt::apply(&RtConfig::all(rt, 0, EXEC_FIFO_PRIORITY)).map_err(|e| {
+        pace_drivers::rt::apply(&RtConfig::all(rt, core, EXEC_FIFO_PRIORITY)).map_err(|e| {
             RunError::RealTime {
                 stage: "execution",
                 reason: e.to_string(),
@@ -973,6 +1028,11 @@ fn summarize(
         end: o.end.reason,
         end_detail: o.end.detail,
         model: None,
+        cores: Cores {
+            exec_core: spec.exec_core,
+            reason_core: spec.reason_core,
+            ..Cores::default()
+        },
         records,
     }
 }
@@ -1035,6 +1095,40 @@ mod tests {
         assert_eq!(analytic_time(&r, false), (17.0, 0.0));
         assert_eq!(analytic_time(&r[..1], true), (4.0, 0.0));
         assert_eq!(analytic_time(&[], true), (0.0, 0.0));
+    }
+
+    #[test]
+    fn a_spec_with_a_core_that_does_not_exist_is_a_bad_spec() {
+        let problem =
+            Arc::new(Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap());
+        let server = ServerConfig::new("http://127.0.0.1:9", pace_llm_bridge::Dialect::OpenAi);
+        let spec = RunSpec::new(problem, MethodConfig::default(), server);
+        assert_eq!((spec.exec_core, spec.reason_core), (0, 1));
+        let n = pace_drivers::rt::online_cores();
+        for (spec, want) in [
+            (
+                RunSpec {
+                    exec_core: n,
+                    ..spec.clone()
+                },
+                "exec_core",
+            ),
+            (
+                RunSpec {
+                    reason_core: n,
+                    ..spec.clone()
+                },
+                "reason_core",
+            ),
+        ] {
+            match spec.validate() {
+                Err(RunError::BadSpec { field, reason }) => {
+                    assert_eq!(field, want);
+                    assert!(reason.contains(&format!("{n} online cores")), "{reason}");
+                }
+                other => panic!("{other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -212,8 +212,12 @@ pub struct WindowRecord {
 pub struct RtFacts {
     /// The episodes' `rt` option.
     pub policy: String,
-    /// Execution core (when pinned).
+    /// Execution core (when pinned): the supervisor's `exec_core`, cyclictest's `-a`.
     pub core: Option<usize>,
+    /// The cores the episodes' execution threads reported after their last cycle
+    /// (`cores.exec_ran_on` of the summaries, distinct, sorted): the check that
+    /// cyclictest measured the core the execution thread really used.
+    pub exec_ran_on: Vec<usize>,
     /// `SCHED_FIFO` priority (when real-time).
     pub fifo_priority: Option<i32>,
     /// Pinning: applied, skipped or degraded (why).
@@ -230,10 +234,10 @@ fn item(i: RtItem) -> String {
     }
 }
 
-fn probe_rt(policy: RtPolicy, name: &str) -> RtFacts {
+fn probe_rt(policy: RtPolicy, name: &str, core: usize) -> RtFacts {
     let cfg = RtConfig {
         mlockall: RtPolicy::Off,
-        ..RtConfig::all(policy, 0, EXEC_FIFO_PRIORITY)
+        ..RtConfig::all(policy, core, EXEC_FIFO_PRIORITY)
     };
     let probed = std::thread::spawn(move || pace_drivers::rt::apply(&cfg))
         .join()
@@ -246,7 +250,8 @@ fn probe_rt(policy: RtPolicy, name: &str) -> RtFacts {
     let on = policy != RtPolicy::Off;
     RtFacts {
         policy: name.to_owned(),
-        core: on.then_some(0),
+        core: on.then_some(core),
+        exec_ran_on: Vec::new(),
         fifo_priority: on.then_some(EXEC_FIFO_PRIORITY),
         pin,
         fifo,
@@ -449,6 +454,9 @@ fn supervisor_toml(spec: &SoakSpec, trace_dir: &Path) -> String {
     put("actuator", s(&e.actuator));
     put("actuator_prefix", s(&e.actuator_prefix));
     put("actuator_timeout", f(e.actuator_timeout));
+    let core = |x: Option<usize>| x.map(|c| toml::Value::Integer(c as i64));
+    put("exec_core", core(e.exec_core));
+    put("reason_core", core(e.reason_core));
     let mut top = toml::Table::new();
     // One goal runs, the next is submitted after its result: no queue needed.
     top.insert("queue_capacity".into(), toml::Value::Integer(2));
@@ -679,6 +687,15 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let rt: RtPolicy = rt_name
         .parse()
         .map_err(|e| SoakError::Usage(format!("--rt {rt_name}: {e}")))?;
+    for (name, core) in [
+        ("--exec-core", spec.episode.exec_core),
+        ("--reason-core", spec.episode.reason_core),
+    ] {
+        if let Some(c) = core {
+            pace_drivers::rt::check_core(c)
+                .map_err(|e| SoakError::Usage(format!("{name}: {e}")))?;
+        }
+    }
     // Both tools before anything starts: a soak without its peer means nothing.
     peer::ensure_tool("cyclictest", "rt-tests")?;
     if spec.load != Load::None {
@@ -702,12 +719,16 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let load_start = report::load_average();
     eprintln!("pace soak: starting the supervisor under {prefix}");
     let (mut sup, client) = start_supervisor(spec, &config, &prefix, &log)?;
-    let rt_facts = probe_rt(rt, &rt_name);
-    // cyclictest gets what the execution thread gets: the probe says whether pinning
-    // and SCHED_FIFO took (under `warn` without privileges, neither does).
+    let exec_core = spec
+        .episode
+        .exec_core
+        .unwrap_or(crate::run::DEFAULT_EXEC_CORE);
+    let rt_facts = probe_rt(rt, &rt_name, exec_core);
+    // cyclictest gets what the execution thread gets: its core, and the probe says
+    // whether pinning and SCHED_FIFO took (under `warn` without privileges, neither does).
     let ct_spec = CyclictestSpec {
         priority: (rt_facts.fifo == "applied").then_some(EXEC_FIFO_PRIORITY as u8),
-        core: (rt_facts.pin == "applied").then_some(0),
+        core: (rt_facts.pin == "applied").then_some(exec_core),
         interval: Duration::from_nanos(PERIOD.0),
         duration: spec.window,
     };
@@ -927,6 +948,18 @@ fn dump_at(summary: &Option<Value>, name: &str) -> Option<HistogramDump> {
         .and_then(|v| serde_json::from_value(v.clone()).ok())
 }
 
+/// The distinct cores the episodes' execution threads ran on (`cores.exec_ran_on`).
+fn exec_ran_on(ran: &[&GoalRecord]) -> Vec<usize> {
+    let mut v: Vec<usize> = ran
+        .iter()
+        .filter_map(|g| g.summary.as_ref()?.pointer("/cores/exec_ran_on")?.as_u64())
+        .map(|c| c as usize)
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
 /// The report's figures from what the run collected; also the pooled wake-up histogram.
 fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram) {
     let ran: Vec<&GoalRecord> = c
@@ -1025,7 +1058,10 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         steal_share_episodes: c.steal_episodes,
         steal_share_cyclictest: c.steal_cyclictest,
         machine: c.machine,
-        rt: c.rt,
+        rt: RtFacts {
+            exec_ran_on: exec_ran_on(&ran),
+            ..c.rt
+        },
         supervisor: c.supervisor,
         windows: c.windows,
         goals: c.goals,
@@ -1074,7 +1110,8 @@ pub fn markdown(r: &SoakReport) -> String {
     let _ = writeln!(
         m,
         "- kernel {} ({}), preemption {}, {} cores\n- load average at start {}, at end {}\n\
-         - real-time policy `{}`: pin {}, SCHED_FIFO {} (priority {}, core {}; probed in the soak process)\n\
+         - real-time policy `{}`: pin {}, SCHED_FIFO {} (priority {}, core {}; probed in the soak process); \
+         the execution threads ran on core(s) {}\n\
          - steal share: {:.1} % over the run, {:.1} % in the episode windows, {:.1} % in the cyclictest windows\n",
         r.machine.kernel,
         r.machine.kernel_version,
@@ -1087,6 +1124,15 @@ pub fn markdown(r: &SoakReport) -> String {
         r.rt.fifo,
         r.rt.fifo_priority.map_or("-".into(), |p| p.to_string()),
         r.rt.core.map_or("any".into(), |c| c.to_string()),
+        if r.rt.exec_ran_on.is_empty() {
+            "n/a".to_owned()
+        } else {
+            r.rt.exec_ran_on
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
         100.0 * r.steal_share,
         100.0 * r.steal_share_episodes,
         100.0 * r.steal_share_cyclictest

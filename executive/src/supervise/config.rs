@@ -72,6 +72,10 @@ pub struct EpisodeConfig {
     pub actuator_prefix: Option<String>,
     /// `--actuator-timeout`.
     pub actuator_timeout: Option<f64>,
+    /// `--exec-core`: the execution thread's and the watchdog's core.
+    pub exec_core: Option<usize>,
+    /// `--reason-core`: the reasoning thread's core.
+    pub reason_core: Option<usize>,
 }
 
 /// Why the configuration is unusable.
@@ -161,7 +165,13 @@ impl SuperviseConfig {
             actuator,
             actuator_prefix
         );
-        copy!(time_scale, synthetic_tokens_per_s, actuator_timeout);
+        copy!(
+            time_scale,
+            synthetic_tokens_per_s,
+            actuator_timeout,
+            exec_core,
+            reason_core
+        );
         if e.server.is_some() {
             o.server = e.server.clone();
         }
@@ -212,6 +222,23 @@ mod tests {
                 ..
             })
         ));
+        let c = SuperviseConfig::parse("[episode]\nexec_core = 0\nreason_core = 0").unwrap();
+        c.validate().unwrap();
+        let o = c.episode_options();
+        assert_eq!((o.exec_core, o.reason_core), (0, 0));
+        let cores = pace_drivers::rt::online_cores();
+        let c = SuperviseConfig::parse(&format!("[episode]\nexec_core = {cores}")).unwrap();
+        match c.validate() {
+            Err(ConfigError::Invalid { field, reason }) => {
+                assert_eq!(field, "episode");
+                assert!(reason.contains("--exec-core"), "{reason}");
+                assert!(
+                    reason.contains(&format!("{cores} online cores")),
+                    "{reason}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
         let c = SuperviseConfig::parse("queue_capacity = 0").unwrap();
         assert!(matches!(
             c.validate(),

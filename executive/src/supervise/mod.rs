@@ -701,8 +701,9 @@ fn summary_json(s: &Summary) -> (String, u32) {
     )
 }
 
-/// The task's full name, the seed and the method of `g`, or why the goal is rejected.
-fn resolve(g: &Goal, default_method: &str) -> Result<(String, u64, String), (Verdict, String)> {
+/// The task's full name, the seed and the method of `g`, or why the goal is rejected
+/// (the intake's checks after decoding; public for the `goal_decode` fuzz target).
+pub fn resolve(g: &Goal, default_method: &str) -> Result<(String, u64, String), (Verdict, String)> {
     let dataset = match (&g.dataset, g.task.split_once('/')) {
         (Some(d), _) => d.clone(),
         (None, Some((d, _))) => d.to_owned(),
@@ -755,6 +756,9 @@ fn worker(jobs: Receiver<Job>, done: Sender<Done>) {
             Ok(Err(e)) => Err(e.to_string()),
             Err(_) => Err("the episode panicked".to_owned()),
         };
+        // The episode's threads freed their memory in whatever arena they had; give the
+        // free pages back before the next one (bench/SOAK.md: without it the RSS grows).
+        pace_drivers::rt::trim_heap();
         if done.send(Done { id: job.id, result }).is_err() {
             return;
         }
