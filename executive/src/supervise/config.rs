@@ -188,6 +188,42 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_example_configuration_of_the_systemd_unit_parses_and_validates() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/pace-supervise.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let c = SuperviseConfig::parse(&text).unwrap();
+        let o = c.episode_options();
+        assert_eq!(
+            (o.rt.as_str(), o.exec_core, o.reason_core),
+            ("strict", 3, 2)
+        );
+        assert_eq!(o.actuator, "iceoryx2");
+        // It is for a 4-core robot computer: here a smaller machine may lack core 3,
+        // which is then the one complaint.
+        let cores = pace_drivers::rt::online_cores();
+        match c.validate() {
+            Ok(()) => assert!(cores >= 4, "{cores} cores"),
+            Err(ConfigError::Invalid { field, reason }) => {
+                assert!(cores < 4, "{reason}");
+                assert_eq!(field, "episode");
+                assert!(reason.contains("core"), "{reason}");
+                let mut small = c.clone();
+                small.episode.exec_core = Some(cores - 1);
+                small.episode.reason_core = Some(0);
+                small.validate().unwrap();
+            }
+            Err(e) => panic!("{e}"),
+        }
+        // SuperviseConfig::load reads the same file.
+        assert_eq!(
+            SuperviseConfig::load(&path)
+                .map_err(|e| e.to_string())
+                .is_ok(),
+            cores >= 4
+        );
+    }
+
+    #[test]
     fn no_file_means_the_documented_defaults() {
         let c = SuperviseConfig::parse("").unwrap();
         assert_eq!(c, SuperviseConfig::default());
