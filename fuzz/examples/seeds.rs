@@ -521,11 +521,8 @@ fn goals() {
     // Only the fields' bytes: the summary's unused capacity is zeros the target pads.
     let mut bytes = with_kind(2, l.into_bytes());
     bytes.truncate(1 + offset_of!(ResultMsg, summary) + 4 + 64);
-    assert!(
-        Box::new(from_bytes::<ResultMsg>(&bytes[1..]))
-            .decode()
-            .is_ok()
-    );
+    let m: Box<ResultMsg> = Box::new(from_bytes(&bytes[1..]));
+    assert!(m.decode().is_ok());
     write(t, "result_succeeded", &bytes);
     let mut l = Layout::new::<StatusMsg>();
     l.put(
