@@ -87,6 +87,10 @@ pub struct EpisodeConfig {
     pub server_outage: Option<f64>,
     /// `--actuator-recovery` (seconds a lost external actuator may take to come back).
     pub actuator_recovery_timeout: Option<f64>,
+    /// `--exec-core`: the execution thread's and the watchdog's core.
+    pub exec_core: Option<usize>,
+    /// `--reason-core`: the reasoning thread's core.
+    pub reason_core: Option<usize>,
 }
 
 /// Why the configuration is unusable.
@@ -190,7 +194,9 @@ impl SuperviseConfig {
             time_scale,
             synthetic_tokens_per_s,
             actuator_timeout,
-            actuator_recovery_timeout
+            actuator_recovery_timeout,
+            exec_core,
+            reason_core
         );
         if e.server.is_some() {
             o.server = e.server.clone();
@@ -206,6 +212,42 @@ impl SuperviseConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_example_configuration_of_the_systemd_unit_parses_and_validates() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/pace-supervise.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let c = SuperviseConfig::parse(&text).unwrap();
+        let o = c.episode_options();
+        assert_eq!(
+            (o.rt.as_str(), o.exec_core, o.reason_core),
+            ("strict", 3, 2)
+        );
+        assert_eq!(o.actuator, "iceoryx2");
+        // It is for a 4-core robot computer: here a smaller machine may lack core 3,
+        // which is then the one complaint.
+        let cores = pace_drivers::rt::online_cores();
+        match c.validate() {
+            Ok(()) => assert!(cores >= 4, "{cores} cores"),
+            Err(ConfigError::Invalid { field, reason }) => {
+                assert!(cores < 4, "{reason}");
+                assert_eq!(field, "episode");
+                assert!(reason.contains("core"), "{reason}");
+                let mut small = c.clone();
+                small.episode.exec_core = Some(cores - 1);
+                small.episode.reason_core = Some(0);
+                small.validate().unwrap();
+            }
+            Err(e) => panic!("{e}"),
+        }
+        // SuperviseConfig::load reads the same file.
+        assert_eq!(
+            SuperviseConfig::load(&path)
+                .map_err(|e| e.to_string())
+                .is_ok(),
+            cores >= 4
+        );
+    }
 
     #[test]
     fn no_file_means_the_documented_defaults() {
@@ -253,6 +295,23 @@ mod tests {
                 ..
             })
         ));
+        let c = SuperviseConfig::parse("[episode]\nexec_core = 0\nreason_core = 0").unwrap();
+        c.validate().unwrap();
+        let o = c.episode_options();
+        assert_eq!((o.exec_core, o.reason_core), (0, 0));
+        let cores = pace_drivers::rt::online_cores();
+        let c = SuperviseConfig::parse(&format!("[episode]\nexec_core = {cores}")).unwrap();
+        match c.validate() {
+            Err(ConfigError::Invalid { field, reason }) => {
+                assert_eq!(field, "episode");
+                assert!(reason.contains("--exec-core"), "{reason}");
+                assert!(
+                    reason.contains(&format!("{cores} online cores")),
+                    "{reason}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
         let c = SuperviseConfig::parse("queue_capacity = 0").unwrap();
         assert!(matches!(
             c.validate(),
