@@ -36,6 +36,21 @@ fn pace_wrapper(dir: &std::path::Path) -> PathBuf {
     p
 }
 
+/// Runs `pace soak args` as a child process; it must exit 0. Its report and stderr.
+fn soak(args: &[&str], out: &std::path::Path) -> (serde_json::Value, String) {
+    let o = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_pace", "--ignored", "--nocapture"])
+        .args(["--test-threads", "1", "--quiet"])
+        .env(CHILD_ENV, args.join("\x1f"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
+    let report = std::fs::read_to_string(out.join("report.json")).unwrap();
+    (serde_json::from_str(&report).unwrap(), stderr)
+}
+
 fn tool(name: &str) -> bool {
     Command::new("sh")
         .args(["-c", &format!("command -v {name}")])
@@ -76,17 +91,7 @@ fn a_short_soak_under_cpu_load_reports_both_sides_and_loses_no_record() {
         "--pace-bin",
         wrapper.to_str().unwrap(),
     ];
-    let o = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_pace", "--ignored", "--nocapture"])
-        .args(["--test-threads", "1", "--quiet"])
-        .env(CHILD_ENV, args.join("\x1f"))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(0), "{stderr}");
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let (r, stderr) = soak(&args, &out);
     let n = |p: &str| {
         r.pointer(p)
             .and_then(|v| v.as_u64())
@@ -155,17 +160,7 @@ fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
         "--pace-bin",
         wrapper.to_str().unwrap(),
     ];
-    let o = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_pace", "--ignored", "--nocapture"])
-        .args(["--test-threads", "1", "--quiet"])
-        .env(CHILD_ENV, args.join("\x1f"))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(0), "{stderr}");
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let (r, _) = soak(&args, &out);
     // Two episode windows: the server killed, then HTTP 500; SIGTERM at the end.
     let faults = r["faults"].as_array().unwrap();
     let kinds: Vec<&str> = faults.iter().map(|f| f["kind"].as_str().unwrap()).collect();
