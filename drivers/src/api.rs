@@ -371,6 +371,42 @@ pub enum CancelError {
     Transport(TransportFailure),
 }
 
+/// Why [`Actuator::reset`] did not reset the world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ResetError {
+    /// An action is still running (cancel it first).
+    #[error("busy: step {running} is still running")]
+    Busy {
+        /// The running step.
+        running: Step,
+    },
+    /// The actuator cannot put its world into an instance's initial state (a real robot:
+    /// a person resets the scene).
+    #[error("this actuator cannot reset its world")]
+    Unsupported,
+    /// The actuator does not know the instance.
+    #[error("the actuator does not know this instance")]
+    UnknownInstance,
+    /// The actuator is lost.
+    #[error("actuator lost")]
+    Lost,
+    /// The actuator did not acknowledge in time.
+    #[error("no acknowledgement within the timeout")]
+    Timeout,
+    /// The transport failed (or the task name does not fit the command).
+    #[error("transport failure: {0}")]
+    Transport(TransportFailure),
+}
+
+/// The instance an actuator resets its world to ([`Actuator::reset`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InstanceRef<'a> {
+    /// The task, e.g. `synchronous/0_cheese_sandwich`.
+    pub task: &'a str,
+    /// The generated instance's seed; `None` for the unseeded base task.
+    pub seed: Option<u64>,
+}
+
 /// Why [`Actuator::poll`] failed. A lost actuator is a status, not a poll error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum PollError {
@@ -440,6 +476,15 @@ pub trait Actuator {
     fn world_fingerprint(&self) -> Option<WorldFingerprint> {
         None
     }
+    /// Puts the world into `instance`'s initial state, between episodes (nothing may be
+    /// running); afterwards the actuator is idle and [`Actuator::world_fingerprint`]
+    /// reports the new world. A simulator can; a real robot cannot (the default,
+    /// [`ResetError::Unsupported`]): an executive then checks that the world it finds
+    /// is the one its model starts from. May allocate (it is not on the execution path).
+    fn reset(&mut self, instance: InstanceRef<'_>) -> Result<(), ResetError> {
+        let _ = instance;
+        Err(ResetError::Unsupported)
+    }
 }
 
 impl<A: Actuator + ?Sized> Actuator for Box<A> {
@@ -463,6 +508,9 @@ impl<A: Actuator + ?Sized> Actuator for Box<A> {
     }
     fn world_fingerprint(&self) -> Option<WorldFingerprint> {
         (**self).world_fingerprint()
+    }
+    fn reset(&mut self, instance: InstanceRef<'_>) -> Result<(), ResetError> {
+        (**self).reset(instance)
     }
 }
 

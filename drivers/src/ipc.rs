@@ -22,11 +22,12 @@ use iceoryx2::prelude::{NodeName, ServiceName, ipc_threadsafe};
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
 
 use crate::api::{
-    Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, PollError, Step, SubmitError,
-    TransportFailure, WorldFingerprint,
+    Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, InstanceRef, PollError,
+    ResetError, Step, SubmitError, TransportFailure, WorldFingerprint,
 };
 use crate::protocol::{
-    CMD_CANCEL, CMD_EXECUTE, COMMAND_SERVICE, CommandMsg, STATE_SERVICE, StateMsg, service_name,
+    CMD_CANCEL, CMD_EXECUTE, CMD_RESET, COMMAND_SERVICE, CommandMsg, STATE_SERVICE, StateMsg,
+    service_name,
 };
 use crate::time::{Clock, MonoTime, MonotonicClock, Nanos};
 
@@ -259,6 +260,9 @@ pub fn wait_event(listener: &Listener<Svc>, deadline: MonoTime) -> Result<bool, 
         }
     }
 }
+
+/// How long [`Actuator::reset`] waits for its acknowledgement.
+pub const RESET_ACK_TIMEOUT: Nanos = Nanos::from_secs(2);
 
 /// Settings of the executive's side.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -511,7 +515,11 @@ impl<C: Clock> Iceoryx2Actuator<C> {
 
     /// Waits for the state message acknowledging `seq`.
     fn wait_ack(&mut self, seq: u64) -> Result<StateMsg, AckWait> {
-        let until = self.clock.now() + self.cfg.ack_timeout;
+        self.wait_ack_for(seq, self.cfg.ack_timeout)
+    }
+
+    fn wait_ack_for(&mut self, seq: u64, timeout: Nanos) -> Result<StateMsg, AckWait> {
+        let until = self.clock.now() + timeout;
         loop {
             let status = self.refresh().map_err(AckWait::Transport)?;
             if let ActuatorStatus::Lost { .. } = status {
@@ -622,6 +630,28 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
         Ok(Some(status))
     }
 
+    /// Sends a reset and waits up to [`RESET_ACK_TIMEOUT`] (loading a world takes longer
+    /// than starting an action); the acknowledging message carries the new world.
+    fn reset(&mut self, instance: InstanceRef<'_>) -> Result<(), ResetError> {
+        match self.refresh().map_err(ResetError::Transport)? {
+            ActuatorStatus::Lost { .. } => return Err(ResetError::Lost),
+            ActuatorStatus::Running { step, .. } => return Err(ResetError::Busy { running: step }),
+            _ => {}
+        }
+        let msg = CommandMsg::reset(self.seq + 1, instance)
+            .ok_or(ResetError::Transport(TransportFailure::Malformed))?;
+        self.seq += 1;
+        self.send(msg).map_err(ResetError::Transport)?;
+        let ack = self
+            .wait_ack_for(msg.seq, RESET_ACK_TIMEOUT.max(self.cfg.ack_timeout))
+            .map_err(|e| match e {
+                AckWait::Lost => ResetError::Lost,
+                AckWait::Timeout => ResetError::Timeout,
+                AckWait::Transport(t) => ResetError::Transport(t),
+            })?;
+        ack.reset_result()
+    }
+
     /// The `world` field of the last state message (0, "none reported", is `None`).
     fn world_fingerprint(&self) -> Option<WorldFingerprint> {
         self.last
@@ -658,6 +688,8 @@ pub struct ServeStats {
     pub published: u64,
     /// Malformed commands dropped.
     pub malformed: u64,
+    /// Worlds reset to an instance's initial state.
+    pub resets: u64,
 }
 
 /// Serves the protocol for any [`Actuator`]: waits for commands (woken by the command
@@ -781,6 +813,19 @@ impl<A: Actuator> ActuatorServer<A> {
                 let r = self.actuator.cancel(cmd.step);
                 self.msg.set_cancel_ack(cmd.seq, &r);
             }
+            CMD_RESET => match cmd.to_reset() {
+                Ok((task, seed)) => {
+                    let r = self.actuator.reset(InstanceRef { task, seed });
+                    if r.is_ok() {
+                        self.stats.resets += 1;
+                    }
+                    self.msg.set_reset_ack(cmd.seq, &r);
+                }
+                Err(_) => {
+                    self.stats.malformed += 1;
+                    self.msg.set_malformed_ack(cmd.seq);
+                }
+            },
             _ => {
                 self.stats.malformed += 1;
                 self.msg.set_malformed_ack(cmd.seq);

@@ -14,11 +14,12 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2_bb_container::string::StaticString;
+use iceoryx2_bb_container::string::String as _;
 
 use crate::api::{
     ACTION_TEXT_CAPACITY, ActionCategory, ActionCommand, ActionId, ActuatorStatus, CancelError,
-    DETAIL_CAPACITY, FailureReason, Outcome, SubmitError, TransportFailure, WorldFingerprint,
-    text_is_valid,
+    DETAIL_CAPACITY, FailureReason, InstanceRef, Outcome, ResetError, SubmitError,
+    TransportFailure, WorldFingerprint, exact_text, text_is_valid,
 };
 use crate::time::{MonoTime, Nanos};
 
@@ -44,6 +45,9 @@ pub fn service_name(prefix: &str, suffix: &str) -> String {
 pub const CMD_EXECUTE: u32 = 1;
 /// [`CommandMsg::kind`]: cancel the running step.
 pub const CMD_CANCEL: u32 = 2;
+/// [`CommandMsg::kind`]: reset the world to an instance's initial state (`text` the
+/// task, `action_id` the seed when `step` is 1, the unseeded base task when it is 0).
+pub const CMD_RESET: u32 = 3;
 
 /// A command from the executive to the actuator.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -99,6 +103,36 @@ impl CommandMsg {
             deadline_ns: 0,
             text: StaticString::new(),
         }
+    }
+
+    /// A reset command; `None` when the task name does not fit the text field (or is not
+    /// ASCII).
+    pub fn reset(seq: u64, instance: InstanceRef<'_>) -> Option<Self> {
+        Some(CommandMsg {
+            version: PROTOCOL_VERSION,
+            kind: CMD_RESET,
+            seq,
+            step: u32::from(instance.seed.is_some()),
+            category: u32::from(ActionCategory::Noop.code()),
+            action_id: instance.seed.unwrap_or(0),
+            nominal_ns: 0,
+            deadline_ns: 0,
+            text: exact_text(instance.task).ok()?,
+        })
+    }
+
+    /// The task (text) and seed of a reset message. Malformed: another version, not a
+    /// reset, a `step` other than 0 or 1, or a text that breaks its invariant.
+    pub fn to_reset(&self) -> Result<(&str, Option<u64>), TransportFailure> {
+        if self.version != PROTOCOL_VERSION || self.kind != CMD_RESET || self.step > 1 {
+            return Err(TransportFailure::Malformed);
+        }
+        if !text_is_valid(&self.text) {
+            return Err(TransportFailure::Malformed);
+        }
+        let task =
+            core::str::from_utf8(self.text.as_bytes()).map_err(|_| TransportFailure::Malformed)?;
+        Ok((task, (self.step == 1).then_some(self.action_id)))
     }
 
     /// The action command carried by an execute message. Malformed: another version,
@@ -158,6 +192,12 @@ pub const ACK_NOT_RUNNING: u32 = 6;
 pub const ACK_WRONG_STEP: u32 = 7;
 /// [`StateMsg::ack`]: the command was malformed.
 pub const ACK_MALFORMED: u32 = 8;
+/// [`StateMsg::ack`]: reset done; the message's `world` is the new world.
+pub const ACK_RESET: u32 = 9;
+/// [`StateMsg::ack`]: reset refused, this actuator cannot reset its world.
+pub const ACK_RESET_UNSUPPORTED: u32 = 10;
+/// [`StateMsg::ack`]: reset refused, unknown instance.
+pub const ACK_UNKNOWN_INSTANCE: u32 = 11;
 
 /// The actuator's state, published on every change and at least once per heartbeat period.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -303,6 +343,22 @@ impl StateMsg {
         };
     }
 
+    /// Records the result of handling reset command `seq`.
+    pub fn set_reset_ack(&mut self, seq: u64, result: &Result<(), ResetError>) {
+        self.ack_seq = seq;
+        self.ack_running_step = 0;
+        self.ack = match result {
+            Ok(()) => ACK_RESET,
+            Err(ResetError::Busy { running }) => {
+                self.ack_running_step = *running;
+                ACK_BUSY
+            }
+            Err(ResetError::Unsupported) => ACK_RESET_UNSUPPORTED,
+            Err(ResetError::UnknownInstance) => ACK_UNKNOWN_INSTANCE,
+            Err(_) => ACK_MALFORMED,
+        };
+    }
+
     /// Records a malformed command `seq`.
     pub fn set_malformed_ack(&mut self, seq: u64) {
         self.ack_seq = seq;
@@ -366,6 +422,19 @@ impl StateMsg {
         }
     }
 
+    /// The reset result encoded in the ack fields (for a reset command).
+    pub fn reset_result(&self) -> Result<(), ResetError> {
+        match self.ack {
+            ACK_RESET => Ok(()),
+            ACK_BUSY => Err(ResetError::Busy {
+                running: self.ack_running_step,
+            }),
+            ACK_RESET_UNSUPPORTED => Err(ResetError::Unsupported),
+            ACK_UNKNOWN_INSTANCE => Err(ResetError::UnknownInstance),
+            _ => Err(ResetError::Transport(TransportFailure::Malformed)),
+        }
+    }
+
     /// The cancel result encoded in the ack fields (for a cancel command).
     pub fn cancel_result(&self) -> Result<(), CancelError> {
         match self.ack {
@@ -382,7 +451,6 @@ impl StateMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use iceoryx2_bb_container::string::String as _;
 
     #[test]
     fn names_are_prefixed() {
@@ -413,6 +481,64 @@ mod tests {
         old.version = 0;
         assert!(old.to_command().is_err());
         assert!(CommandMsg::cancel(1, 7).to_command().is_err());
+    }
+
+    #[test]
+    fn reset_round_trips_and_its_acks_decode() {
+        let seeded = InstanceRef {
+            task: "synchronous/0_cheese_sandwich",
+            seed: Some(42),
+        };
+        let msg = CommandMsg::reset(3, seeded).unwrap();
+        assert_eq!(
+            msg.to_reset(),
+            Ok(("synchronous/0_cheese_sandwich", Some(42)))
+        );
+        assert!(msg.to_command().is_err(), "a reset is not an action");
+        let base = CommandMsg::reset(
+            4,
+            InstanceRef {
+                seed: None,
+                ..seeded
+            },
+        )
+        .unwrap();
+        assert_eq!(base.to_reset(), Ok(("synchronous/0_cheese_sandwich", None)));
+        let mut odd = msg;
+        odd.step = 2;
+        assert_eq!(odd.to_reset(), Err(TransportFailure::Malformed));
+        assert_eq!(
+            CommandMsg::execute(
+                1,
+                &ActionCommand::new(0, ActionId(1), "x", ActionCategory::Move, Nanos(1))
+            )
+            .to_reset(),
+            Err(TransportFailure::Malformed)
+        );
+        let long = "t".repeat(ACTION_TEXT_CAPACITY + 1);
+        assert!(
+            CommandMsg::reset(
+                5,
+                InstanceRef {
+                    task: &long,
+                    seed: None
+                }
+            )
+            .is_none()
+        );
+        let mut st = StateMsg::idle(1, Nanos::from_millis(10));
+        for r in [
+            Ok(()),
+            Err(ResetError::Busy { running: 4 }),
+            Err(ResetError::Unsupported),
+            Err(ResetError::UnknownInstance),
+        ] {
+            st.set_reset_ack(3, &r);
+            assert_eq!(st.ack_seq, 3);
+            assert_eq!(st.reset_result(), r);
+        }
+        st.set_malformed_ack(3);
+        assert!(matches!(st.reset_result(), Err(ResetError::Transport(_))));
     }
 
     #[test]

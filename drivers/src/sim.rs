@@ -12,7 +12,7 @@
 
 use crate::api::{
     Accepted, ActionCategory, ActionCommand, Actuator, ActuatorStatus, CancelError, FailureReason,
-    Outcome, PollError, Step, SubmitError, WorldFingerprint,
+    InstanceRef, Outcome, PollError, ResetError, Step, SubmitError, WorldFingerprint,
 };
 use crate::histogram::LatencyHistogram;
 use crate::time::{Clock, MonoTime, Nanos};
@@ -35,6 +35,12 @@ pub trait World {
     fn apply(&self, state: &mut Self::State, action: &Self::Action) -> Result<(), WorldApplyError>;
     /// A stable fingerprint of `state`.
     fn fingerprint(&self, state: &Self::State) -> WorldFingerprint;
+    /// Becomes `instance` and returns its initial state ([`Actuator::reset`]); a world
+    /// that cannot load instances keeps the default, [`ResetError::Unsupported`].
+    fn reset_to(&mut self, instance: InstanceRef<'_>) -> Result<Self::State, ResetError> {
+        let _ = instance;
+        Err(ResetError::Unsupported)
+    }
 }
 
 /// The world refused to apply an action.
@@ -284,6 +290,15 @@ impl<W: World, C: Clock> Actuator for SimActuator<W, C> {
 
     fn world_fingerprint(&self) -> Option<WorldFingerprint> {
         Some(self.world.fingerprint(&self.state))
+    }
+
+    fn reset(&mut self, instance: InstanceRef<'_>) -> Result<(), ResetError> {
+        if let Some(run) = &self.running {
+            return Err(ResetError::Busy { running: run.step });
+        }
+        self.state = self.world.reset_to(instance)?;
+        self.status = ActuatorStatus::Idle;
+        Ok(())
     }
 }
 

@@ -11,7 +11,10 @@ use std::sync::Arc;
 use iceoryx2_bb_container::string::String as _;
 use pace_sim::{Action, Problem, State};
 
-use crate::api::{ActionCategory, ActionCommand, ActionId, ActionText, Step, WorldFingerprint};
+use crate::api::{
+    ActionCategory, ActionCommand, ActionId, ActionText, InstanceRef, ResetError, Step,
+    WorldFingerprint,
+};
 use crate::sim::{World, WorldApplyError};
 use crate::time::Nanos;
 use crate::timeline::TimeModel;
@@ -180,6 +183,19 @@ impl World for SimWorld {
     fn fingerprint(&self, state: &State) -> WorldFingerprint {
         WorldFingerprint(state.fingerprint())
     }
+
+    /// Loads the embedded instance (the problem of the current one when it is that
+    /// instance already, so a reset between two episodes of one goal does not reload).
+    fn reset_to(&mut self, instance: InstanceRef<'_>) -> Result<State, ResetError> {
+        let p = &self.problem;
+        let same = p.task() == Some(instance.task.trim_start_matches("base/"))
+            && p.seed() == instance.seed;
+        if !same {
+            *self = SimWorld::load(instance.task, instance.seed)
+                .map_err(|_| ResetError::UnknownInstance)?;
+        }
+        Ok(self.initial_state())
+    }
 }
 
 /// Nominal duration of `action` under `model` (unscaled seconds, for reports).
@@ -309,5 +325,60 @@ mod tests {
         assert_ne!(a.world_state(), &s0);
         let again = command_for(&p, 2, &first, &TimeModel::scaled(0.001));
         assert_eq!(a.submit(&again), Err(SubmitError::InvalidAction));
+    }
+
+    #[test]
+    fn a_reset_restores_the_initial_world_or_loads_another_instance() {
+        use crate::api::{InstanceRef, ResetError};
+        let w = world();
+        let p = w.problem().clone();
+        let s0 = WorldFingerprint(w.initial_state().fingerprint());
+        let (clock, h) = MockClock::mock();
+        let model = TimeModel::scaled(0.001);
+        let mut a = SimActuator::new(
+            w.clone(),
+            w.initial_state(),
+            clock,
+            TimelineConfig {
+                model,
+                ..TimelineConfig::default()
+            },
+        );
+        let first = p.valid_actions(&p.initial_state())[0];
+        let acc = a.submit(&command_for(&p, 0, &first, &model)).unwrap();
+        let here = InstanceRef {
+            task: "synchronous/0_cheese_sandwich",
+            seed: Some(42),
+        };
+        // Not while an action runs.
+        assert_eq!(a.reset(here), Err(ResetError::Busy { running: 0 }));
+        h.advance(acc.expected_end - acc.start);
+        a.poll().unwrap();
+        assert_ne!(a.world_fingerprint(), Some(s0));
+        a.reset(here).unwrap();
+        assert_eq!(a.world_fingerprint(), Some(s0));
+        assert_eq!(a.status(), ActuatorStatus::Idle);
+        // The same first action is valid again.
+        a.submit(&command_for(&p, 1, &first, &model)).unwrap();
+        h.advance(Nanos::from_secs(10));
+        a.poll().unwrap();
+        // Another instance: its initial world.
+        let other = SimWorld::load("synchronous/1_lettuce_sandwich", Some(126)).unwrap();
+        a.reset(InstanceRef {
+            task: "synchronous/1_lettuce_sandwich",
+            seed: Some(126),
+        })
+        .unwrap();
+        assert_eq!(
+            a.world_fingerprint(),
+            Some(WorldFingerprint(other.initial_state().fingerprint()))
+        );
+        assert_eq!(
+            a.reset(InstanceRef {
+                task: "synchronous/no_such_task",
+                seed: Some(1),
+            }),
+            Err(ResetError::UnknownInstance)
+        );
     }
 }

@@ -186,3 +186,39 @@ fn a_lost_actuator_is_heard_again_through_reconnect_and_reports_its_world() {
     stop2.store(true, Ordering::Relaxed);
     server2.join().unwrap();
 }
+
+#[test]
+fn a_reset_over_iceoryx2_restores_the_initial_world_and_refuses_what_it_cannot() {
+    use pace_drivers::api::{InstanceRef, ResetError, WorldFingerprint};
+    let prefix = common::unique_prefix("reset");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = spawn_server(&prefix, stop.clone());
+    let mut a =
+        Iceoryx2Actuator::connect(pace_drivers::conformance::relaxed_client_config(&prefix))
+            .unwrap();
+    let initial = WorldFingerprint(common::world().initial_state().fingerprint());
+    assert_eq!(a.world_fingerprint(), Some(initial));
+    // The conformance suite moves the world on.
+    common::conformance(&mut a);
+    a.poll().unwrap();
+    assert_ne!(a.world_fingerprint(), Some(initial));
+    let here = InstanceRef {
+        task: common::TASK,
+        seed: Some(common::SEED),
+    };
+    a.reset(here).unwrap();
+    // The acknowledging message carries the new world and an idle status.
+    assert_eq!(a.world_fingerprint(), Some(initial));
+    assert!(a.poll().unwrap().is_ready());
+    assert_eq!(
+        a.reset(InstanceRef {
+            task: "synchronous/no_such_task",
+            seed: Some(1),
+        }),
+        Err(ResetError::UnknownInstance)
+    );
+    // The world is still the reset one.
+    assert_eq!(a.world_fingerprint(), Some(initial));
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap();
+}

@@ -1093,3 +1093,108 @@ fn an_actuator_not_back_by_the_recovery_deadline_ends_the_episode_actuator_fault
     let lost_at = down_at.unwrap();
     assert!(timeout >= lost_at + ms(300) && timeout <= lost_at + ms(300) + PERIOD + PERIOD);
 }
+
+/// An actuator whose world and reset answer are set by the test.
+struct Scripted {
+    world: Option<WorldFingerprint>,
+    reset: Result<Option<WorldFingerprint>, pace_drivers::api::ResetError>,
+}
+
+impl Actuator for Scripted {
+    fn submit(&mut self, _: &ActionCommand) -> Result<Accepted, SubmitError> {
+        Err(SubmitError::InvalidAction)
+    }
+    fn cancel(&mut self, _: Step) -> Result<(), CancelError> {
+        Err(CancelError::NotRunning)
+    }
+    fn poll(&mut self) -> Result<ActuatorStatus, PollError> {
+        Ok(ActuatorStatus::Idle)
+    }
+    fn status(&self) -> ActuatorStatus {
+        ActuatorStatus::Idle
+    }
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        self.world
+    }
+    fn reset(
+        &mut self,
+        _: pace_drivers::api::InstanceRef<'_>,
+    ) -> Result<(), pace_drivers::api::ResetError> {
+        let after = self.reset?;
+        self.world = after;
+        Ok(())
+    }
+}
+
+#[test]
+fn an_episode_starts_only_on_the_instance_initial_world() {
+    use pace_drivers::api::ResetError;
+    use pace_executive::run::exec::{WorldAtStart, WorldStartError, prepare_world};
+    let e = Episode::new("pace", 20);
+    let p = e.cfg.problem.clone();
+    let initial = WorldFingerprint(p.initial_state().fingerprint());
+    // A simulated actuator that ran a step: it resets to the initial world.
+    let mut sim = SimActuator::new(
+        SimWorld::new(p.clone()),
+        p.initial_state(),
+        e.clock.clone(),
+        TimelineConfig {
+            model: TimeModel::scaled(SCALE),
+            ..TimelineConfig::default()
+        },
+    );
+    let first = p.valid_actions(&p.initial_state())[0];
+    let model = TimeModel::scaled(SCALE);
+    let acc = sim
+        .submit(&pace_drivers::world::command_for(&p, 0, &first, &model))
+        .unwrap();
+    e.handle.advance(acc.expected_end - acc.start);
+    sim.poll().unwrap();
+    assert_ne!(sim.world_fingerprint(), Some(initial));
+    assert_eq!(prepare_world(&mut sim, &p), Ok(WorldAtStart::Reset));
+    assert_eq!(sim.world_fingerprint(), Some(initial));
+
+    let scripted = |world, reset| Scripted { world, reset };
+    // Cannot reset: its world must be the initial one, or it reports none.
+    let mut a = scripted(Some(initial), Err(ResetError::Unsupported));
+    assert_eq!(prepare_world(&mut a, &p), Ok(WorldAtStart::Matched));
+    let mut a = scripted(None, Err(ResetError::Unsupported));
+    assert_eq!(prepare_world(&mut a, &p), Ok(WorldAtStart::Unchecked));
+    let mut a = scripted(Some(WorldFingerprint(7)), Err(ResetError::UnknownInstance));
+    let err = prepare_world(&mut a, &p).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            WorldStartError::Differs {
+                world: 7,
+                why: ResetError::UnknownInstance,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("0_cheese_sandwich seed 42"),
+        "{err}"
+    );
+    // Reset, but to another world; busy or lost: refused.
+    let mut a = scripted(Some(initial), Ok(Some(WorldFingerprint(9))));
+    assert!(matches!(
+        prepare_world(&mut a, &p),
+        Err(WorldStartError::ResetMismatch { world: 9, .. })
+    ));
+    for why in [
+        ResetError::Busy { running: 3 },
+        ResetError::Lost,
+        ResetError::Timeout,
+    ] {
+        let mut a = scripted(Some(initial), Err(why));
+        assert_eq!(
+            prepare_world(&mut a, &p),
+            Err(WorldStartError::Unavailable {
+                instance: "synchronous/0_cheese_sandwich seed 42".into(),
+                why
+            })
+        );
+    }
+}

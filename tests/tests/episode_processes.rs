@@ -145,6 +145,36 @@ fn an_episode_runs_on_the_external_actuator_process() {
 }
 
 #[test]
+fn episodes_back_to_back_on_one_actuator_process_each_start_from_their_initial_world() {
+    let prefix = format!("pace-tests-ext-reset-{}", std::process::id());
+    let scale = "0.01";
+    let mut actuator = spawn_pace(&["actuator", "--prefix", &prefix, "--time-scale", scale]);
+    wait_for_line(actuator.0.stdout.take().unwrap(), "ready prefix=");
+    // Twice the actuator's own instance (the second starts on the world the first left),
+    // then another instance the actuator loads on reset.
+    for (i, (task, seed)) in [
+        ("synchronous/0_cheese_sandwich", 42),
+        ("synchronous/0_cheese_sandwich", 42),
+        ("synchronous/1_lettuce_sandwich", 126),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut a = args(0.01);
+        a.task = task.into();
+        a.seed = seed;
+        a.actuator = "iceoryx2".into();
+        a.actuator_prefix = prefix.clone();
+        a.prefix = Some(format!("{prefix}-run{i}"));
+        let s = episode::run(&a).unwrap_or_else(|e| panic!("episode {i} ({task}): {e}"));
+        assert!(
+            ["goal", "step limit"].contains(&s.end.as_str()) && s.steps >= 3,
+            "episode {i} ({task}): {s:?}"
+        );
+    }
+}
+
+#[test]
 fn an_unreachable_external_actuator_is_a_clear_error() {
     let mut a = args(0.02);
     a.actuator = "iceoryx2".into();

@@ -458,6 +458,106 @@ impl ExecIo for BusIo {
     }
 }
 
+/// How the actuator's world was made the instance's initial world before an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorldAtStart {
+    /// The actuator reset it (a simulator).
+    Reset,
+    /// It cannot reset, and the world it reports is the model's initial world already.
+    Matched,
+    /// It cannot reset and reports no world: nothing to check against.
+    Unchecked,
+}
+
+/// Why the actuator's world cannot start the episode (nothing was dispatched).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WorldStartError {
+    /// The world it reports is not the instance's initial world, and it could not reset.
+    #[error(
+        "the actuator's world {world:#x} is not the initial world of {instance} ({model:#x}) and it did not reset ({why}): reset the scene or restart the actuator on this instance"
+    )]
+    Differs {
+        /// The instance.
+        instance: String,
+        /// What the actuator reports.
+        world: u64,
+        /// The model's initial world.
+        model: u64,
+        /// Why it did not reset.
+        why: pace_drivers::api::ResetError,
+    },
+    /// It reset, but reports another world than the model's.
+    #[error(
+        "the actuator reset to {instance} but reports world {world:#x}, the model says {model:#x}"
+    )]
+    ResetMismatch {
+        /// The instance.
+        instance: String,
+        /// What the actuator reports.
+        world: u64,
+        /// The model's initial world.
+        model: u64,
+    },
+    /// It is busy, lost or did not answer.
+    #[error("the actuator could not reset to {instance}: {why}")]
+    Unavailable {
+        /// The instance.
+        instance: String,
+        /// Why.
+        why: pace_drivers::api::ResetError,
+    },
+}
+
+/// Before an episode on an actuator that outlives episodes (an external process): asks
+/// it to reset its world to `problem`'s initial state, and otherwise checks that the
+/// world it reports is that state, so the model and the world start equal.
+pub fn prepare_world<A: Actuator>(
+    act: &mut A,
+    problem: &Problem,
+) -> Result<WorldAtStart, WorldStartError> {
+    use pace_drivers::api::{InstanceRef, ResetError};
+    let task = problem.task().unwrap_or("");
+    let instance = match problem.seed() {
+        Some(s) => format!("{task} seed {s}"),
+        None => task.to_owned(),
+    };
+    let model = problem.initial_state().fingerprint();
+    let why = match act.reset(InstanceRef {
+        task,
+        seed: problem.seed(),
+    }) {
+        Ok(()) => {
+            let world = act_world(act);
+            return if world == model || world == 0 {
+                Ok(WorldAtStart::Reset)
+            } else {
+                Err(WorldStartError::ResetMismatch {
+                    instance,
+                    world,
+                    model,
+                })
+            };
+        }
+        Err(e @ (ResetError::Unsupported | ResetError::UnknownInstance)) => e,
+        Err(why) => return Err(WorldStartError::Unavailable { instance, why }),
+    };
+    match act_world(act) {
+        0 => Ok(WorldAtStart::Unchecked),
+        w if w == model => Ok(WorldAtStart::Matched),
+        world => Err(WorldStartError::Differs {
+            instance,
+            world,
+            model,
+            why,
+        }),
+    }
+}
+
+fn act_world<A: Actuator>(act: &mut A) -> u64 {
+    let _ = act.poll();
+    act.world_fingerprint().map_or(0, |w| w.0)
+}
+
 /// Runs the episode on the calling thread (the execution thread) until it ends.
 pub fn run<A: Actuator>(
     cfg: &ExecConfig,

@@ -915,8 +915,16 @@ fn run_execution(
         } => {
             let mut c = ClientConfig::new(&prefix);
             c.connect_timeout = Nanos(connect_timeout.as_nanos() as u64);
-            let act =
+            let mut act =
                 Iceoryx2Actuator::connect(c).map_err(|e| RunError::Actuator(e.to_string()))?;
+            // The process outlives episodes: start from the instance's initial world.
+            let how = exec::prepare_world(&mut act, &cfg.problem)
+                .map_err(|e| RunError::Actuator(e.to_string()))?;
+            if how == exec::WorldAtStart::Unchecked {
+                tracing::warn!(
+                    "the external actuator cannot reset and reports no world: its world is assumed to be the instance's initial one"
+                );
+            }
             exec::run(cfg, act, stop, &bus, hook)
         }
     };
