@@ -1,6 +1,7 @@
 //! Target `actuator_decode`: the iceoryx2 actuator protocol's decoders
-//! (`pace_drivers::protocol`): `CommandMsg::to_command` (the robot side reads a
-//! command), `StateMsg::to_status`, `submit_result` and `cancel_result` (the executive
+//! (`pace_drivers::protocol`): `CommandMsg::to_command` and `to_reset` (the robot side
+//! reads a command), `StateMsg::to_status`, `submit_result`, `reset_result` and
+//! `cancel_result` (the executive
 //! reads the actuator's state), each message built from raw bytes as a subscriber finds
 //! it in shared memory ([`crate::raw::from_bytes`]).
 //!
@@ -11,7 +12,7 @@
 
 use std::sync::OnceLock;
 
-use pace_drivers::api::{ActuatorStatus, Outcome};
+use pace_drivers::api::{ActuatorStatus, InstanceRef, Outcome};
 use pace_drivers::protocol::{CommandMsg, StateMsg};
 use pace_drivers::sim::World;
 use pace_drivers::time::Nanos;
@@ -40,6 +41,14 @@ pub fn run(data: &[u8]) {
 }
 
 fn command(m: &CommandMsg) {
+    if let Ok((task, seed)) = m.to_reset() {
+        let again = CommandMsg::reset(m.seq, InstanceRef { task, seed })
+            .expect("a decoded reset's task fits the field");
+        assert_eq!(again.to_reset(), Ok((task, seed)), "a reset re-encodes to itself");
+        // The simulated actuator's world loads it or refuses it, never panics.
+        let mut w = world().clone();
+        let _ = w.reset_to(InstanceRef { task, seed });
+    }
     let Ok(cmd) = m.to_command() else {
         return;
     };
@@ -82,6 +91,10 @@ fn state(m: &StateMsg) {
         submit,
         "a submit ack re-encodes to itself"
     );
+    let reset = m.reset_result();
+    let mut again = *m;
+    again.set_reset_ack(m.ack_seq, &reset);
+    assert_eq!(again.reset_result(), reset, "a reset ack re-encodes to itself");
     let cancel = m.cancel_result();
     let mut again = *m;
     again.set_cancel_ack(m.ack_seq, &cancel);

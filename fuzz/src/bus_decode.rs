@@ -51,7 +51,7 @@ fn step_texts(e: &ExecEvent) {
     match e {
         ExecEvent::Step(s) => use_text("step action", &s.action),
         ExecEvent::End(end) => use_text("episode end detail", &end.detail),
-        ExecEvent::Start { .. } => {}
+        ExecEvent::Start { .. } | ExecEvent::Actuator(_) => {}
     }
 }
 

@@ -538,7 +538,12 @@ pub fn prepare_world<A: Actuator>(
                 })
             };
         }
-        Err(e @ (ResetError::Unsupported | ResetError::UnknownInstance)) => e,
+        // An actuator older than the reset command answers "malformed".
+        Err(
+            e @ (ResetError::Unsupported
+            | ResetError::UnknownInstance
+            | ResetError::Transport(pace_drivers::api::TransportFailure::Malformed)),
+        ) => e,
         Err(why) => return Err(WorldStartError::Unavailable { instance, why }),
     };
     match act_world(act) {
