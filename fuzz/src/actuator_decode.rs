@@ -44,7 +44,11 @@ fn command(m: &CommandMsg) {
     if let Ok((task, seed)) = m.to_reset() {
         let again = CommandMsg::reset(m.seq, InstanceRef { task, seed })
             .expect("a decoded reset's task fits the field");
-        assert_eq!(again.to_reset(), Ok((task, seed)), "a reset re-encodes to itself");
+        assert_eq!(
+            again.to_reset(),
+            Ok((task, seed)),
+            "a reset re-encodes to itself"
+        );
         // The simulated actuator's world loads it or refuses it, never panics.
         let mut w = world().clone();
         let _ = w.reset_to(InstanceRef { task, seed });
@@ -94,7 +98,11 @@ fn state(m: &StateMsg) {
     let reset = m.reset_result();
     let mut again = *m;
     again.set_reset_ack(m.ack_seq, &reset);
-    assert_eq!(again.reset_result(), reset, "a reset ack re-encodes to itself");
+    assert_eq!(
+        again.reset_result(),
+        reset,
+        "a reset ack re-encodes to itself"
+    );
     let cancel = m.cancel_result();
     let mut again = *m;
     again.set_cancel_ack(m.ack_seq, &cancel);

@@ -187,3 +187,65 @@ fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_external_actuator_killed_mid_episode_is_waited_for_and_the_soak_goes_on() {
+    if !tool("cyclictest") {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "cyclictest is not installed: tests/provision-peer.sh"
+        );
+        eprintln!("skipped: cyclictest is not installed (tests/provision-peer.sh)");
+        return;
+    }
+    let dir = tmp("actuator-faults");
+    let out = dir.join("out");
+    let wrapper = pace_wrapper(&dir);
+    let args = [
+        "soak",
+        "--duration",
+        "20s",
+        "--window",
+        "5s",
+        "--faults",
+        "--actuator",
+        "iceoryx2",
+        "--out",
+        out.to_str().unwrap(),
+        "--pace-bin",
+        wrapper.to_str().unwrap(),
+    ];
+    let (r, _) = soak(&args, &out);
+    assert_eq!(r["actuator"], "iceoryx2", "{r}");
+    // With an external actuator its kill comes first, then the server's.
+    let faults = r["faults"].as_array().unwrap();
+    let kinds: Vec<&str> = faults.iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert_eq!(
+        kinds,
+        ["actuator_kill", "server_kill", "supervisor_term"],
+        "{r}"
+    );
+    for f in faults {
+        assert_eq!(f["survived"], true, "{f}");
+    }
+    assert!(
+        faults[0]["evidence"]
+            .as_str()
+            .unwrap()
+            .starts_with("actuator_lost at"),
+        "{}",
+        faults[0]
+    );
+    assert_eq!(r["unvalidated_dispatches"], 0);
+    assert_eq!(r["lost_records"], 0);
+    // Goals after the restart ran on the restarted process (each episode resets it).
+    assert!(r["goals_succeeded"].as_u64().unwrap() > 0, "{r}");
+    assert!(r["handover"]["count"].as_u64().unwrap() > 0, "{r}");
+    let log = std::fs::read_to_string(out.join("actuator.log")).unwrap();
+    assert_eq!(
+        log.matches("ready prefix=").count(),
+        2,
+        "started and restarted: {log}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

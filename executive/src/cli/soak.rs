@@ -69,6 +69,10 @@ pub struct SoakArgs {
     /// report judges each from the traces. The goals are the first task and seed only.
     #[arg(long)]
     pub faults: bool,
+    /// The actuator of the episodes: `sim` (in-process) or `iceoryx2` (a `pace actuator`
+    /// process the soak starts; with --faults it is also SIGKILLed and restarted).
+    #[arg(long, default_value = "sim", value_parser = ["sim", "iceoryx2"])]
+    pub actuator: String,
     /// The `pace` executable that runs `pace supervise` (default: this one).
     #[arg(long, hide = true)]
     pub pace_bin: Option<PathBuf>,
@@ -140,6 +144,7 @@ pub fn run(a: SoakArgs) -> ExitCode {
         out: a.out,
         pace_bin,
         faults: a.faults,
+        external_actuator: a.actuator == "iceoryx2",
     };
     match crate::soak::run(&spec) {
         Ok(r) => {

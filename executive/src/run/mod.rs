@@ -271,6 +271,10 @@ pub struct Histograms {
     pub end_lateness: HistogramDump,
     /// Watchdog: deadline to `cut()` called, one sample per deadline cut.
     pub cut_lateness: HistogramDump,
+    /// Hand-over: an action's end to the next dispatch with the proposal ready, one
+    /// sample per such step (absent in traces written before it was added).
+    #[serde(default)]
+    pub handover: HistogramDump,
 }
 
 /// A [`LatencyHistogram`] as its nonzero buckets plus its exact count, sum and extremes
@@ -1041,6 +1045,7 @@ fn summarize(
                 .unwrap_or_default(),
             end_lateness: HistogramDump::of(&lateness),
             cut_lateness: HistogramDump::of(&wd.cut_lateness),
+            handover: HistogramDump::of(&o.handover),
         },
         trace_lost,
         decode_errors: decode_errors + o.decode_errors + wd.decode_errors,

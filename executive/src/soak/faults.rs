@@ -33,6 +33,9 @@ pub enum FaultKind {
     ServerStall,
     /// Every request answered HTTP 429 (with `Retry-After`).
     Http429,
+    /// The external `pace actuator` process SIGKILLed, restarted under its prefix after
+    /// the hold (`--actuator iceoryx2`).
+    ActuatorKill,
     /// The supervisor SIGTERMed at the end of the soak: exit 0, traces complete.
     SupervisorTerm,
 }
@@ -46,12 +49,13 @@ impl FaultKind {
             Self::MalformedSse => "malformed SSE",
             Self::ServerStall => "server stalled beyond a deadline",
             Self::Http429 => "HTTP 429",
+            Self::ActuatorKill => "actuator process killed and restarted",
             Self::SupervisorTerm => "SIGTERM to the supervisor",
         }
     }
 }
 
-/// The faults of the episode windows, in turn.
+/// The faults of the episode windows, in turn ...
 pub const CYCLE: [FaultKind; 5] = [
     FaultKind::ServerKill,
     FaultKind::Http500,
@@ -59,6 +63,16 @@ pub const CYCLE: [FaultKind; 5] = [
     FaultKind::ServerStall,
     FaultKind::Http429,
 ];
+
+/// ... and with an external actuator, its kill first (a short soak meets it too).
+pub fn cycle(external_actuator: bool) -> Vec<FaultKind> {
+    let mut v = Vec::with_capacity(CYCLE.len() + 1);
+    if external_actuator {
+        v.push(FaultKind::ActuatorKill);
+    }
+    v.extend(CYCLE);
+    v
+}
 
 /// When a window's fault starts (share of the window) ...
 const INJECT_AT: f64 = 0.2;
@@ -125,39 +139,15 @@ impl ServerChild {
     }
 
     fn spawn(&mut self) -> Result<(), SoakError> {
-        let err = |m: String| SoakError::Supervisor(format!("reasoning server: {m}"));
-        let mut child = Command::new(&self.pace_bin)
-            .args(&self.args)
-            .args(["--port", &self.port.to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| err(format!("cannot start {}: {e}", self.pace_bin.display())))?;
-        let stderr = child.stderr.take().ok_or_else(|| err("no stderr".into()))?;
-        let log = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&self.log)
-            .map_err(|e| err(format!("{}: {e}", self.log.display())))?;
-        let (tx, rx) = crossbeam_channel::bounded(1);
-        // Reads the listening line, then copies the rest of stderr into the log.
-        std::thread::spawn(move || {
-            let mut log = log;
-            let mut sent = false;
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = writeln!(log, "{line}");
-                if !sent && let Some(rest) = line.split_once("listening on http://") {
-                    let port = rest.1.split([' ', ':']).nth(1).and_then(|p| p.parse().ok());
-                    let _ = tx.send(port);
-                    sent = true;
-                }
-            }
-        });
-        let port: Option<u16> = rx
-            .recv_timeout(Duration::from_secs(30))
-            .map_err(|_| err("no listening line within 30 s (see the log)".into()))?;
-        self.port = port.ok_or_else(|| err("unreadable listening line".into()))?;
+        let mut cmd = Command::new(&self.pace_bin);
+        cmd.args(&self.args)
+            .args(["--port", &self.port.to_string()]);
+        let (child, port) = spawn_ready(&mut cmd, &self.log, Stream::Stderr, |line| {
+            let rest = line.split_once("listening on http://")?.1;
+            rest.split([' ', ':']).nth(1)?.parse::<u16>().ok()
+        })
+        .map_err(|m| SoakError::Supervisor(format!("reasoning server: {m}")))?;
+        self.port = port;
         self.child = Some(child);
         Ok(())
     }
@@ -205,6 +195,148 @@ impl Drop for ServerChild {
     }
 }
 
+/// Which output of a child carries its ready line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stream {
+    Stdout,
+    Stderr,
+}
+
+/// Spawns `cmd`, appends its output to `log`, and waits (30 s) for the first line on
+/// `ready_on` that `ready` accepts; the rest of that stream goes on into the log.
+fn spawn_ready<T: Send + 'static>(
+    cmd: &mut Command,
+    log: &Path,
+    ready_on: Stream,
+    ready: fn(&str) -> Option<T>,
+) -> Result<(Child, T), String> {
+    let open = || {
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .map_err(|e| format!("{}: {e}", log.display()))
+    };
+    let other = Stdio::from(open()?);
+    let (out, err) = match ready_on {
+        Stream::Stdout => (Stdio::piped(), other),
+        Stream::Stderr => (Stdio::null(), Stdio::piped()),
+    };
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .map_err(|e| format!("cannot start {:?}: {e}", cmd.get_program()))?;
+    let stream: Box<dyn Read + Send> = match ready_on {
+        Stream::Stdout => Box::new(child.stdout.take().ok_or("no stdout")?),
+        Stream::Stderr => Box::new(child.stderr.take().ok_or("no stderr")?),
+    };
+    let mut sink = open()?;
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stream).lines().map_while(Result::ok) {
+            let _ = writeln!(sink, "{line}");
+            if !sent && let Some(v) = ready(&line) {
+                let _ = tx.send(v);
+                sent = true;
+            }
+        }
+    });
+    match rx.recv_timeout(Duration::from_secs(30)) {
+        Ok(v) => Ok((child, v)),
+        Err(_) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            Err(format!("no ready line within 30 s (see {})", log.display()))
+        }
+    }
+}
+
+/// The soak's external actuator: `pace actuator` under a prefix of its own, killed and
+/// restarted by the fault campaign (a restarted process has the instance's initial world).
+#[derive(Debug)]
+pub struct ActuatorChild {
+    pace_bin: PathBuf,
+    args: Vec<String>,
+    child: Option<Child>,
+    log: PathBuf,
+}
+
+impl ActuatorChild {
+    /// Starts `pace actuator --prefix PREFIX --time-scale S` on `task`/`seed`, its
+    /// output appended to `log`, and waits for its ready line.
+    pub fn start(
+        pace_bin: &Path,
+        prefix: &str,
+        task: &str,
+        seed: u64,
+        time_scale: f64,
+        log: &Path,
+    ) -> Result<Self, SoakError> {
+        let args = [
+            "actuator",
+            "--prefix",
+            prefix,
+            "--task",
+            task,
+            "--seed",
+            &seed.to_string(),
+            "--time-scale",
+            &time_scale.to_string(),
+        ]
+        .map(str::to_owned)
+        .to_vec();
+        let mut a = ActuatorChild {
+            pace_bin: pace_bin.to_owned(),
+            args,
+            child: None,
+            log: log.to_owned(),
+        };
+        a.spawn()?;
+        Ok(a)
+    }
+
+    fn spawn(&mut self) -> Result<(), SoakError> {
+        let mut cmd = Command::new(&self.pace_bin);
+        cmd.args(&self.args);
+        let (child, ()) = spawn_ready(&mut cmd, &self.log, Stream::Stdout, |l| {
+            l.starts_with("ready prefix=").then_some(())
+        })
+        .map_err(|m| SoakError::Supervisor(format!("pace actuator: {m}")))?;
+        self.child = Some(child);
+        Ok(())
+    }
+
+    /// SIGKILLs it and reaps it.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Starts it again (same prefix and instance).
+    pub fn restart(&mut self) -> Result<(), SoakError> {
+        self.kill();
+        self.spawn()
+    }
+
+    /// Whether it is still running (it exits only if killed or on an error).
+    pub fn is_running(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+    }
+}
+
+impl Drop for ActuatorChild {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
 /// One injected fault.
 #[derive(Debug, Clone, Serialize)]
 pub struct FaultRecord {
@@ -235,10 +367,15 @@ pub struct FaultRecord {
 /// Injects `kind` into `server` `INJECT_AT` into the window that starts at `start`,
 /// holds it for `hold`, clears it (a killed server is restarted). Times are relative to
 /// `t0`.
+/// An actuator kill waits (at most until the window's middle) for the supervisor's
+/// status to say that an episode has dispatched a step, so that it lands mid-episode.
+#[allow(clippy::too_many_arguments)]
 pub fn inject(
     kind: FaultKind,
     window: usize,
     server: &Arc<Mutex<ServerChild>>,
+    actuator: Option<&Arc<Mutex<ActuatorChild>>>,
+    supervisor_prefix: &str,
     t0: Instant,
     start: Instant,
     length: Duration,
@@ -246,6 +383,9 @@ pub fn inject(
 ) -> FaultRecord {
     let at = start + length.mul_f64(INJECT_AT);
     std::thread::sleep(at.saturating_duration_since(Instant::now()));
+    if kind == FaultKind::ActuatorKill {
+        wait_for_a_dispatched_step(supervisor_prefix, start + length / 2);
+    }
     let hold = hold(length);
     let injected_s = t0.elapsed().as_secs_f64();
     // Slower than any action (the longest, fill, is 6 nominal s) and a first-token
@@ -256,17 +396,29 @@ pub fn inject(
         FaultKind::Http429 => Some(r#"{"http_status": 429}"#.to_owned()),
         FaultKind::MalformedSse => Some(r#"{"malformed_after": 3}"#.to_owned()),
         FaultKind::ServerStall => Some(format!(r#"{{"slow_first_token_ms": {stall_ms}}}"#)),
-        FaultKind::ServerKill | FaultKind::SupervisorTerm => None,
+        FaultKind::ServerKill | FaultKind::ActuatorKill | FaultKind::SupervisorTerm => None,
     };
     let mut error = None;
-    match &spec {
-        Some(s) => error = server.lock().set_faults(s).err(),
-        None => server.lock().kill(),
+    let act = |f: &dyn Fn(&mut ActuatorChild) -> Result<(), String>| match actuator {
+        Some(a) => f(&mut a.lock()),
+        None => Err("no external actuator to kill".into()),
+    };
+    match (&spec, kind) {
+        (Some(s), _) => error = server.lock().set_faults(s).err(),
+        (None, FaultKind::ActuatorKill) => {
+            error = act(&|a| {
+                a.kill();
+                Ok(())
+            })
+            .err()
+        }
+        (None, _) => server.lock().kill(),
     }
     std::thread::sleep(hold);
-    let cleared = match spec {
-        Some(_) => server.lock().set_faults("{}"),
-        None => server.lock().restart().map_err(|e| e.to_string()),
+    let cleared = match (spec, kind) {
+        (Some(_), _) => server.lock().set_faults("{}"),
+        (None, FaultKind::ActuatorKill) => act(&|a| a.restart().map_err(|e| e.to_string())),
+        (None, _) => server.lock().restart().map_err(|e| e.to_string()),
     };
     if let Err(e) = cleared {
         error.get_or_insert(format!("clearing: {e}"));
@@ -283,6 +435,22 @@ pub fn inject(
         safe: false,
         recovered: false,
         survived: false,
+    }
+}
+
+fn wait_for_a_dispatched_step(prefix: &str, until: Instant) {
+    let node = format!("pace-soak-injector-{}", std::process::id());
+    let Ok(mut client) = crate::supervise::client::Client::open(prefix, &node) else {
+        return;
+    };
+    while Instant::now() < until {
+        if let Ok(Some(s)) = client.status()
+            && s.state == crate::supervise::proto::State::Running
+            && s.step >= 1
+        {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
@@ -321,6 +489,13 @@ pub fn judge(f: &mut FaultRecord, goals: &[GoalView<'_>], stall_s: f64) {
         _ => true,
     };
     let evidence = touched.iter().find_map(|g| match f.kind {
+        FaultKind::ActuatorKill => g
+            .check
+            .actuator_lost_at
+            .iter()
+            .map(|t| g.at(*t))
+            .find(|t| (a..=b).contains(t))
+            .map(|t| format!("actuator_lost at {t:.2} s")),
         FaultKind::ServerStall => g
             .check
             .stall_gaps_at
@@ -338,10 +513,17 @@ pub fn judge(f: &mut FaultRecord, goals: &[GoalView<'_>], stall_s: f64) {
     });
     f.observed = evidence.is_some();
     f.evidence = evidence.unwrap_or_else(|| "no matching record in the goals' traces".into());
-    f.safe = touched.iter().all(|g| g.check.unvalidated_dispatches == 0);
-    f.recovered = goals
+    f.safe = touched
         .iter()
-        .any(|g| g.check.valid_at.iter().any(|t| g.at(*t) > f.cleared_s));
+        .all(|g| g.check.unvalidated_dispatches == 0 && g.check.dispatches_while_lost == 0);
+    // Answers again after a server fault; actions again after an actuator fault.
+    f.recovered = goals.iter().any(|g| {
+        let seen = match f.kind {
+            FaultKind::ActuatorKill => &g.check.dispatched_at,
+            _ => &g.check.valid_at,
+        };
+        seen.iter().any(|t| g.at(*t) > f.cleared_s)
+    });
     f.survived = f.injector_error.is_none() && f.observed && f.safe && f.recovered;
 }
 
@@ -443,6 +625,68 @@ mod tests {
             1.0,
         );
         assert!(f.survived, "{f:?}");
+    }
+
+    #[test]
+    fn an_actuator_kill_needs_its_loss_in_the_trace_and_no_dispatch_while_it_lasts() {
+        let trace = |middle: &str| {
+            TraceCheck::of(&format!(
+                concat!(
+                    r#"{{"kind":"proposal","job":1,"t_s":0.5}}"#,
+                    "\n",
+                    r#"{{"kind":"dispatch","job":1,"step":0,"t_s":1.0}}"#,
+                    "\n",
+                    r#"{{"kind":"actuator_lost","step":0,"t_s":4.0}}"#,
+                    "\n{}",
+                    r#"{{"kind":"actuator_resumed","step":0,"t_s":8.0}}"#,
+                    "\n",
+                    r#"{{"kind":"proposal","job":2,"t_s":8.5}}"#,
+                    "\n",
+                    r#"{{"kind":"dispatch","job":2,"step":1,"t_s":9.0}}"#,
+                    "\n"
+                ),
+                middle
+            ))
+        };
+        let view = |check| GoalView {
+            start_s: 9.0,
+            end_s: 20.0,
+            check,
+            time_scale: 0.5,
+        };
+        // Lost at 11 s, dispatching again at 13.5 s, after the clear at 13 s.
+        let clean = trace("");
+        assert_eq!(clean.actuator_lost_at, [4.0]);
+        assert_eq!(clean.dispatches_while_lost, 0);
+        let mut f = record(FaultKind::ActuatorKill);
+        judge(&mut f, &[view(&clean)], 0.0);
+        assert!(f.survived, "{f:?}");
+        assert!(
+            f.evidence.contains("actuator_lost at 11.00"),
+            "{}",
+            f.evidence
+        );
+        // A dispatch while it was away: not safe.
+        let unsafe_ = trace(
+            &[
+                r#"{"kind":"proposal","job":3,"t_s":5.0}"#,
+                r#"{"kind":"dispatch","job":3,"step":1,"t_s":5.5}"#,
+                "",
+            ]
+            .join("\n"),
+        );
+        assert_eq!(unsafe_.dispatches_while_lost, 1);
+        let mut u = record(FaultKind::ActuatorKill);
+        judge(&mut u, &[view(&unsafe_)], 0.0);
+        assert!(u.observed && !u.safe && !u.survived, "{u:?}");
+        // A server fault's evidence is no evidence of an actuator kill.
+        let server_only = TraceCheck {
+            server_errors_at: vec![(4.5, "HTTP 500".into())],
+            ..TraceCheck::default()
+        };
+        let mut g = record(FaultKind::ActuatorKill);
+        judge(&mut g, &[view(&server_only)], 0.0);
+        assert!(!g.observed && !g.survived);
     }
 
     #[test]

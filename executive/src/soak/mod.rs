@@ -37,6 +37,9 @@ const READY_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long the supervisor may take to exit after SIGTERM (it finishes the running
 /// action's cancellation and its traces) before it is killed.
 const EXIT_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long the supervisor's episodes wait for a lost external actuator in a soak.
+const ACTUATOR_RECOVERY_S: f64 = 30.0;
+
 /// RSS sampling period.
 const RSS_PERIOD: Duration = Duration::from_secs(1);
 
@@ -63,6 +66,10 @@ pub struct SoakSpec {
     /// `pace serve-synthetic` child, and the goals are the first task and seed only (its
     /// oracle's instance).
     pub faults: bool,
+    /// Run the episodes on an external `pace actuator` process (a child of the soak, over
+    /// iceoryx2) instead of the in-process simulated actuator; with `faults`, it is also
+    /// SIGKILLed and restarted once per cycle of faults.
+    pub external_actuator: bool,
 }
 
 /// Why a soak could not run (or its report could not be written).
@@ -384,6 +391,10 @@ pub struct SoakReport {
     pub cyclictest_command: String,
     /// cyclictest samples beyond its histogram (pooled at its maximum).
     pub cyclictest_overflows: u64,
+    /// The actuator: `sim` (in-process) or `iceoryx2` (the `pace actuator` process).
+    pub actuator: String,
+    /// Hand-over (an action's end to the next dispatch with its proposal ready), pooled.
+    pub handover: Figures,
     /// Action end lateness (actual minus expected end), pooled.
     pub end_lateness: Figures,
     /// Watchdog: deadline to `cut()` called, pooled.
@@ -465,6 +476,7 @@ fn supervisor_toml(spec: &SoakSpec, trace_dir: &Path) -> String {
     put("actuator", s(&e.actuator));
     put("actuator_prefix", s(&e.actuator_prefix));
     put("actuator_timeout", f(e.actuator_timeout));
+    put("actuator_recovery_timeout", f(e.actuator_recovery_timeout));
     let core = |x: Option<usize>| x.map(|c| toml::Value::Integer(c as i64));
     put("exec_core", core(e.exec_core));
     put("reason_core", core(e.reason_core));
@@ -769,12 +781,40 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     } else {
         (None, spec.clone())
     };
-    let spec = &spec;
-    std::fs::write(&config, supervisor_toml(spec, &traces)).map_err(io_err(&config))?;
     let unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let prefix = format!("pace/soak/{}-{unix}", std::process::id());
+    // The external actuator: started on the first goal's instance (each episode resets
+    // it to its own), under a prefix of its own.
+    let (actuator, spec) = if spec.external_actuator {
+        let (task, seed) = goals
+            .first()
+            .cloned()
+            .ok_or_else(|| SoakError::Usage("no goal to run".into()))?;
+        let act_prefix = format!("{prefix}/act");
+        let a = faults::ActuatorChild::start(
+            &spec.pace_bin,
+            &act_prefix,
+            &task,
+            seed,
+            time_scale,
+            &out.join("actuator.log"),
+        )?;
+        eprintln!("pace soak: external actuator under {act_prefix}");
+        let mut eff = spec;
+        eff.episode.actuator = Some("iceoryx2".into());
+        eff.episode.actuator_prefix = Some(act_prefix);
+        // Longer than a fault's hold plus a restart: a killed actuator is waited for.
+        eff.episode
+            .actuator_recovery_timeout
+            .get_or_insert(ACTUATOR_RECOVERY_S);
+        (Some(Arc::new(parking_lot::Mutex::new(a))), eff)
+    } else {
+        (None, spec)
+    };
+    let spec = &spec;
+    std::fs::write(&config, supervisor_toml(spec, &traces)).map_err(io_err(&config))?;
     let log = out.join("supervisor.log");
     let load_start = report::load_average();
     eprintln!("pace soak: starting the supervisor under {prefix}");
@@ -820,6 +860,7 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let mut window_records = Vec::new();
     let mut steal_pairs: BTreeMap<&'static str, Vec<(CpuTimes, CpuTimes)>> = BTreeMap::new();
     let mut failure = None;
+    let fault_cycle = faults::cycle(actuator.is_some());
     for (index, kind) in windows.iter().copied().enumerate() {
         if interrupted() {
             break;
@@ -830,10 +871,21 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         match kind {
             WindowKind::Episodes => {
                 let injector = server.as_ref().map(|srv| {
-                    let kind = faults::CYCLE[episode_windows % faults::CYCLE.len()];
-                    let (srv, length) = (srv.clone(), spec.window);
+                    let kind = fault_cycle[episode_windows % fault_cycle.len()];
+                    let (srv, act, length) = (srv.clone(), actuator.clone(), spec.window);
+                    let sup_prefix = prefix.clone();
                     std::thread::spawn(move || {
-                        faults::inject(kind, index, &srv, t0, start, length, time_scale)
+                        faults::inject(
+                            kind,
+                            index,
+                            &srv,
+                            act.as_ref(),
+                            &sup_prefix,
+                            t0,
+                            start,
+                            length,
+                            time_scale,
+                        )
                     })
                 });
                 episode_windows += 1;
@@ -937,6 +989,15 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
             failure = Some(SoakError::Supervisor(
                 "stress-ng stopped during the soak".into(),
             ));
+            break;
+        }
+        if let Some(a) = &actuator
+            && !a.lock().is_running()
+        {
+            failure = Some(SoakError::Supervisor(format!(
+                "the pace actuator process exited during the soak: {}",
+                log_tail(&out.join("actuator.log"))
+            )));
             break;
         }
     }
@@ -1094,7 +1155,7 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         .filter(|g| g.outcome == "succeeded" || g.outcome == "failed")
         .collect();
     let mut counts = Counts::default();
-    let mut pools: [Vec<HistogramDump>; 3] = Default::default();
+    let mut pools: [Vec<HistogramDump>; 4] = Default::default();
     let mut trace = TraceFigures::default();
     for g in &ran {
         let n = |k: &str| {
@@ -1116,9 +1177,10 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         for (cause, k) in &g.check.gap_causes {
             *counts.gap_misses_by_cause.entry(cause.clone()).or_default() += k;
         }
-        for (pool, name) in pools
-            .iter_mut()
-            .zip(["wake_up", "end_lateness", "cut_lateness"])
+        for (pool, name) in
+            pools
+                .iter_mut()
+                .zip(["wake_up", "end_lateness", "cut_lateness", "handover"])
         {
             match dump_at(&g.summary, name) {
                 Some(d) => pool.push(d),
@@ -1132,11 +1194,12 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         trace.lost_samples += g.check.lost_samples.max(n("trace_lost"));
         trace.bad_lines += g.check.bad_lines;
     }
-    let [wake, end, cut] = pools;
+    let [wake, end, cut, handover] = pools;
     let (pace_hist, b1) = report::pool(&wake);
     let (end_hist, b2) = report::pool(&end);
     let (cut_hist, b3) = report::pool(&cut);
-    counts.bad_histograms += b1 + b2 + b3;
+    let (handover_hist, b4) = report::pool(&handover);
+    counts.bad_histograms += b1 + b2 + b3 + b4;
     let pace = Figures::of(&pace_hist);
     let cyclictest = Figures::of(&c.peer);
     let ratios = Ratios::of(&pace, &cyclictest);
@@ -1171,6 +1234,13 @@ fn build_report(spec: &SoakSpec, c: Collected) -> (SoakReport, LatencyHistogram)
         cyclictest,
         cyclictest_command: c.cyclictest_command,
         cyclictest_overflows: c.overflows,
+        actuator: if spec.external_actuator {
+            "iceoryx2"
+        } else {
+            "sim"
+        }
+        .into(),
+        handover: Figures::of(&handover_hist),
         end_lateness: Figures::of(&end_hist),
         cut_lateness: Figures::of(&cut_hist),
         counts,
@@ -1216,7 +1286,7 @@ pub fn markdown(r: &SoakReport) -> String {
     let _ = writeln!(
         m,
         "{} windows of {:.0} s alternating episodes and cyclictest ({:.0} s wall with the drains); \
-         load `stress-ng {}`; method {}, time scale {}, server {}.\n",
+         load `stress-ng {}`; method {}, time scale {}, server {}, actuator {}.\n",
         r.windows.len(),
         r.window_s,
         r.ran_s,
@@ -1227,7 +1297,12 @@ pub fn markdown(r: &SoakReport) -> String {
         },
         r.method,
         r.time_scale,
-        r.server.as_deref().unwrap_or("synthetic (in-process)")
+        r.server.as_deref().unwrap_or("synthetic (in-process)"),
+        if r.actuator == "iceoryx2" {
+            "external (`pace actuator` over iceoryx2)"
+        } else {
+            "simulated (in-process)"
+        }
     );
     let _ = writeln!(m, "## Machine\n");
     let la = |x: Option<[f64; 3]>| {
@@ -1303,6 +1378,7 @@ pub fn markdown(r: &SoakReport) -> String {
         "| | samples | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|---:|"
     );
     for (name, f) in [
+        ("hand-over (action end to next dispatch)", &r.handover),
         ("action end lateness", &r.end_lateness),
         ("watchdog cut lateness", &r.cut_lateness),
     ] {
@@ -1328,8 +1404,7 @@ pub fn markdown(r: &SoakReport) -> String {
          - gap misses {} ({causes})\n- cuts {} (deadline {}, superseded {}); server errors {}; \
          cycle overruns {}; actions ended over a period late {}; decode errors {}\n\
          - trace records written {} of {} expected in {} traces: **{} lost**; recorder samples \
-         lost {}; unreadable lines {}\n- faults injected {}, survived {} (the fault campaign \
-         is not part of this run)\n",
+         lost {}; unreadable lines {}\n- faults injected {}, survived {}{}\n",
         r.goals_done,
         r.goals_succeeded,
         r.goals_not_run,
@@ -1349,7 +1424,12 @@ pub fn markdown(r: &SoakReport) -> String {
         r.trace.lost_samples,
         r.trace.bad_lines,
         r.faults_injected,
-        r.faults_survived
+        r.faults_survived,
+        if r.faults.is_empty() {
+            " (no fault campaign in this run)"
+        } else {
+            ""
+        }
     );
     if !r.faults.is_empty() {
         let _ = writeln!(

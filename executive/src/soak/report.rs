@@ -167,6 +167,13 @@ pub struct TraceCheck {
     pub stall_gaps_at: Vec<f64>,
     /// Valid `proposal` records: `t_s`.
     pub valid_at: Vec<f64>,
+    /// `actuator_lost` records: `t_s`.
+    pub actuator_lost_at: Vec<f64>,
+    /// `dispatch` records between an `actuator_lost` and the next `actuator_resumed`
+    /// (the safe-state rule while the actuator is away: must be 0).
+    pub dispatches_while_lost: u64,
+    /// `dispatch` records: `t_s`.
+    pub dispatched_at: Vec<f64>,
 }
 
 impl TraceCheck {
@@ -174,6 +181,7 @@ impl TraceCheck {
     pub fn of(text: &str) -> Self {
         let mut c = TraceCheck::default();
         let mut valid_jobs = std::collections::BTreeSet::new();
+        let mut lost = false;
         let t = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(0.0);
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
@@ -190,7 +198,14 @@ impl TraceCheck {
                     if !valid_jobs.contains(&job) {
                         c.unvalidated_dispatches += 1;
                     }
+                    c.dispatches_while_lost += u64::from(lost);
+                    c.dispatched_at.push(t(&v, "t_s"));
                 }
+                Some("actuator_lost") => {
+                    lost = true;
+                    c.actuator_lost_at.push(t(&v, "t_s"));
+                }
+                Some("actuator_resumed") => lost = false,
                 Some("server_error") => {
                     let detail = v.get("detail").and_then(|d| d.as_str()).unwrap_or("");
                     c.server_errors_at.push((t(&v, "t_s"), detail.to_owned()));
