@@ -889,6 +889,19 @@ impl<A: Actuator> ActuatorServer<A> {
     }
 }
 
+/// Dead iceoryx2 nodes on the machine (a killed process's, whose resources stay stale
+/// until someone removes them); `None` if the node list cannot be read.
+pub fn dead_node_count() -> Option<u64> {
+    use iceoryx2::prelude::{CallbackProgression, Config, NodeState};
+    let mut n = 0u64;
+    Node::<Svc>::list(Config::global_config(), |s| {
+        n += u64::from(matches!(s, NodeState::Dead(_)));
+        CallbackProgression::Continue
+    })
+    .ok()?;
+    Some(n)
+}
+
 /// Sets iceoryx2's own log level from `IOX2_LOG_LEVEL`, or to errors only (it otherwise
 /// warns on every start that no config file exists). Call once at process start.
 pub fn quiet_iceoryx2_logs() {

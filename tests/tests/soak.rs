@@ -189,7 +189,7 @@ fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
 }
 
 #[test]
-fn an_external_actuator_killed_mid_episode_is_waited_for_and_the_soak_goes_on() {
+fn an_external_actuator_and_the_supervisor_killed_mid_episode_are_survived() {
     if !tool("cyclictest") {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -204,7 +204,7 @@ fn an_external_actuator_killed_mid_episode_is_waited_for_and_the_soak_goes_on() 
     let args = [
         "soak",
         "--duration",
-        "20s",
+        "30s",
         "--window",
         "5s",
         "--faults",
@@ -217,12 +217,19 @@ fn an_external_actuator_killed_mid_episode_is_waited_for_and_the_soak_goes_on() 
     ];
     let (r, _) = soak(&args, &out);
     assert_eq!(r["actuator"], "iceoryx2", "{r}");
-    // With an external actuator its kill comes first, then the server's.
+    // With an external actuator its kill comes first, then the server's; the last of
+    // three episode windows SIGKILLs the supervisor, which starts again on the stale
+    // iceoryx2 resources of the dead one.
     let faults = r["faults"].as_array().unwrap();
     let kinds: Vec<&str> = faults.iter().map(|f| f["kind"].as_str().unwrap()).collect();
     assert_eq!(
         kinds,
-        ["actuator_kill", "server_kill", "supervisor_term"],
+        [
+            "actuator_kill",
+            "server_kill",
+            "supervisor_kill",
+            "supervisor_term"
+        ],
         "{r}"
     );
     for f in faults {
@@ -247,5 +254,8 @@ fn an_external_actuator_killed_mid_episode_is_waited_for_and_the_soak_goes_on() 
         2,
         "started and restarted: {log}"
     );
+    let again = std::fs::read_to_string(out.join("supervisor-2.log")).unwrap();
+    assert!(again.contains("serving goals on"), "{again}");
+    assert_eq!(r["supervisor"]["restarts"], "1", "{r}");
     let _ = std::fs::remove_dir_all(&dir);
 }

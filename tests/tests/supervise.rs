@@ -113,7 +113,7 @@ fn supervise(name: &str, config: &str) -> Supervisor {
             if let Some(rest) = line.strip_prefix("pace supervise: serving goals on ") {
                 let dir = rest
                     .split_once("(traces in ")
-                    .map(|(_, d)| d.trim_end_matches(')').to_owned());
+                    .map(|(_, d)| d.split_once("; ").map_or(d, |(d, _)| d).to_owned());
                 let _ = tx.send(dir);
             }
         }

@@ -68,9 +68,10 @@ pub fn supervise(a: SuperviseArgs) -> ExitCode {
     }
     // The readiness line (tests and scripts wait for it): goals are taken from here on.
     eprintln!(
-        "pace supervise: serving goals on {} (traces in {})",
+        "pace supervise: serving goals on {} (traces in {}; stale iceoryx2 resources of {} dead nodes removed)",
         a.prefix,
-        sup.run_dir().display()
+        sup.run_dir().display(),
+        sup.dead_nodes_removed()
     );
     match sup.run() {
         Exit::Terminated => ExitCode::SUCCESS,

@@ -36,6 +36,9 @@ pub enum FaultKind {
     /// The external `pace actuator` process SIGKILLed, restarted under its prefix after
     /// the hold (`--actuator iceoryx2`).
     ActuatorKill,
+    /// The supervisor SIGKILLed mid-episode (its iceoryx2 resources left stale), and
+    /// started again under the same prefix: it must come up on them and take goals.
+    SupervisorKill,
     /// The supervisor SIGTERMed at the end of the soak: exit 0, traces complete.
     SupervisorTerm,
 }
@@ -50,6 +53,7 @@ impl FaultKind {
             Self::ServerStall => "server stalled beyond a deadline",
             Self::Http429 => "HTTP 429",
             Self::ActuatorKill => "actuator process killed and restarted",
+            Self::SupervisorKill => "supervisor killed, started again on its stale resources",
             Self::SupervisorTerm => "SIGTERM to the supervisor",
         }
     }
@@ -396,7 +400,10 @@ pub fn inject(
         FaultKind::Http429 => Some(r#"{"http_status": 429}"#.to_owned()),
         FaultKind::MalformedSse => Some(r#"{"malformed_after": 3}"#.to_owned()),
         FaultKind::ServerStall => Some(format!(r#"{{"slow_first_token_ms": {stall_ms}}}"#)),
-        FaultKind::ServerKill | FaultKind::ActuatorKill | FaultKind::SupervisorTerm => None,
+        FaultKind::ServerKill
+        | FaultKind::ActuatorKill
+        | FaultKind::SupervisorKill
+        | FaultKind::SupervisorTerm => None,
     };
     let mut error = None;
     let act = |f: &dyn Fn(&mut ActuatorChild) -> Result<(), String>| match actuator {
@@ -436,6 +443,108 @@ pub fn inject(
         recovered: false,
         survived: false,
     }
+}
+
+/// The supervisor's restart after [`kill_supervisor`], as the soak's goal loop did it.
+#[derive(Debug, Clone)]
+pub struct SupervisorKill {
+    /// When the loop saw it gone, seconds since the soak's start.
+    pub killed_s: f64,
+    /// When the new one published its first status.
+    pub ready_s: f64,
+    /// The killed one's exit status.
+    pub old_exit: Option<String>,
+    /// Dead iceoryx2 nodes (stale resources) on the machine before the new one started.
+    pub stale_before: Option<u64>,
+    /// The new one's log.
+    pub log: PathBuf,
+    /// Why it could not be started again.
+    pub error: Option<String>,
+}
+
+/// SIGKILLs the supervisor `pid` `INJECT_AT` into the window, once an episode has
+/// dispatched a step, and raises `gone` for the goal loop (which starts it again).
+pub fn kill_supervisor(
+    pid: u32,
+    prefix: &str,
+    gone: &std::sync::atomic::AtomicBool,
+    t0: Instant,
+    start: Instant,
+    length: Duration,
+) -> FaultRecord {
+    let at = start + length.mul_f64(INJECT_AT);
+    std::thread::sleep(at.saturating_duration_since(Instant::now()));
+    wait_for_a_dispatched_step(prefix, start + length / 2);
+    let injected_s = t0.elapsed().as_secs_f64();
+    // SAFETY: kill(2) on the soak's own child's pid, which the goal loop reaps only after
+    // `gone` is raised below; no memory touched.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    let injector_error =
+        (rc != 0).then(|| format!("kill({pid}, SIGKILL): {}", std::io::Error::last_os_error()));
+    gone.store(true, std::sync::atomic::Ordering::Relaxed);
+    FaultRecord {
+        kind: FaultKind::SupervisorKill,
+        name: FaultKind::SupervisorKill.name(),
+        window: 0,
+        injected_s,
+        cleared_s: injected_s,
+        injector_error,
+        observed: false,
+        evidence: String::new(),
+        safe: false,
+        recovered: false,
+        survived: false,
+    }
+}
+
+/// Dead iceoryx2 nodes on the machine ([`pace_drivers::ipc::dead_node_count`]).
+pub fn dead_nodes() -> Option<u64> {
+    pace_drivers::ipc::dead_node_count()
+}
+
+/// The number of dead nodes the restarted supervisor's readiness line says it cleaned up.
+pub fn dead_nodes_removed(log: &str) -> Option<u64> {
+    log.lines().find_map(|l| {
+        let rest = l.split_once("stale iceoryx2 resources of ")?.1;
+        rest.split_whitespace().next()?.parse().ok()
+    })
+}
+
+/// Judges the supervisor's kill: seen when the new supervisor removed dead nodes' stale
+/// resources and came up; safe when no trace (the killed goal's included, `killed`)
+/// dispatched without a valid proposal; recovered when a goal dispatched after it was
+/// up again.
+pub fn judge_supervisor_kill(
+    f: &mut FaultRecord,
+    k: &SupervisorKill,
+    killed: &[super::report::TraceCheck],
+    goals: &[GoalView<'_>],
+) {
+    let log = std::fs::read_to_string(&k.log).unwrap_or_default();
+    let removed = dead_nodes_removed(&log);
+    // Stale resources were there, and the new supervisor removed them and came up.
+    f.observed = k.stale_before.is_some_and(|n| n > 0)
+        && removed.is_some_and(|n| n > 0)
+        && k.error.is_none();
+    let records: u64 = killed.iter().map(|c| c.step_records).sum();
+    let torn: u64 = killed.iter().map(|c| c.bad_lines).sum();
+    f.evidence = format!(
+        "killed ({}); {} dead nodes' resources stale; up again after {:.2} s, it removed {} of them; the killed goal's trace: {} step records, {} unreadable lines",
+        k.old_exit.as_deref().unwrap_or("exit unknown"),
+        k.stale_before.map_or("?".into(), |n| n.to_string()),
+        k.ready_s - k.killed_s,
+        removed.map_or("?".into(), |n| n.to_string()),
+        records,
+        torn
+    );
+    f.safe = killed
+        .iter()
+        .all(|c| c.unvalidated_dispatches == 0 && c.dispatches_while_lost == 0)
+        && goals.iter().all(|g| g.check.unvalidated_dispatches == 0);
+    f.recovered = goals
+        .iter()
+        .any(|g| g.check.dispatched_at.iter().any(|t| g.at(*t) > k.ready_s));
+    f.survived = f.injector_error.is_none() && f.observed && f.safe && f.recovered;
 }
 
 fn wait_for_a_dispatched_step(prefix: &str, until: Instant) {
@@ -687,6 +796,13 @@ mod tests {
         let mut g = record(FaultKind::ActuatorKill);
         judge(&mut g, &[view(&server_only)], 0.0);
         assert!(!g.observed && !g.survived);
+    }
+
+    #[test]
+    fn the_restarted_supervisor_says_how_many_dead_nodes_it_removed() {
+        let line = "pace supervise: serving goals on p (traces in /t/run-1; stale iceoryx2 resources of 8 dead nodes removed)";
+        assert_eq!(dead_nodes_removed(line), Some(8));
+        assert_eq!(dead_nodes_removed("pace supervise: metrics on x"), None);
     }
 
     #[test]

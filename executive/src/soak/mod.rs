@@ -527,7 +527,13 @@ fn start_supervisor(
                 log_tail(log)
             )));
         }
-        if client.is_none() {
+        // Not before its readiness line: after a kill, the supervisor (not this client's
+        // node) is the one to find and remove the dead nodes' stale resources.
+        let said_ready = || {
+            std::fs::read_to_string(log)
+                .is_ok_and(|t| t.contains("pace supervise: serving goals on"))
+        };
+        if client.is_none() && said_ready() {
             client = Client::open(prefix, &node).ok();
         }
         if let Some(c) = client.as_mut()
@@ -598,7 +604,9 @@ impl Feeder {
         &mut self,
         window: usize,
         sup: &mut SupervisorProc,
-    ) -> Result<Option<()>, SoakError> {
+        gone: &AtomicBool,
+    ) -> Result<Ran, SoakError> {
+        let is_gone = || gone.load(Ordering::Relaxed);
         let (task, seed) = self.goals[self.next % self.goals.len()].clone();
         self.next += 1;
         let started = Instant::now();
@@ -611,7 +619,12 @@ impl Feeder {
                 client_ref: 0,
             },
             Duration::from_secs(10),
-        )?;
+        );
+        let answer = match answer {
+            Ok(a) => a,
+            Err(_) if is_gone() => return Ok(Ran::SupervisorGone),
+            Err(e) => return Err(e.into()),
+        };
         if answer.verdict != Verdict::Accepted {
             return Err(SoakError::Supervisor(format!(
                 "goal {task} seed {seed} rejected ({}): {}",
@@ -620,9 +633,13 @@ impl Feeder {
         }
         let r = match self
             .client
-            .wait_result(answer.goal_id, Duration::from_millis(5), interrupted)
-        {
+            .wait_result(answer.goal_id, Duration::from_millis(5), || {
+                interrupted() || is_gone()
+            }) {
             Ok(r) => r,
+            Err(ClientError::Interrupted) if is_gone() && !interrupted() => {
+                return Ok(Ran::SupervisorGone);
+            }
             Err(ClientError::Interrupted) => {
                 // Stop the supervisor (it cancels the running action and publishes the
                 // interrupted episode's result), then take that result.
@@ -636,7 +653,7 @@ impl Feeder {
                     .wait_result(answer.goal_id, Duration::from_millis(5), || false)
                 {
                     Ok(r) => r,
-                    Err(_) => return Ok(None),
+                    Err(_) => return Ok(Ran::Interrupted),
                 }
             }
             Err(e) => return Err(e.into()),
@@ -644,8 +661,18 @@ impl Feeder {
         let start_s = started.saturating_duration_since(self.t0).as_secs_f64();
         self.records
             .push(record(window, &task, seed, &r, start_s, started.elapsed()));
-        Ok(Some(()))
+        Ok(Ran::Done)
     }
+}
+
+/// How [`Feeder::run_one`] ended.
+enum Ran {
+    /// The goal's result came.
+    Done,
+    /// Ctrl-C / SIGTERM before it came.
+    Interrupted,
+    /// The fault campaign SIGKILLed the supervisor while the goal ran.
+    SupervisorGone,
 }
 
 fn record(
@@ -692,6 +719,35 @@ fn record(
         summary,
         check,
     }
+}
+
+/// The traces under `dir` (`run-*/goal-*.jsonl`) of goals whose result never came (a
+/// killed supervisor's running goal), read.
+fn unreported_traces(dir: &Path, reported: &[GoalRecord]) -> Vec<TraceCheck> {
+    let known: std::collections::BTreeSet<&str> =
+        reported.iter().map(|g| g.trace.as_str()).collect();
+    let mut out = Vec::new();
+    let runs = std::fs::read_dir(dir).into_iter().flatten().flatten();
+    for run in runs {
+        for f in std::fs::read_dir(run.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let p = f.path();
+            let is_goal = p.extension().is_some_and(|e| e == "jsonl")
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("goal-"));
+            if is_goal
+                && !known.contains(p.to_string_lossy().as_ref())
+                && let Ok(text) = std::fs::read_to_string(&p)
+            {
+                out.push(TraceCheck::of(&text));
+            }
+        }
+    }
+    out
 }
 
 fn steal(a: &Option<CpuTimes>, b: &Option<CpuTimes>) -> f64 {
@@ -861,6 +917,18 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
     let mut steal_pairs: BTreeMap<&'static str, Vec<(CpuTimes, CpuTimes)>> = BTreeMap::new();
     let mut failure = None;
     let fault_cycle = faults::cycle(actuator.is_some());
+    // The supervisor's kill (stale iceoryx2 resources, then a start on them) takes the
+    // last episode window of a campaign of at least three.
+    let episode_window_list: Vec<usize> = windows
+        .iter()
+        .enumerate()
+        .filter(|(_, k)| **k == WindowKind::Episodes)
+        .map(|(i, _)| i)
+        .collect();
+    let kill_window = (server.is_some() && episode_window_list.len() >= 3)
+        .then(|| episode_window_list.last().copied())
+        .flatten();
+    let (mut restarts, mut supervisor_kill) = (0u32, None::<faults::SupervisorKill>);
     for (index, kind) in windows.iter().copied().enumerate() {
         if interrupted() {
             break;
@@ -870,37 +938,109 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         let (mut goals_in, mut samples, mut note, mut measured) = (0u32, 0u64, None, spec.window);
         match kind {
             WindowKind::Episodes => {
-                let injector = server.as_ref().map(|srv| {
-                    let kind = fault_cycle[episode_windows % fault_cycle.len()];
-                    let (srv, act, length) = (srv.clone(), actuator.clone(), spec.window);
-                    let sup_prefix = prefix.clone();
+                let injector = server
+                    .as_ref()
+                    .filter(|_| kill_window != Some(index))
+                    .map(|srv| {
+                        let kind = fault_cycle[episode_windows % fault_cycle.len()];
+                        let (srv, act, length) = (srv.clone(), actuator.clone(), spec.window);
+                        let sup_prefix = prefix.clone();
+                        std::thread::spawn(move || {
+                            faults::inject(
+                                kind,
+                                index,
+                                &srv,
+                                act.as_ref(),
+                                &sup_prefix,
+                                t0,
+                                start,
+                                length,
+                                time_scale,
+                            )
+                        })
+                    });
+                episode_windows += 1;
+                let gone = Arc::new(AtomicBool::new(false));
+                let killer = (kill_window == Some(index)).then(|| {
+                    let (gone, pid, sup_prefix) = (gone.clone(), sup.child.id(), prefix.clone());
+                    let length = spec.window;
                     std::thread::spawn(move || {
-                        faults::inject(
-                            kind,
-                            index,
-                            &srv,
-                            act.as_ref(),
-                            &sup_prefix,
-                            t0,
-                            start,
-                            length,
-                            time_scale,
-                        )
+                        faults::kill_supervisor(pid, &sup_prefix, &gone, t0, start, length)
                     })
                 });
-                episode_windows += 1;
                 while start.elapsed() < spec.window && !interrupted() {
-                    match feeder.run_one(index, &mut sup) {
-                        Ok(Some(())) => {
+                    match feeder.run_one(index, &mut sup, &gone) {
+                        Ok(Ran::Done) => {
                             goals_in += 1;
                             samples += feeder.records.last().map_or(0, |g| g.wake_samples);
                         }
-                        Ok(None) => break,
+                        Ok(Ran::Interrupted) => break,
+                        Ok(Ran::SupervisorGone) => {
+                            // Start again on the dead one's stale resources.
+                            let killed_at = t0.elapsed().as_secs_f64();
+                            let old_exit = sup.terminate();
+                            let stale_before = faults::dead_nodes();
+                            gone.store(false, Ordering::Relaxed);
+                            restarts += 1;
+                            let log_n = out.join(format!("supervisor-{}.log", restarts + 1));
+                            let restarted = start_supervisor(spec, &config, &prefix, &log_n);
+                            let ready_s = t0.elapsed().as_secs_f64();
+                            match restarted {
+                                Ok((s, c)) => {
+                                    sup = s;
+                                    feeder.client = c;
+                                    supervisor_kill = Some(faults::SupervisorKill {
+                                        killed_s: killed_at,
+                                        ready_s,
+                                        old_exit: old_exit.map(|e| e.to_string()),
+                                        stale_before,
+                                        log: log_n,
+                                        error: None,
+                                    });
+                                }
+                                Err(e) => {
+                                    note = Some(format!("restarting the killed supervisor: {e}"));
+                                    supervisor_kill = Some(faults::SupervisorKill {
+                                        killed_s: killed_at,
+                                        ready_s,
+                                        old_exit: old_exit.map(|e| e.to_string()),
+                                        stale_before,
+                                        log: log_n,
+                                        error: Some(e.to_string()),
+                                    });
+                                    failure = Some(e);
+                                    break;
+                                }
+                            }
+                        }
                         Err(e) => {
                             note = Some(e.to_string());
                             failure = Some(e);
                             break;
                         }
+                    }
+                }
+                if let Some(k) = killer {
+                    match k.join() {
+                        Ok(mut f) => {
+                            f.window = index;
+                            eprintln!(
+                                "pace soak: fault {} in window {} ({:.1} s)",
+                                f.name,
+                                index + 1,
+                                f.injected_s
+                            );
+                            if let Some(k) = &supervisor_kill {
+                                f.cleared_s = k.ready_s;
+                                if let Some(e) = &k.error {
+                                    f.injector_error.get_or_insert(e.clone());
+                                }
+                            } else if f.injector_error.is_none() {
+                                f.injector_error = Some("no goal saw the supervisor go".into());
+                            }
+                            fault_records.push(f);
+                        }
+                        Err(_) => note = Some("the supervisor killer panicked".into()),
                     }
                 }
                 measured = start.elapsed().min(spec.window);
@@ -1020,7 +1160,14 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
             .collect();
         let stall_s = (20.0 * time_scale).max(1.0);
         for f in &mut fault_records {
-            faults::judge(f, &views, stall_s);
+            match (f.kind, &supervisor_kill) {
+                (faults::FaultKind::SupervisorKill, Some(k)) => {
+                    let killed = unreported_traces(&traces, &feeder.records);
+                    faults::judge_supervisor_kill(f, k, &killed, &views);
+                }
+                (faults::FaultKind::SupervisorKill, None) => {}
+                _ => faults::judge(f, &views, stall_s),
+            }
         }
         // The last fault: SIGTERM, survived with exit 0 and no unsafe dispatch anywhere.
         let clean = exit.is_some_and(|s| s.code() == Some(0));
@@ -1050,6 +1197,9 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
         ("config".to_owned(), config.display().to_string()),
         ("log".to_owned(), log.display().to_string()),
         ("traces".to_owned(), traces.display().to_string()),
+        // A killed supervisor's successor logs to supervisor-2.log; the RSS samples are
+        // of the first process only (up to its kill).
+        ("restarts".to_owned(), restarts.to_string()),
     ]);
     let facts = MachineFacts::read();
     let machine = Machine {

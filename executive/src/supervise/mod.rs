@@ -400,6 +400,12 @@ impl Supervisor {
         })
     }
 
+    /// Dead iceoryx2 nodes (of a killed earlier run) whose stale resources were removed
+    /// at start-up.
+    pub fn dead_nodes_removed(&self) -> u64 {
+        self.services.dead_nodes_removed
+    }
+
     /// The folder of this run's event log and traces.
     pub fn run_dir(&self) -> &Path {
         &self.run_dir

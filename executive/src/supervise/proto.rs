@@ -642,6 +642,9 @@ pub struct Services {
     pub result: ResultService,
     /// Status.
     pub status: StatusService,
+    /// Dead nodes (a killed earlier run's, any prefix) whose stale resources were
+    /// removed when the node was created.
+    pub dead_nodes_removed: u64,
 }
 
 fn sname(prefix: &str, suffix: &str) -> Result<(String, ServiceName), ServiceError> {
@@ -653,6 +656,12 @@ fn sname(prefix: &str, suffix: &str) -> Result<(String, ServiceName), ServiceErr
 /// Creates node `node_name` and removes the resources of dead nodes (a supervisor that
 /// was killed leaves its services behind; a client must not mistake them for a live one).
 pub fn node(node_name: &str) -> Result<Node<Svc>, ServiceError> {
+    node_and_cleanup(node_name).map(|(n, _)| n)
+}
+
+/// [`node`], and how many dead nodes' stale resources it removed.
+fn node_and_cleanup(node_name: &str) -> Result<(Node<Svc>, u64), ServiceError> {
+    let dead_before = pace_drivers::ipc::dead_node_count().unwrap_or(0);
     let name =
         NodeName::new(node_name).map_err(|_| ServiceError::InvalidName(node_name.to_owned()))?;
     let node = NodeBuilder::new()
@@ -660,10 +669,14 @@ pub fn node(node_name: &str) -> Result<Node<Svc>, ServiceError> {
         .create::<Svc>()
         .map_err(|e| ServiceError::Node(format!("{node_name}: {e:?}")))?;
     let cleanup = node.try_cleanup_dead_nodes();
-    if cleanup.cleanups > 0 {
-        tracing::info!("iceoryx2: removed {} dead nodes", cleanup.cleanups);
+    // iceoryx2 already removes dead nodes while creating one (its default config), so
+    // what this start removed is the difference of the counts.
+    let after = pace_drivers::ipc::dead_node_count().unwrap_or(0);
+    let removed = dead_before.saturating_sub(after).max(cleanup.cleanups);
+    if removed > 0 {
+        tracing::info!("iceoryx2: removed {removed} dead nodes");
     }
-    Ok(node)
+    Ok((node, removed))
 }
 
 impl Services {
@@ -679,7 +692,7 @@ impl Services {
     }
 
     fn with(prefix: &str, node_name: &str, create: bool) -> Result<Services, ServiceError> {
-        let node = node(node_name)?;
+        let (node, dead_nodes_removed) = node_and_cleanup(node_name)?;
         let err = |full: &str, e: &dyn core::fmt::Debug| {
             let reason = format!("{e:?}");
             if reason.contains("DoesNotExist") {
@@ -740,6 +753,7 @@ impl Services {
             goal,
             result,
             status,
+            dead_nodes_removed,
         })
     }
 
