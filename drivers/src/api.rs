@@ -485,6 +485,12 @@ pub trait Actuator {
         let _ = instance;
         Err(ResetError::Unsupported)
     }
+    /// Messages this side has published (an external actuator: its commands; 0 for an
+    /// in-process one). Instrumentation: the execution thread's allocation test pairs
+    /// them with iceoryx2's one allocation per published sample.
+    fn messages_sent(&self) -> u64 {
+        0
+    }
 }
 
 impl<A: Actuator + ?Sized> Actuator for Box<A> {
@@ -511,6 +517,9 @@ impl<A: Actuator + ?Sized> Actuator for Box<A> {
     }
     fn reset(&mut self, instance: InstanceRef<'_>) -> Result<(), ResetError> {
         (**self).reset(instance)
+    }
+    fn messages_sent(&self) -> u64 {
+        (**self).messages_sent()
     }
 }
 

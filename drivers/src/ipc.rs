@@ -310,6 +310,8 @@ pub struct Iceoryx2Actuator<C: Clock = MonotonicClock> {
     lost_since: Option<MonoTime>,
     /// A command sent with `*_nowait` whose acknowledgement has not been read: (seq, step).
     pending: Option<(u64, Step)>,
+    /// Commands published.
+    sent: u64,
 }
 
 impl<C: Clock> core::fmt::Debug for Iceoryx2Actuator<C> {
@@ -371,6 +373,7 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             status: ActuatorStatus::Idle,
             lost_since: None,
             pending: None,
+            sent: 0,
         };
         let real = MonotonicClock;
         let until = real.now() + me.cfg.connect_timeout;
@@ -507,6 +510,7 @@ impl<C: Clock> Iceoryx2Actuator<C> {
         self.command_pub
             .send_copy(msg)
             .map_err(|_| TransportFailure::Send)?;
+        self.sent += 1;
         self.command_notifier
             .notify()
             .map_err(|_| TransportFailure::Event)?;
@@ -650,6 +654,10 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
                 AckWait::Transport(t) => ResetError::Transport(t),
             })?;
         ack.reset_result()
+    }
+
+    fn messages_sent(&self) -> u64 {
+        self.sent
     }
 
     /// The `world` field of the last state message (0, "none reported", is `None`).

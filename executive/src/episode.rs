@@ -94,6 +94,14 @@ pub struct EpisodeOptions {
     /// dispatched meanwhile: the running action finishes and the robot waits.
     #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub server_outage: f64,
+    /// Restarts of a stage thread (reasoning, watchdog) that panics mid-episode before
+    /// the episode fails.
+    #[arg(long, default_value_t = crate::run::STAGE_RESTART_LIMIT)]
+    pub stage_restarts: u32,
+    /// Fault drill: the reasoning thread panics at the start of its first N thoughts
+    /// (exercises the stage restart).
+    #[arg(long, default_value_t = 0, hide = true)]
+    pub inject_reasoner_panics: u32,
     /// Write a JSONL trace (schema: executive/TRACE.md).
     #[arg(long)]
     pub trace: Option<std::path::PathBuf>,
@@ -421,6 +429,8 @@ pub fn run_with_stop(
         },
         exec_core: a.exec_core,
         reason_core: a.reason_core,
+        stage_restart_limit: a.stage_restarts,
+        inject_reasoner_panics: a.inject_reasoner_panics,
     };
     let s = if virtual_clock {
         let crate::run::ActuatorChoice::Simulated(faults) = spec.actuator.clone() else {

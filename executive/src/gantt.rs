@@ -703,6 +703,7 @@ mod tests {
             superseded_cuts: 0,
             server_errors: 0,
             server_switches: 0,
+            stage_restarts: 0,
             cycle_overruns: 0,
             actuator_late_ends: 0,
             end_lateness_us: Jitter::default(),

@@ -358,6 +358,20 @@ fn actuator() {
     write("actuator_decode", "command_execute", &with_kind(0, b));
     let b = command_bytes(&CommandMsg::cancel(10, 7));
     write("actuator_decode", "command_cancel", &with_kind(0, b));
+    let reset = CommandMsg::reset(
+        11,
+        pace_drivers::api::InstanceRef {
+            task: "synchronous/0_cheese_sandwich",
+            seed: Some(42),
+        },
+    )
+    .expect("the task fits");
+    let b = command_bytes(&reset);
+    assert_eq!(
+        from_bytes::<CommandMsg>(&b).to_reset(),
+        Ok(("synchronous/0_cheese_sandwich", Some(42)))
+    );
+    write("actuator_decode", "command_reset", &with_kind(0, b));
 
     let mut m = StateMsg::idle(4242, Nanos::from_millis(10));
     let running = ActuatorStatus::Running {

@@ -381,6 +381,9 @@ struct CutState {
 #[derive(Debug)]
 struct CutShared {
     tx: Sender<()>,
+    /// The receiving end, for a session that takes the cutter over
+    /// ([`Session::adopting`]).
+    rx: Receiver<()>,
     state: Mutex<CutState>,
 }
 
@@ -491,6 +494,7 @@ impl Session {
             speed,
             cut: Arc::new(CutShared {
                 tx,
+                rx: cut_rx.clone(),
                 state: Mutex::new(CutState {
                     active: false,
                     tag: 0,
@@ -498,6 +502,28 @@ impl Session {
                 }),
             }),
             cut_rx,
+        })
+    }
+
+    /// A session that takes over `cutter`, the handle of an earlier session (whose
+    /// thread died): whoever holds the handle (the watchdog) cuts this session's thoughts
+    /// from now on. A cut pending from the old session is dropped.
+    pub fn adopting(cfg: ServerConfig, cutter: &Cutter) -> Result<Self, ThinkError> {
+        let (agent, key) = Self::connect_parts(&cfg)?;
+        let cut = cutter.shared.clone();
+        while cut.rx.try_recv().is_ok() {}
+        {
+            let mut s = cut.state.lock();
+            s.active = false;
+            s.cut_at = None;
+        }
+        Ok(Self {
+            cfg,
+            agent,
+            key,
+            speed: SpeedEstimator::default(),
+            cut_rx: cut.rx.clone(),
+            cut,
         })
     }
 

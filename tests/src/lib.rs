@@ -39,3 +39,30 @@ pub fn take_trace(path: &std::path::Path) -> Vec<serde_json::Value> {
         })
         .collect()
 }
+
+/// A child process that is SIGKILLed and reaped when dropped, so that a failing test
+/// leaves nothing running.
+#[derive(Debug)]
+pub struct Proc(pub std::process::Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Proc {
+    /// SIGKILL, and reap it.
+    pub fn kill(&mut self) {
+        self.0.kill().expect("SIGKILL the child");
+        let _ = self.0.wait();
+    }
+
+    /// Sends `sig` (the child is still ours: not yet reaped).
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid, not yet waited for; no memory involved.
+        let rc = unsafe { libc::kill(self.0.id() as i32, sig) };
+        assert_eq!(rc, 0, "kill({}, {sig})", self.0.id());
+    }
+}

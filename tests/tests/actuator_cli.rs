@@ -10,6 +10,7 @@ use pace_drivers::conformance::{
     FAIL_STEP, SEED, TASK, TIME_SCALE, conformance, relaxed_client_config,
 };
 use pace_drivers::ipc::Iceoryx2Actuator;
+use pace_tests::Proc;
 
 /// Set in the child process: the arguments of `pace` (separated by `\x1f`).
 const CHILD_ENV: &str = "PACE_TESTS_RUN_PACE_CLI";
@@ -33,15 +34,6 @@ fn spawn_pace(args: &[String]) -> Child {
         .stdout(Stdio::piped())
         .spawn()
         .expect("spawn the pace CLI child")
-}
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 #[test]

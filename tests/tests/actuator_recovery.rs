@@ -7,10 +7,11 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use pace_executive::episode::{self, EpisodeOptions};
+use pace_tests::Proc;
 use serde_json::Value;
 
 /// Set in the child process: the arguments of `pace` (separated by `\x1f`).
@@ -24,23 +25,6 @@ const SCALE: &str = "0.1";
 #[ignore = "entry point of the child process, started by the tests below"]
 fn child_pace() {
     pace_tests::run_pace_child(CHILD_ENV);
-}
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    /// SIGKILL, and reap it.
-    fn kill(&mut self) {
-        self.0.kill().expect("SIGKILL the actuator");
-        let _ = self.0.wait();
-    }
 }
 
 /// `pace actuator --prefix P`, returned once it printed its ready line.

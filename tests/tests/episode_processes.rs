@@ -4,10 +4,11 @@
 //! the trace complete up to the interruption.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use pace_executive::episode::{self, EpisodeOptions};
+use pace_tests::Proc;
 
 /// Set in the child process: the arguments of `pace` (separated by `\x1f`).
 const CHILD_ENV: &str = "PACE_TESTS_EPISODE_CHILD";
@@ -18,15 +19,6 @@ const CHILD_ENV: &str = "PACE_TESTS_EPISODE_CHILD";
 #[ignore = "entry point of the child process, started by the tests below"]
 fn child_pace() {
     pace_tests::run_pace_child(CHILD_ENV);
-}
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 fn spawn_pace(args: &[&str]) -> Proc {

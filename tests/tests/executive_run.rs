@@ -220,3 +220,54 @@ fn a_core_that_does_not_exist_is_refused_before_the_run_naming_the_cores() {
         assert!(e.contains(option), "{e}");
     }
 }
+
+#[test]
+fn a_reasoning_thread_that_panics_is_restarted_and_the_episode_goes_on() {
+    let dir = std::env::temp_dir().join(format!("pace-stage-restart-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let trace = dir.join("trace.jsonl");
+    let a = EpisodeOptions {
+        inject_reasoner_panics: 2,
+        trace: Some(trace.clone()),
+        ..args("pace", 0.02)
+    };
+    let s = episode::run(&a).expect("the episode survives two panics");
+    assert_eq!(s.stage_restarts, 2, "{s:?}");
+    assert!(["goal", "step limit"].contains(&s.end.as_str()), "{s:?}");
+    assert!(s.steps >= 3, "{s:?}");
+    // Every dispatch still followed a valid proposal of its job.
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let mut valid = std::collections::BTreeSet::new();
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        match v["kind"].as_str() {
+            Some("proposal") => {
+                valid.insert(v["job"].as_u64());
+            }
+            Some("dispatch") => assert!(valid.contains(&v["job"].as_u64()), "{v}"),
+            _ => {}
+        }
+    }
+    assert!(
+        text.contains("\"stage_restarts\":2"),
+        "the summary record counts them"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn past_its_restart_limit_a_dying_stage_stops_the_episode_with_a_typed_error() {
+    use pace_executive::episode::EpisodeError;
+    use pace_executive::run::RunError;
+    let a = EpisodeOptions {
+        inject_reasoner_panics: 10,
+        stage_restarts: 1,
+        ..args("pace", 0.02)
+    };
+    match episode::run(&a) {
+        Err(EpisodeError::Run(RunError::StageFailed { stage, restarts })) => {
+            assert_eq!((stage, restarts), ("reasoning", 1));
+        }
+        other => panic!("expected a stage failure, got {other:?}"),
+    }
+}

@@ -7,10 +7,11 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use pace_executive::supervise::proto::{Goal, GoalRequest, Services, Verdict};
+use pace_tests::Proc;
 
 const CHILD_ENV: &str = "PACE_TESTS_SUPERVISE_CHILD";
 
@@ -27,24 +28,6 @@ fn command(args: &[&str]) -> Command {
         .args(["--test-threads", "1", "--quiet"])
         .env(CHILD_ENV, args.join("\x1f"));
     c
-}
-
-/// A child that is killed if the test ends without waiting for it.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid, not yet waited for; no memory involved.
-        let rc = unsafe { libc::kill(self.0.id() as i32, sig) };
-        assert_eq!(rc, 0);
-    }
 }
 
 /// Runs `pace args` to its end: exit code, stdout (with the child harness's own lines),

@@ -19,14 +19,21 @@
 //! (`--serve`: `pace_drivers::serve::run_actuator`, exactly `pace actuator`, on core 1
 //! with the same policy), started fresh per episode so its world starts at the
 //! instance's initial state. The ping child echoes on `<prefix>/ping` with a blocking
-//! listener wait (no timeouts involved). See `bench/DRIVERS.md`.
+//! listener wait (no timeouts involved). The external hand-over is also broken down by
+//! the messages' own timestamps (`StateMsg::sent_ns`, `start_ns`): the actuator's
+//! publication of the end, the execution side's detection of it, its decision, the
+//! command's way to the actuator's start of the action, and the acknowledgement's way
+//! back. See `bench/DRIVERS.md`.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use pace_drivers::api::Actuator;
+use pace_drivers::api::{
+    Accepted, ActionCommand, Actuator, ActuatorStatus, CancelError, PollError, Step, SubmitError,
+    WorldFingerprint,
+};
 use pace_drivers::cycle::CycleEngine;
 use pace_drivers::histogram::LatencyHistogram;
 use pace_drivers::ipc::{ClientConfig, Iceoryx2Actuator, open_endpoints};
@@ -34,6 +41,7 @@ use pace_drivers::protocol::{CommandMsg, StateMsg};
 use pace_drivers::rt::{self, MachineFacts, RtConfig, RtPolicy};
 use pace_drivers::serve::{ActuatorArgs, run_actuator};
 use pace_drivers::sim::SimActuator;
+use pace_drivers::time::MonoTime;
 use pace_drivers::time::{Clock, MonotonicClock, Nanos};
 use pace_drivers::timeline::{TimeModel, TimelineConfig};
 use pace_drivers::world::{SimWorld, action_id};
@@ -86,6 +94,71 @@ impl ExecIo for OracleIo {
     }
 }
 
+/// The external actuator with the hand-over's parts timed (see the module docs).
+struct Traced {
+    inner: Iceoryx2Actuator,
+    /// The step whose end was seen, when, and its state message.
+    seen: Option<(Step, MonoTime, StateMsg)>,
+    parts: Parts,
+}
+
+/// The external hand-over's parts, one sample per hand-over.
+#[derive(Default)]
+struct Parts {
+    /// Actuator: the action's end to its state message's publication.
+    publish: LatencyHistogram,
+    /// Execution side: that publication to the poll that saw it.
+    detect: LatencyHistogram,
+    /// Execution side: seeing the end to submitting the next command.
+    decide: LatencyHistogram,
+    /// The command's publication to the actuator's start of the action.
+    command: LatencyHistogram,
+    /// The acknowledgement's publication to `submit` returning.
+    ack: LatencyHistogram,
+}
+
+impl Actuator for Traced {
+    fn submit(&mut self, cmd: &ActionCommand) -> Result<Accepted, SubmitError> {
+        let called = MonotonicClock.now();
+        let r = self.inner.submit(cmd);
+        let back = MonotonicClock.now();
+        if let (Ok(acc), Some((_, seen, done))) = (&r, self.seen.take()) {
+            let ack = self.inner.last_message().copied();
+            let ns = |a: u64, b: u64| Nanos(b.saturating_sub(a));
+            self.parts.publish.record(ns(done.end_ns, done.sent_ns));
+            self.parts.detect.record(ns(done.sent_ns, seen.0));
+            self.parts.decide.record(called.saturating_since(seen));
+            self.parts.command.record(ns(called.0, acc.start.0));
+            if let Some(a) = ack {
+                self.parts.ack.record(ns(a.sent_ns, back.0));
+            }
+        }
+        r
+    }
+    fn cancel(&mut self, step: Step) -> Result<(), CancelError> {
+        self.inner.cancel(step)
+    }
+    fn poll(&mut self) -> Result<ActuatorStatus, PollError> {
+        let s = self.inner.poll()?;
+        if let ActuatorStatus::Done { step, .. } = s
+            && self.seen.is_none_or(|(k, ..)| k != step)
+            && let Some(m) = self.inner.last_message()
+        {
+            self.seen = Some((step, MonotonicClock.now(), *m));
+        }
+        Ok(s)
+    }
+    fn status(&self) -> ActuatorStatus {
+        self.inner.status()
+    }
+    fn wait_for_news(&mut self, until: MonoTime) -> bool {
+        self.inner.wait_for_news(until)
+    }
+    fn world_fingerprint(&self) -> Option<WorldFingerprint> {
+        self.inner.world_fingerprint()
+    }
+}
+
 #[derive(Default)]
 struct Figures {
     handover: LatencyHistogram,
@@ -104,7 +177,7 @@ fn instance(i: u32) -> (String, u64) {
     (tasks[i as usize % tasks.len()].clone(), 42)
 }
 
-fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Figures) {
+fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Figures) -> A {
     let plan = pace_sim::plan::fast_plan(problem, &problem.initial_state(), &Default::default())
         .expect("plan");
     let actions: Vec<u64> = plan
@@ -135,6 +208,7 @@ fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Fi
     let never = AtomicBool::new(false);
     engine.run(&never, |tick| core.cycle(tick, false));
     let out = core.finish(engine.stats());
+    let act = core.into_actuator();
     if !out.success {
         eprintln!("episode ended without the goal: {:?}", out.end);
     }
@@ -150,6 +224,7 @@ fn episode<A: Actuator>(problem: &Arc<Problem>, scale: f64, act: A, fig: &mut Fi
             fig.steps += 1;
         }
     }
+    act
 }
 
 fn spawn_child(prefix: &str, task: &str, seed: u64, scale: f64, rt: &str) -> Child {
@@ -300,6 +375,7 @@ fn main() {
         let mut inproc = Figures::default();
         let mut external = Figures::default();
         let mut rtt = LatencyHistogram::new();
+        let mut parts = Parts::default();
         for i in 0..episodes {
             let (task, seed) = instance(i);
             let problem = Arc::new(Problem::load_instance(&task, Some(seed)).expect("instance"));
@@ -314,15 +390,19 @@ fn main() {
                 MonotonicClock,
                 timeline,
             );
-            episode(&problem, scale, sim, &mut inproc);
+            let _ = episode(&problem, scale, sim, &mut inproc);
 
             let prefix = format!("pace-bench-actpath-{}-{i}", std::process::id());
             let mut child = spawn_child(&prefix, &task, seed, scale, &child_rt);
             if i == 0 {
                 rtt = ping(&prefix, pings);
             }
-            let ext = Iceoryx2Actuator::connect(ClientConfig::new(&prefix)).expect("connect");
-            episode(&problem, scale, ext, &mut external);
+            let ext = Traced {
+                inner: Iceoryx2Actuator::connect(ClientConfig::new(&prefix)).expect("connect"),
+                seen: None,
+                parts: std::mem::take(&mut parts),
+            };
+            parts = episode(&problem, scale, ext, &mut external).parts;
             let _ = child.kill();
             let _ = child.wait();
             eprintln!(
@@ -330,9 +410,9 @@ fn main() {
                 inproc.steps, external.steps
             );
         }
-        (inproc, external, rtt)
+        (inproc, external, rtt, parts)
     };
-    let (inproc, external, rtt) = std::thread::Builder::new()
+    let (inproc, external, rtt, parts) = std::thread::Builder::new()
         // The histograms are large values.
         .stack_size(64 << 20)
         .spawn(body)
@@ -348,6 +428,14 @@ fn main() {
     row("in-process end lateness", &inproc.lateness);
     row("external end lateness", &external.lateness);
     row("iceoryx2 ping round trip", &rtt);
+    row("external hand-over: end published", &parts.publish);
+    row("external hand-over: end detected", &parts.detect);
+    row("external hand-over: next command decided", &parts.decide);
+    row(
+        "external hand-over: command to action start",
+        &parts.command,
+    );
+    row("external hand-over: ack back", &parts.ack);
     row("in-process cycle wake-up", &inproc.wake);
     row("external cycle wake-up", &external.wake);
     let target = 2.0 * us(&inproc.handover, 0.99) + us(&rtt, 0.99);
@@ -364,6 +452,9 @@ fn main() {
         "end_lateness": {"in_process": stats(&inproc.lateness), "external": stats(&external.lateness)},
         "cycle_wakeup": {"in_process": stats(&inproc.wake), "external": stats(&external.wake)},
         "ping_rtt": stats(&rtt),
+        "handover_parts": {"end_published": stats(&parts.publish), "end_detected": stats(&parts.detect),
+            "next_decided": stats(&parts.decide), "command_to_start": stats(&parts.command),
+            "ack_back": stats(&parts.ack)},
         "targets": {"handover_p99_us": target, "handover_met": us(&external.handover, 0.99) <= target,
             "lateness_p99_us": LATENESS_P99_TARGET_US,
             "lateness_met": us(&external.lateness, 0.99) <= LATENESS_P99_TARGET_US},

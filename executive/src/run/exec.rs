@@ -218,6 +218,9 @@ pub trait ExecIo {
     fn plan(&mut self, plan: &ThinkPlan, state: &State) -> Result<(), String>;
     /// Reports a step, the start or the end.
     fn event(&mut self, e: &ExecEvent);
+    /// Hands the last plan over again, unchanged (a restarted reasoning thread missed
+    /// it). Nothing to do where plans cannot be missed (the default).
+    fn replan(&mut self) {}
 }
 
 /// The execution thread's decisions: the actuator timeline, the speculation check, the
@@ -345,6 +348,11 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
         &self.act
     }
 
+    /// The actuator, after the episode (a bench reads what it recorded).
+    pub fn into_actuator(self) -> A {
+        self.act
+    }
+
     /// Whether the episode has ended (the next [`ExecCore::cycle`] breaks). The detail
     /// of a `plan invalid` end is added by [`ExecCore::finish`].
     pub fn ended(&self) -> Option<&Ending> {
@@ -360,6 +368,14 @@ impl<'a, A: Actuator, C: Clock, I: ExecIo> ExecCore<'a, A, C, I> {
     /// cannot, e.g. a virtual-time run with nothing left to happen).
     pub fn abort(&mut self, reason: EndReason, detail: String) {
         self.fail(reason, detail);
+    }
+
+    /// A restarted reasoning thread has not seen the thought it is owed: the outstanding
+    /// plan is handed over again (nothing happens when no thought is outstanding).
+    pub fn replan_outstanding(&mut self) {
+        if self.outstanding.is_some() {
+            self.io.replan();
+        }
     }
 
     /// When the running action is expected to end, if one runs.
@@ -455,6 +471,12 @@ impl ExecIo for BusIo {
 
     fn event(&mut self, e: &ExecEvent) {
         self.step_pub.publish(e);
+    }
+
+    fn replan(&mut self) {
+        self.grant_pub.send(&mut *self.grant_buf);
+        let _ = self.grant_notifier.notify();
+        let _ = self.wake_notifier.notify();
     }
 }
 
@@ -568,6 +590,7 @@ pub fn run<A: Actuator>(
     cfg: &ExecConfig,
     act: A,
     stop: &AtomicBool,
+    replan: &AtomicBool,
     bus: &Bus,
     hook: Option<ExecHook>,
 ) -> Result<ExecOutcome, ExecStartError> {
@@ -576,16 +599,24 @@ pub fn run<A: Actuator>(
     let mut core = ExecCore::new(cfg, act, MonotonicClock, io);
     core.start();
     let never = AtomicBool::new(false);
-    let sent_at_start = core.io.sent();
+    // Everything the thread publishes: bus messages and an external actuator's commands.
+    let sent = |core: &ExecCore<'_, A, MonotonicClock, BusIo>| {
+        core.io.sent() + core.actuator().messages_sent()
+    };
+    let sent_at_start = sent(&core);
     if let Some(h) = hook {
         h(ExecPhase::Started);
     }
     engine.run(&never, |tick| {
+        // Raised by the episode's supervision after it restarted the reasoning thread.
+        if replan.swap(false, Ordering::Relaxed) {
+            core.replan_outstanding();
+        }
         core.cycle(tick, stop.load(Ordering::Relaxed))
     });
     if let Some(h) = hook {
         h(ExecPhase::Ended {
-            published: core.io.sent() - sent_at_start,
+            published: sent(&core) - sent_at_start,
         });
     }
     let mut outcome = core.finish(engine.stats());

@@ -26,7 +26,7 @@ pub mod watchdog;
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -106,7 +106,17 @@ pub struct RunSpec {
     pub exec_core: usize,
     /// The core of the reasoning thread (pinned unless `rt` is off).
     pub reason_core: usize,
+    /// How many times a stage thread (reasoning, watchdog) that dies mid-episode is
+    /// restarted before the episode fails ([`RunError::StageFailed`]); default
+    /// [`STAGE_RESTART_LIMIT`].
+    pub stage_restart_limit: u32,
+    /// Fault injection, for tests and drills: the reasoning thread panics at the start
+    /// of each of its first N thoughts (counted across its restarts). 0: never.
+    pub inject_reasoner_panics: u32,
 }
+
+/// [`RunSpec::stage_restart_limit`]'s default: restarts of the stage threads per episode.
+pub const STAGE_RESTART_LIMIT: u32 = 3;
 
 impl RunSpec {
     /// A run of `method` on `problem` against `server`, simulated actuator, no trace.
@@ -130,6 +140,8 @@ impl RunSpec {
             server_retry: exec::ServerRetry::DEFAULT,
             exec_core: DEFAULT_EXEC_CORE,
             reason_core: DEFAULT_REASON_CORE,
+            stage_restart_limit: STAGE_RESTART_LIMIT,
+            inject_reasoner_panics: 0,
         }
     }
 }
@@ -181,6 +193,9 @@ pub struct Summary {
     /// Changes of reasoning server: to a fallback after a failure, or back to the
     /// primary (`RunSpec::fallbacks`).
     pub server_switches: u32,
+    /// Stage threads (reasoning, watchdog) that panicked mid-episode and were restarted
+    /// (`RunSpec::stage_restart_limit`).
+    pub stage_restarts: u32,
     /// Execution cycles that overran their period.
     pub cycle_overruns: u64,
     /// Actions that ended more than one execution period after their expected end
@@ -423,6 +438,17 @@ pub enum RunError {
     /// A thread panicked.
     #[error("the {0} thread panicked")]
     Panicked(&'static str),
+    /// A stage thread died mid-episode once more after its restarts ran out; the
+    /// episode was stopped (the running action cancelled).
+    #[error(
+        "the {stage} thread died mid-episode after {restarts} restart(s), the limit: the episode was stopped"
+    )]
+    StageFailed {
+        /// The stage.
+        stage: &'static str,
+        /// Restarts made before.
+        restarts: u32,
+    },
     /// A thread did not stop after the episode ended (left to the process's exit).
     #[error("the {stage} thread did not stop within {} s of the episode's end", .waited.as_secs())]
     NotStopping {
@@ -492,6 +518,113 @@ fn join_within<T>(h: JoinHandle<T>, stage: &'static str) -> Result<T, RunError> 
         std::thread::sleep(Duration::from_millis(5));
     }
     join(h, stage)
+}
+
+/// A stage thread the episode's supervision loop watches.
+enum Stage<T> {
+    /// Running.
+    Running(JoinHandle<T>),
+    /// Returned (on the episode's stop), with its result.
+    Ended(T),
+    /// Panicked; to be restarted or given up on.
+    Dead,
+}
+
+impl<T> Stage<T> {
+    /// Notes a thread that ended: `true` if it panicked (the stage is [`Stage::Dead`]).
+    fn died(&mut self) -> bool {
+        if !matches!(self, Stage::Running(h) if h.is_finished()) {
+            return false;
+        }
+        let Stage::Running(h) = std::mem::replace(self, Stage::Dead) else {
+            return false;
+        };
+        match h.join() {
+            Ok(t) => {
+                *self = Stage::Ended(t);
+                false
+            }
+            Err(_) => true,
+        }
+    }
+
+    /// Whether the thread has ended, or does within `wait`.
+    fn ends_within(&self, wait: Duration) -> bool {
+        let Stage::Running(h) = self else {
+            return true;
+        };
+        let until = std::time::Instant::now() + wait;
+        while !h.is_finished() {
+            if std::time::Instant::now() > until {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        true
+    }
+
+    fn finish(self, stage: &'static str) -> Result<T, RunError> {
+        match self {
+            Stage::Running(h) => join_within(h, stage),
+            Stage::Ended(t) => Ok(t),
+            Stage::Dead => Err(RunError::Panicked(stage)),
+        }
+    }
+}
+
+type WatchdogOut = Option<(
+    Result<watchdog::WatchdogStats, bus::BusError>,
+    Option<usize>,
+)>;
+type ReasoningOut = (Result<reasoner::ReasonStats, RunError>, Option<usize>);
+
+/// The stage threads an episode restarts when they die.
+struct Stages {
+    reasoning: Stage<ReasoningOut>,
+    watchdog: Stage<WatchdogOut>,
+    restarts: u32,
+    failure: Option<RunError>,
+}
+
+impl Stages {
+    /// Restarts a stage that panicked: the reasoning thread with a session that takes
+    /// over the watchdog's cutter (and the outstanding plan handed over again), the
+    /// watchdog with the same cutter. Past the restart limit, the error.
+    fn keep_alive(
+        &mut self,
+        spec: &RunSpec,
+        prefix: &str,
+        cutter: &pace_llm_bridge::Cutter,
+        panics: &Arc<AtomicU32>,
+        replan: &AtomicBool,
+    ) -> Result<(), RunError> {
+        if self.reasoning.died() {
+            self.count("reasoning", spec.stage_restart_limit)?;
+            let (h, _) = start_reasoning(spec, prefix, Some(cutter.clone()), panics.clone())?;
+            self.reasoning = Stage::Running(h);
+            replan.store(true, Ordering::Relaxed);
+        }
+        if self.watchdog.died() {
+            self.count("watchdog", spec.stage_restart_limit)?;
+            self.watchdog = Stage::Running(start_watchdog(spec, prefix, cutter.clone())?);
+        }
+        Ok(())
+    }
+
+    fn count(&mut self, stage: &'static str, limit: u32) -> Result<(), RunError> {
+        if self.restarts >= limit {
+            return Err(RunError::StageFailed {
+                stage,
+                restarts: self.restarts,
+            });
+        }
+        self.restarts += 1;
+        tracing::warn!(
+            "the {stage} thread panicked mid-episode: restarted ({} of {limit} restarts)",
+            self.restarts
+        );
+        Ok(())
+    }
 }
 
 impl RunSpec {
@@ -591,7 +724,8 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         recorder_stop.store(true, Ordering::Relaxed);
     };
 
-    let reasoning = start_reasoning(spec, &prefix);
+    let panics = Arc::new(AtomicU32::new(spec.inject_reasoner_panics));
+    let reasoning = start_reasoning(spec, &prefix, None, panics.clone());
     let (reasoning, cutter) = match reasoning {
         Ok(x) => x,
         Err(e) => {
@@ -601,7 +735,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         }
     };
 
-    let watchdog = start_watchdog(spec, &prefix, cutter);
+    let watchdog = start_watchdog(spec, &prefix, cutter.clone());
     let watchdog = match watchdog {
         Ok(h) => h,
         Err(e) => {
@@ -612,10 +746,20 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         }
     };
 
-    let (execution, exec_rx) = start_execution(spec, &prefix, stop.clone())?;
+    let replan = Arc::new(AtomicBool::new(false));
+    let (execution, exec_rx) = start_execution(spec, &prefix, stop.clone(), replan.clone())?;
 
     // Supervise: Ctrl-C (iceoryx2 catches SIGINT/SIGTERM; the node reports it) stops the
-    // episode; the execution thread cancels the running action.
+    // episode; the execution thread cancels the running action. A reasoning or watchdog
+    // thread that panics is restarted (the robot holds its safe state meanwhile: nothing
+    // is dispatched without a proposal), up to the limit; once more, and the episode is
+    // stopped.
+    let mut stages = Stages {
+        reasoning: Stage::Running(reasoning),
+        watchdog: Stage::Running(watchdog),
+        restarts: 0,
+        failure: None,
+    };
     let outcome = loop {
         match exec_rx.recv_timeout(Duration::from_millis(10)) {
             Ok(r) => break r,
@@ -624,17 +768,36 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
                     tracing::warn!("stop requested: ending the episode");
                     stop.store(true, Ordering::Relaxed);
                 }
+                if stages.failure.is_none()
+                    && let Err(e) = stages.keep_alive(spec, &prefix, &cutter, &panics, &replan)
+                {
+                    tracing::error!("{e}");
+                    stages.failure = Some(e);
+                    stop.store(true, Ordering::Relaxed);
+                }
             }
             Err(RecvTimeoutError::Disconnected) => break Err(RunError::Panicked("execution")),
         }
     };
+    let Stages {
+        reasoning,
+        watchdog,
+        restarts: stage_restarts,
+        failure: stage_failure,
+    } = stages;
     let exec_failed_at_start = join(execution, "execution")?;
     if exec_failed_at_start {
         // No stop grant was published: end the others through the bus ourselves.
         stop_others(&mut stop_pub);
+    } else if stage_restarts > 0 && !reasoning.ends_within(Duration::from_millis(200)) {
+        // A reasoning thread restarted as the episode ended may have missed its stop.
+        let mut msg = bus::GrantMsg::zeroed();
+        msg.set_plan(&ThinkPlan::stop(JobId(u64::MAX), 0, MonotonicClock.now()));
+        stop_pub.send(&mut msg);
+        let _ = stop_notifier.notify();
     }
-    let wd = join_within(watchdog, "watchdog")?;
-    let rs = join_within(reasoning, "reasoning")?;
+    let wd = watchdog.finish("watchdog");
+    let rs = reasoning.finish("reasoning");
     // The recorder ends after the episode-end record; make sure it does.
     let rec_deadline = std::time::Instant::now() + RECORDER_DRAIN;
     while !recorder.is_finished() && std::time::Instant::now() < rec_deadline {
@@ -649,6 +812,10 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
     if spec.rt != RtPolicy::Off {
         pace_drivers::rt::unlock_memory();
     }
+    if let Some(e) = stage_failure {
+        return Err(e);
+    }
+    let (wd, rs) = (wd?, rs?);
     let (outcome, exec_ran_on) = outcome?;
     let (wd, watchdog_ran_on) = match wd {
         Some((Ok(s), cpu)) => (s, cpu),
@@ -670,6 +837,7 @@ pub fn run_episode(spec: &RunSpec) -> Result<Summary, RunError> {
         counts.decode_errors + rs.decode_errors,
     );
     s.server_switches = rs.server_switches;
+    s.stage_restarts = stage_restarts;
     s.cores.exec_ran_on = exec_ran_on;
     s.cores.watchdog_ran_on = watchdog_ran_on;
     s.cores.reason_ran_on = reason_ran_on;
@@ -712,13 +880,15 @@ fn start_recorder(
     Ok(handle)
 }
 
-type ReasoningHandle = JoinHandle<(Result<reasoner::ReasonStats, RunError>, Option<usize>)>;
+type ReasoningHandle = JoinHandle<ReasoningOut>;
 
 /// The reasoning stage (pinned to `reason_core` unless the policy is off); ready with its
 /// session's cutter. The thread returns its stats and the core it ended on.
 fn start_reasoning(
     spec: &RunSpec,
     prefix: &str,
+    adopt: Option<pace_llm_bridge::Cutter>,
+    panics: Arc<AtomicU32>,
 ) -> Result<(ReasoningHandle, pace_llm_bridge::Cutter), RunError> {
     let cfg = reasoner::ReasonConfig {
         problem: spec.problem.clone(),
@@ -740,7 +910,7 @@ fn start_reasoning(
         };
         let _ = pace_drivers::rt::apply(&pin);
         let r = match bus::Bus::open(&prefix, "pace-reasoning") {
-            Ok(b) => reasoner::run(&cfg, &b, |r| match r {
+            Ok(b) => reasoner::run(&cfg, &b, adopt.as_ref(), &panics, |r| match r {
                 Ok(c) => ready.ok(c),
                 Err(e) => ready.fail(e),
             }),
@@ -753,12 +923,7 @@ fn start_reasoning(
     })
 }
 
-type WatchdogHandle = JoinHandle<
-    Option<(
-        Result<watchdog::WatchdogStats, bus::BusError>,
-        Option<usize>,
-    )>,
->;
+type WatchdogHandle = JoinHandle<WatchdogOut>;
 
 /// The watchdog stage: on the execution thread's core, one `SCHED_FIFO` priority below
 /// it (a cut must not wait behind ordinary threads under load).
@@ -814,6 +979,7 @@ fn start_execution(
     spec: &RunSpec,
     prefix: &str,
     stop: Arc<AtomicBool>,
+    replan: Arc<AtomicBool>,
 ) -> Result<ExecStage, RunError> {
     let exec_cfg = ExecConfig {
         problem: spec.problem.clone(),
@@ -842,7 +1008,7 @@ fn start_execution(
     let handle = std::thread::Builder::new()
         .name("pace-exec".into())
         .spawn(move || {
-            let r = run_execution(&exec_cfg, actuator, rt, core, scale, &stop, hook)
+            let r = run_execution(&exec_cfg, actuator, rt, core, scale, &stop, &replan, hook)
                 .map(|o| (o, pace_drivers::rt::current_cpu()));
             let failed = r.is_err();
             let _ = exec_tx.send(r);
@@ -875,6 +1041,7 @@ fn append_summary(path: &std::path::Path, s: &Summary) -> Result<(), RunError> {
 }
 
 /// The execution thread's body: real-time policy, bus, actuator, then the loop.
+#[allow(clippy::too_many_arguments)]
 fn run_execution(
     cfg: &ExecConfig,
     actuator: ActuatorChoice,
@@ -882,6 +1049,7 @@ fn run_execution(
     core: usize,
     scale: f64,
     stop: &AtomicBool,
+    replan: &AtomicBool,
     hook: Option<exec::ExecHook>,
 ) -> Result<ExecOutcome, RunError> {
     let report =
@@ -910,7 +1078,7 @@ fn run_execution(
                     ..TimelineConfig::default()
                 },
             );
-            exec::run(cfg, act, stop, &bus, hook)
+            exec::run(cfg, act, stop, replan, &bus, hook)
         }
         ActuatorChoice::External {
             prefix,
@@ -929,7 +1097,7 @@ fn run_execution(
                     "the external actuator cannot reset and reports no world: its world is assumed to be the instance's initial one"
                 );
             }
-            exec::run(cfg, act, stop, &bus, hook)
+            exec::run(cfg, act, stop, replan, &bus, hook)
         }
     };
     started.map_err(|e| match e {
@@ -1034,6 +1202,7 @@ fn summarize(
         superseded_cuts: wd.superseded_cuts,
         server_errors: o.server_errors,
         server_switches: 0,
+        stage_restarts: 0,
         cycle_overruns: o.cycle.overruns,
         actuator_late_ends: late_ends,
         end_lateness_us: Jitter::of(&lateness),

@@ -14,6 +14,7 @@
 
 use std::collections::VecDeque;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use pace_drivers::api::fixed_text;
@@ -263,9 +264,14 @@ impl ReasonCore {
 
 /// Runs the reasoning thread until a stop grant. `ready` gets the session's cutter (or
 /// the reason the session could not be created) before the first grant is read.
+/// `adopt`: the cutter of the session of a reasoning thread that died (this one is its
+/// restart; the watchdog holds that cutter). `panics`: thoughts left that panic at their
+/// start (fault injection, `RunSpec::inject_reasoner_panics`).
 pub fn run(
     cfg: &ReasonConfig,
     bus: &Bus,
+    adopt: Option<&Cutter>,
+    panics: &AtomicU32,
     ready: impl FnOnce(Result<Cutter, RunError>),
 ) -> Result<ReasonStats, RunError> {
     let ports = (|| {
@@ -293,8 +299,13 @@ pub fn run(
             .map(drop)
             .map_err(|e| format!("fallback server {i} ({}): {e}", c.base_url))
     });
-    let session =
-        checked.and_then(|()| Session::new(cfg.server.clone()).map_err(|e| e.to_string()));
+    let session = checked.and_then(|()| {
+        match adopt {
+            Some(c) => Session::adopting(cfg.server.clone(), c),
+            None => Session::new(cfg.server.clone()),
+        }
+        .map_err(|e| e.to_string())
+    });
     let mut session = match session {
         Ok(s) => s,
         Err(e) => {
@@ -380,6 +391,12 @@ pub fn run(
             continue;
         }
         stats.thoughts += 1;
+        if panics
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1))
+            .is_ok()
+        {
+            panic!("injected fault: the reasoning thread panics (RunSpec::inject_reasoner_panics)");
+        }
         let (req, feedback) = core.request(&plan, &state);
         out.feedback = feedback;
 

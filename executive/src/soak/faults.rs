@@ -522,10 +522,10 @@ pub fn judge_supervisor_kill(
 ) {
     let log = std::fs::read_to_string(&k.log).unwrap_or_default();
     let removed = dead_nodes_removed(&log);
-    // Stale resources were there, and the new supervisor removed them and came up.
-    f.observed = k.stale_before.is_some_and(|n| n > 0)
-        && removed.is_some_and(|n| n > 0)
-        && k.error.is_none();
+    // Stale resources were there when the new supervisor started, and it came up. (It
+    // normally removes them itself; another iceoryx2 process starting at that moment
+    // may have been first, which the evidence shows.)
+    f.observed = k.stale_before.is_some_and(|n| n > 0) && removed.is_some() && k.error.is_none();
     let records: u64 = killed.iter().map(|c| c.step_records).sum();
     let torn: u64 = killed.iter().map(|c| c.bad_lines).sum();
     f.evidence = format!(

@@ -87,6 +87,8 @@ pub struct EpisodeConfig {
     pub server_outage: Option<f64>,
     /// `--actuator-recovery` (seconds a lost external actuator may take to come back).
     pub actuator_recovery_timeout: Option<f64>,
+    /// `--stage-restarts` (restarts of a stage thread that panics mid-episode).
+    pub stage_restarts: Option<u32>,
     /// `--exec-core`: the execution thread's and the watchdog's core.
     pub exec_core: Option<usize>,
     /// `--reason-core`: the reasoning thread's core.
@@ -196,7 +198,8 @@ impl SuperviseConfig {
             actuator_timeout,
             actuator_recovery_timeout,
             exec_core,
-            reason_core
+            reason_core,
+            stage_restarts
         );
         if e.server.is_some() {
             o.server = e.server.clone();

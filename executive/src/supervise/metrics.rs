@@ -49,6 +49,7 @@ pub struct Metrics {
     cuts: Family<Labels, Counter>,
     server_errors: Counter,
     server_switches: Counter,
+    stage_restarts: Counter,
     server_outages: Counter,
     cycle_overruns: Counter,
     actuator_late_ends: Counter,
@@ -76,6 +77,7 @@ impl Metrics {
             cuts: Family::default(),
             server_errors: Counter::default(),
             server_switches: Counter::default(),
+            stage_restarts: Counter::default(),
             server_outages: Counter::default(),
             cycle_overruns: Counter::default(),
             actuator_late_ends: Counter::default(),
@@ -115,6 +117,11 @@ impl Metrics {
             "server_switches",
             "Changes of reasoning server (to a fallback or back)",
             m.server_switches.clone(),
+        );
+        r.register(
+            "stage_restarts",
+            "Stage threads (reasoning, watchdog) restarted after a panic mid-episode",
+            m.stage_restarts.clone(),
         );
         r.register(
             "server_outages",
@@ -175,6 +182,7 @@ impl Metrics {
         }
         self.server_errors.inc_by(u64::from(s.server_errors));
         self.server_switches.inc_by(u64::from(s.server_switches));
+        self.stage_restarts.inc_by(u64::from(s.stage_restarts));
         self.cycle_overruns.inc_by(s.cycle_overruns);
         self.actuator_late_ends
             .inc_by(u64::from(s.actuator_late_ends));
