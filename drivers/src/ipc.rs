@@ -261,8 +261,42 @@ pub fn wait_event(listener: &Listener<Svc>, deadline: MonoTime) -> Result<bool, 
     }
 }
 
+/// How long [`Iceoryx2Actuator::wait_for_news`] polls the state event before it sleeps
+/// on it. The execution thread waits for news only past a running action's expected
+/// end, when the end is due within tens of microseconds; a sleeping thread's wake-up by
+/// the notification costs a cross-core wake (about 1 ms at this VM's tail, where a timer
+/// wake-up is tens of microseconds: `bench/DRIVERS.md`), the poll none.
+pub const NEWS_SPIN: Nanos = Nanos::from_micros(200);
+
 /// How long [`Actuator::reset`] waits for its acknowledgement.
 pub const RESET_ACK_TIMEOUT: Nanos = Nanos::from_secs(2);
+
+/// [`wait_event`], after polling the listener for up to [`NEWS_SPIN`]: for waits whose
+/// event is due within microseconds (an action's end, an acknowledgement, the command
+/// that follows an end), where a sleeping thread's wake-up costs more than the poll.
+pub fn spin_then_wait(
+    listener: &Listener<Svc>,
+    deadline: MonoTime,
+) -> Result<bool, TransportFailure> {
+    let spin_until = MonotonicClock.now() + NEWS_SPIN;
+    loop {
+        let mut notified = false;
+        listener
+            .try_wait(|_| notified = true)
+            .map_err(|_| TransportFailure::Event)?;
+        if notified {
+            return Ok(true);
+        }
+        let now = MonotonicClock.now();
+        if now >= deadline {
+            return Ok(false);
+        }
+        if now >= spin_until {
+            return wait_event(listener, deadline);
+        }
+        core::hint::spin_loop();
+    }
+}
 
 /// Settings of the executive's side.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -539,9 +573,10 @@ impl<C: Clock> Iceoryx2Actuator<C> {
                 return Err(AckWait::Timeout);
             }
             // Woken by the acknowledging state's notification (the bound is on the real
-            // clock; with an injected mock clock it only paces the loop).
+            // clock; with an injected mock clock it only paces the loop); polled first,
+            // since the acknowledgement is one round trip away.
             let wait = until.saturating_since(now).min(Nanos::from_millis(1));
-            let _ = wait_event(&self.state_listener, MonotonicClock.now() + wait);
+            let _ = spin_then_wait(&self.state_listener, MonotonicClock.now() + wait);
         }
     }
 }
@@ -603,9 +638,9 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
     }
 
     /// Waits on the state event until `until` (`CLOCK_MONOTONIC`, whatever clock the
-    /// liveness uses).
+    /// liveness uses): first polling it for up to [`NEWS_SPIN`], then sleeping on it.
     fn wait_for_news(&mut self, until: MonoTime) -> bool {
-        wait_event(&self.state_listener, until).is_ok()
+        spin_then_wait(&self.state_listener, until).is_ok()
     }
 
     /// A state message received after the loss ends it: the connection is live again
@@ -715,6 +750,8 @@ pub struct ActuatorServer<A: Actuator> {
     msg: StateMsg,
     last_published: MonoTime,
     stats: ServeStats,
+    /// An action ended since the last wait (the next command is imminent).
+    just_ended: bool,
 }
 
 impl<A: Actuator> core::fmt::Debug for ActuatorServer<A> {
@@ -769,6 +806,7 @@ impl<A: Actuator> ActuatorServer<A> {
             msg,
             last_published: MonoTime::ZERO,
             stats: ServeStats::default(),
+            just_ended: false,
         };
         // Publish right away so a waiting client connects without a heartbeat delay.
         me.publish().map_err(|_| {
@@ -852,8 +890,15 @@ impl<A: Actuator> ActuatorServer<A> {
             wake = wake.min(expected_end);
         }
         // Commands wake the wait at once; the action's end and the heartbeat are met on
-        // their absolute instants (not the listener's tick-granular timeout).
-        wait_event(&self.command_listener, wake).map_err(ServeError::Transport)?;
+        // their absolute instants (not the listener's tick-granular timeout). Right after
+        // an action ended, the next command is due within the executive's hand-over:
+        // polled for first.
+        if matches!(self.actuator.status(), ActuatorStatus::Done { .. }) && self.just_ended {
+            self.just_ended = false;
+            spin_then_wait(&self.command_listener, wake).map_err(ServeError::Transport)?;
+        } else {
+            wait_event(&self.command_listener, wake).map_err(ServeError::Transport)?;
+        }
         let before = (self.msg.ack_seq, self.actuator.status());
         loop {
             match self.command_sub.receive() {
@@ -874,6 +919,8 @@ impl<A: Actuator> ActuatorServer<A> {
             self.msg.world = w.0;
         }
         let changed = before != (self.msg.ack_seq, status);
+        self.just_ended |= matches!(status, ActuatorStatus::Done { .. })
+            && !matches!(before.1, ActuatorStatus::Done { .. });
         if changed || self.clock.now() >= self.last_published + self.cfg.heartbeat {
             self.publish().map_err(ServeError::Transport)?;
         }

@@ -144,7 +144,8 @@ impl Actuator for Traced {
             && self.seen.is_none_or(|(k, ..)| k != step)
             && let Some(m) = self.inner.last_message()
         {
-            self.seen = Some((step, MonotonicClock.now(), *m));
+            let now = MonotonicClock.now();
+            self.seen = Some((step, now, *m));
         }
         Ok(s)
     }

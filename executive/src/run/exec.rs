@@ -636,18 +636,19 @@ impl<A: Actuator, C: Clock, I: ExecIo> ExecCore<'_, A, C, I> {
             self.step_cycle(tick.woke, stop);
         }
         let next = tick.deadline + self.cfg.period;
+        // Both waits stop short of the next tick: a cycle that ran past it would make the
+        // cycle engine skip that tick, and an end arriving then would wait a whole period.
+        let wait_until = MonoTime(next.0.saturating_sub(NEWS_MARGIN.0));
         if self.end.is_none()
             && let Some(r) = &self.running
-            && r.expected_end < next
+            && r.expected_end < wait_until
             && r.expected_end > self.clock.now()
         {
             self.clock.sleep_until(r.expected_end);
             self.step_cycle(self.clock.now(), stop);
         }
         // An external actuator's end arrives after its expected end (its own wake-up and
-        // the state message): take it when it arrives, not at the next cycle. Bounded
-        // short of the next tick so the cycle engine keeps its own schedule.
-        let wait_until = MonoTime(next.0.saturating_sub(NEWS_MARGIN.0));
+        // the state message): take it when it arrives, not at the next cycle.
         while self.end.is_none()
             && let Some(r) = &self.running
             && r.expected_end <= self.clock.now()
