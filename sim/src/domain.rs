@@ -354,6 +354,12 @@ impl Compiler<'_> {
                         self.invalid(&where_, format!("language descriptor `{key}` out of range"))
                     );
                 }
+                if text.trim() != text || text.is_empty() {
+                    return Err(self.invalid(
+                        &where_,
+                        format!("language descriptor `{key}` (`{text}`) is empty or has leading or trailing whitespace: the observation could not be read back"),
+                    ));
+                }
                 let template = Template::parse(text, |name| {
                     name.parse::<usize>().ok().filter(|i| *i < params.len())
                 })
@@ -539,10 +545,17 @@ impl Compiler<'_> {
             })
             .collect::<Result<Vec<_>, _>>()?;
 
-        let template = Template::parse(&a.language_description, |n| {
-            names.iter().position(|x| x == n)
-        })
-        .map_err(|m| self.invalid(format!("{base}.language_description"), m))?;
+        let text = &a.language_description;
+        // An action is read back from its exact text (trimmed): text around it could
+        // never match.
+        if text.trim() != text || text.is_empty() {
+            return Err(self.invalid(
+                format!("{base}.language_description"),
+                format!("`{text}` is empty or has leading or trailing whitespace: the action's text could not be read back"),
+            ));
+        }
+        let template = Template::parse(text, |n| names.iter().position(|x| x == n))
+            .map_err(|m| self.invalid(format!("{base}.language_description"), m))?;
 
         let category = derive_category(a, &precons, &immediate, &effects, predicates);
         Ok(ActionDef {

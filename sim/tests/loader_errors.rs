@@ -173,3 +173,20 @@ fn fuzz_domain_json_a_descriptor_that_drops_an_argument_is_refused() {
     assert!(Domain::from_json("d.json", &broken).is_err());
     assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
 }
+
+#[test]
+fn fuzz_domain_json_an_action_text_with_surrounding_whitespace_is_refused() {
+    // Found by the `domain_json` fuzz target (2026-12-22): the `wait` action's
+    // description `" Do nothing"` compiled, and the valid action's text could not be
+    // parsed back (answers are trimmed).
+    let broken = GOOD_DOMAIN.replacen("\"Do nothing\"", "\" Do nothing\"", 1);
+    assert_ne!(broken, GOOD_DOMAIN);
+    let text = Domain::from_json("d.json", &broken).unwrap_err().to_string();
+    assert!(text.contains("language_description"), "{text}");
+    assert!(text.contains("leading or trailing whitespace"), "{text}");
+    let broken = GOOD_DOMAIN.replacen("\"{0} is a table\"", "\"{0} is a table \"", 1);
+    assert_ne!(broken, GOOD_DOMAIN);
+    let text = Domain::from_json("d.json", &broken).unwrap_err().to_string();
+    assert!(text.contains("leading or trailing whitespace"), "{text}");
+    assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
+}
