@@ -181,12 +181,16 @@ fn fuzz_domain_json_an_action_text_with_surrounding_whitespace_is_refused() {
     // parsed back (answers are trimmed).
     let broken = GOOD_DOMAIN.replacen("\"Do nothing\"", "\" Do nothing\"", 1);
     assert_ne!(broken, GOOD_DOMAIN);
-    let text = Domain::from_json("d.json", &broken).unwrap_err().to_string();
+    let text = Domain::from_json("d.json", &broken)
+        .unwrap_err()
+        .to_string();
     assert!(text.contains("language_description"), "{text}");
     assert!(text.contains("leading or trailing whitespace"), "{text}");
     let broken = GOOD_DOMAIN.replacen("\"{0} is a table\"", "\"{0} is a table \"", 1);
     assert_ne!(broken, GOOD_DOMAIN);
-    let text = Domain::from_json("d.json", &broken).unwrap_err().to_string();
+    let text = Domain::from_json("d.json", &broken)
+        .unwrap_err()
+        .to_string();
     assert!(text.contains("leading or trailing whitespace"), "{text}");
     assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
 }

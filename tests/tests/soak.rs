@@ -51,6 +51,20 @@ fn soak(args: &[&str], out: &std::path::Path) -> (serde_json::Value, String) {
     (serde_json::from_str(&report).unwrap(), stderr)
 }
 
+/// Whether cyclictest is there; without it a soak test is skipped, except under CI
+/// (`.ci/run` provisions it), where that is a failure.
+fn cyclictest_installed() -> bool {
+    if tool("cyclictest") {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "cyclictest is not installed: tests/provision-peer.sh"
+    );
+    eprintln!("skipped: cyclictest is not installed (tests/provision-peer.sh)");
+    false
+}
+
 fn tool(name: &str) -> bool {
     Command::new("sh")
         .args(["-c", &format!("command -v {name}")])
@@ -137,12 +151,7 @@ fn a_short_soak_under_cpu_load_reports_both_sides_and_loses_no_record() {
 
 #[test]
 fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
-    if !tool("cyclictest") {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "cyclictest is not installed: tests/provision-peer.sh"
-        );
-        eprintln!("skipped: cyclictest is not installed (tests/provision-peer.sh)");
+    if !cyclictest_installed() {
         return;
     }
     let dir = tmp("faults");
@@ -190,12 +199,7 @@ fn a_fault_campaign_is_survived_and_judged_from_the_traces() {
 
 #[test]
 fn an_external_actuator_and_the_supervisor_killed_mid_episode_are_survived() {
-    if !tool("cyclictest") {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "cyclictest is not installed: tests/provision-peer.sh"
-        );
-        eprintln!("skipped: cyclictest is not installed (tests/provision-peer.sh)");
+    if !cyclictest_installed() {
         return;
     }
     let dir = tmp("actuator-faults");

@@ -984,30 +984,24 @@ pub fn run(spec: &SoakSpec) -> Result<SoakRun, SoakError> {
                             restarts += 1;
                             let log_n = out.join(format!("supervisor-{}.log", restarts + 1));
                             let restarted = start_supervisor(spec, &config, &prefix, &log_n);
-                            let ready_s = t0.elapsed().as_secs_f64();
+                            let mut record = faults::SupervisorKill {
+                                killed_s: killed_at,
+                                ready_s: t0.elapsed().as_secs_f64(),
+                                old_exit: old_exit.map(|e| e.to_string()),
+                                stale_before,
+                                log: log_n,
+                                error: None,
+                            };
                             match restarted {
                                 Ok((s, c)) => {
                                     sup = s;
                                     feeder.client = c;
-                                    supervisor_kill = Some(faults::SupervisorKill {
-                                        killed_s: killed_at,
-                                        ready_s,
-                                        old_exit: old_exit.map(|e| e.to_string()),
-                                        stale_before,
-                                        log: log_n,
-                                        error: None,
-                                    });
+                                    supervisor_kill = Some(record);
                                 }
                                 Err(e) => {
                                     note = Some(format!("restarting the killed supervisor: {e}"));
-                                    supervisor_kill = Some(faults::SupervisorKill {
-                                        killed_s: killed_at,
-                                        ready_s,
-                                        old_exit: old_exit.map(|e| e.to_string()),
-                                        stale_before,
-                                        log: log_n,
-                                        error: Some(e.to_string()),
-                                    });
+                                    record.error = Some(e.to_string());
+                                    supervisor_kill = Some(record);
                                     failure = Some(e);
                                     break;
                                 }
