@@ -266,7 +266,7 @@ pub fn wait_event(listener: &Listener<Svc>, deadline: MonoTime) -> Result<bool, 
 /// end, when the end is due within tens of microseconds; a sleeping thread's wake-up by
 /// the notification costs a cross-core wake (about 1 ms at this VM's tail, where a timer
 /// wake-up is tens of microseconds: `bench/DRIVERS.md`), the poll none.
-pub const NEWS_SPIN: Nanos = Nanos::from_micros(200);
+pub const NEWS_SPIN: Nanos = Nanos::from_millis(1);
 
 /// How long [`Actuator::reset`] waits for its acknowledgement.
 pub const RESET_ACK_TIMEOUT: Nanos = Nanos::from_secs(2);

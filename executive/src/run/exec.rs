@@ -39,7 +39,7 @@ use pace_drivers::api::fixed_text;
 /// How long the end of an episode waits for the actuator to confirm a cancel (wall).
 pub const CANCEL_CONFIRM_WAIT: Nanos = Nanos::from_millis(500);
 /// A cycle waiting for an external action's end stops this long before the next tick.
-const NEWS_MARGIN: Nanos = Nanos::from_micros(100);
+const NEWS_MARGIN: Nanos = Nanos::from_micros(30);
 
 /// What the execution thread needs.
 #[derive(Debug, Clone)]
