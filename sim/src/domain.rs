@@ -381,6 +381,20 @@ impl Compiler<'_> {
                         ),
                     ));
                 }
+                // An argument is read back as the word between the texts around it: text
+                // glued to it (`{0}1`) would become part of the object's name.
+                let glued = template.pieces.windows(2).any(|w| match w {
+                    [Piece::Text(t), Piece::Slot(_)] => !t.ends_with(' '),
+                    [Piece::Slot(_), Piece::Text(t)] => !t.starts_with(' '),
+                    [Piece::Slot(_), Piece::Slot(_)] => true,
+                    _ => false,
+                });
+                if glued {
+                    return Err(self.invalid(
+                        &where_,
+                        format!("language descriptor `{key}` (`{text}`): every `{{n}}` must stand as a word of its own, with a space or the sentence's start or end on each side"),
+                    ));
+                }
                 descriptors[pos] = Some(template);
             }
             if pred_by_name.insert(p.name.clone(), pi as u16).is_some() {

@@ -194,3 +194,22 @@ fn fuzz_domain_json_an_action_text_with_surrounding_whitespace_is_refused() {
     assert!(text.contains("leading or trailing whitespace"), "{text}");
     assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
 }
+
+#[test]
+fn fuzz_domain_json_a_descriptor_with_text_glued_to_an_argument_is_refused() {
+    // Found by the `domain_json` fuzz target (2026-12-22): `item_at`'s descriptor
+    // `{1} has {0}1` compiled, and `table1 has bread11` could not be read back (the `1`
+    // became part of the object's name).
+    for glued in ["\"{1} has {0}1\"", "\"{1} has x{0}\"", "\"{1}{0}\""] {
+        let broken = GOOD_DOMAIN.replacen("\"{1} has {0}\"", glued, 1);
+        assert_ne!(broken, GOOD_DOMAIN);
+        let text = Domain::from_json("d.json", &broken)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            text.contains("must stand as a word of its own"),
+            "{glued}: {text}"
+        );
+    }
+    assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
+}
