@@ -609,7 +609,8 @@ pub fn run<A: Actuator>(
     }
     engine.run(&never, |tick| {
         // Raised by the episode's supervision after it restarted the reasoning thread.
-        if replan.swap(false, Ordering::Relaxed) {
+        // A load first: the common case stays a plain read, no write to the shared line.
+        if replan.load(Ordering::Relaxed) && replan.swap(false, Ordering::Relaxed) {
             core.replan_outstanding();
         }
         core.cycle(tick, stop.load(Ordering::Relaxed))
