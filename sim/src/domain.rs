@@ -116,8 +116,9 @@ impl Template {
 pub(crate) struct PredicateDef {
     pub name: String,
     pub params: Vec<TypeIdx>,
-    /// Sentence used when the predicate is listed under the object in position `i`.
-    pub descriptors: Vec<Option<Template>>,
+    /// Sentence used when the predicate is listed under the object in position `i`; one
+    /// per position, so every true fact appears under each of its arguments.
+    pub descriptors: Vec<Template>,
 }
 
 /// A literal whose arguments are binding slots of an action (or of a bound effect).
@@ -397,6 +398,21 @@ impl Compiler<'_> {
                 }
                 descriptors[pos] = Some(template);
             }
+            // A true fact is listed under each of its arguments; a position without a
+            // sentence would drop the fact from the observation (and Robotouille's own
+            // renderer would fail on it).
+            let descriptors = descriptors
+                .into_iter()
+                .enumerate()
+                .map(|(pos, d)| {
+                    d.ok_or_else(|| {
+                        self.invalid(
+                            &where_,
+                            format!("no language descriptor for argument position {pos} (key `\"{pos}\"`): every position needs a sentence, or a true `{}` fact could not be shown in the observation", p.name),
+                        )
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
             if pred_by_name.insert(p.name.clone(), pi as u16).is_some() {
                 return Err(self.invalid(where_, "predicate defined twice"));
             }

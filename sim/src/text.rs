@@ -43,7 +43,7 @@ impl Problem {
         self.for_each_true_atom(state, |p, args| {
             let pdef = &self.domain.predicates[p as usize];
             for (pos, &obj) in args.iter().enumerate() {
-                if let Some(Some(t)) = pdef.descriptors.get(pos) {
+                if let Some(t) = pdef.descriptors.get(pos) {
                     let mut s = String::new();
                     t.render_with(&mut s, |s, slot| {
                         let _ = s.write_str(self.object_name(args[slot]));
@@ -167,7 +167,6 @@ impl Problem {
         let ty = self.objects[obj as usize].ty;
         for (pi, p) in self.domain.predicates.iter().enumerate() {
             for (pos, t) in p.descriptors.iter().enumerate() {
-                let Some(t) = t else { continue };
                 if p.params[pos] != ty {
                     continue;
                 }

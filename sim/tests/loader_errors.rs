@@ -213,3 +213,33 @@ fn fuzz_domain_json_a_descriptor_with_text_glued_to_an_argument_is_refused() {
     }
     assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
 }
+
+#[test]
+fn fuzz_domain_json_a_predicate_position_without_a_descriptor_is_refused() {
+    // Found by the `domain_json` fuzz target (2026-12-22): `item_at` with
+    // `"language_descriptors": {}` loaded, and the observation then said nowhere which
+    // station an item is at, so it did not parse back to the same state.
+    let item_at = "\"name\": \"item_at\",\n            \"param_types\": [\"item\", \"station\"],\n            \"language_descriptors\": {\n                \"0\": \"{0} is at {1}\",\n                \"1\": \"{1} has {0}\"\n            }";
+    assert!(
+        GOOD_DOMAIN.contains(item_at),
+        "the domain's item_at changed"
+    );
+    let head = "\"name\": \"item_at\",\n            \"param_types\": [\"item\", \"station\"],\n            \"language_descriptors\": ";
+    for (descriptors, missing) in [
+        ("{}", 0),
+        ("{ \"1\": \"{1} has {0}\" }", 0),
+        ("{ \"0\": \"{0} is at {1}\" }", 1),
+    ] {
+        let broken = GOOD_DOMAIN.replacen(item_at, &format!("{head}{descriptors}"), 1);
+        let text = Domain::from_json("d.json", &broken)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            text.contains(&format!(
+                "no language descriptor for argument position {missing}"
+            )) && text.contains("`item_at`"),
+            "{descriptors}: {text}"
+        );
+    }
+    assert!(Domain::from_json("d.json", GOOD_DOMAIN).is_ok());
+}
