@@ -638,6 +638,66 @@ fn a_plan_request_gets_the_oracle_plan_corrupted_per_action() {
     assert_eq!(noisy.stats().log[0].right, Some(false));
 }
 
+/// `plan_line_p` decides a plan's lines on its own: the oracle's plan at 1 even when
+/// every single answer would be wrong, and no line of it at 0 when every answer is right.
+/// Closed-loop answers keep their own probability.
+#[test]
+fn a_plan_line_probability_replaces_the_answers_for_plans_only() {
+    let user = common::plan_message(0, 24);
+    let oracle: Vec<String> = user
+        .lines()
+        .filter_map(|l| l.strip_prefix("Planner: "))
+        .map(str::to_string)
+        .collect();
+    let mut req = ThinkRequest::new(
+        Template::Plain.apply(None, &user, &Delimiters::default()),
+        1,
+    );
+    req.thinking = false;
+    req.c_output = 400;
+    req.answer_prefix = "Plan:".into();
+    let lines = |answer: &str| {
+        answer
+            .lines()
+            .skip(1)
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    for (plan_line_p, answer_p) in [(1.0, 0.0), (0.0, 1.0)] {
+        let srv = server(|c| {
+            c.tokens_per_s = 0.0;
+            c.p_direct = Some(answer_p);
+            c.plan_line_p = Some(plan_line_p);
+        });
+        let got = lines(&target(&srv).session().think(&req).unwrap().answer);
+        assert_eq!(got.len(), oracle.len());
+        let kept = got.iter().zip(&oracle).filter(|(a, b)| a == b).count();
+        if plan_line_p == 1.0 {
+            assert_eq!(got, oracle);
+        } else {
+            assert_eq!(kept, 0, "{got:?}");
+        }
+        // A closed-loop answer of the same server follows p_direct.
+        let mut one = ThinkRequest::new(
+            Template::Plain.apply(None, &user_message(3), &Delimiters::default()),
+            1,
+        );
+        one.thinking = false;
+        one.c_output = 12;
+        one.answer_prefix = "Action:".into();
+        target(&srv).session().think(&one).unwrap();
+        assert_eq!(srv.stats().log[1].right, Some(answer_p == 1.0));
+    }
+    let bad = SyntheticServer::start(
+        SyntheticConfig {
+            plan_line_p: Some(1.5),
+            ..SyntheticConfig::default()
+        },
+        Arc::new(TestOracle),
+    );
+    assert!(bad.unwrap_err().to_string().contains("plan_line_p"));
+}
+
 /// A cut of a virtual thought keeps the tokens due before it and asks for the answer
 /// with the early-stopping sentence; its timeline follows the rate model.
 #[test]

@@ -58,6 +58,10 @@ pub struct CalibrateArgs {
     /// Start from this profile's parameters.
     #[arg(long, default_value = "paper")]
     pub profile: String,
+    /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p, about
+    /// a minute; writes calibration-plans.md and .json). Default: every stage.
+    #[arg(long)]
+    pub only: Option<String>,
 }
 
 /// Run an evaluation suite (defaults: synthetic model, `paper` profile, virtual time).
@@ -323,6 +327,40 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
+    match a.only.as_deref() {
+        None => {}
+        Some("plans") => {
+            std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+            let started = std::time::Instant::now();
+            let p = crate::eval::calibrate::fit_plans(&start, workers, |line| {
+                eprintln!("pace eval calibrate: {line}")
+            })
+            .map_err(|e| e.to_string())?;
+            let md = format!(
+                "# Calibration of the synthetic model: the plan stage only (`pace eval calibrate --only plans`)\n\nOn top of the `{}` profile as it stands; {:.0} s of wall time.\n\n{}",
+                a.profile,
+                started.elapsed().as_secs_f64(),
+                crate::eval::calibrate::plans_md(&p)
+            );
+            for (name, text) in [
+                ("calibration-plans.md", md.clone()),
+                (
+                    "calibration-plans.json",
+                    serde_json::to_string_pretty(&p).unwrap_or_default(),
+                ),
+            ] {
+                let path = a.out.join(name);
+                std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+            }
+            println!("{md}");
+            return Ok(ExitCode::SUCCESS);
+        }
+        Some(other) => {
+            return Err(format!(
+                "--only {other}: the one stage that runs alone is `plans`"
+            ));
+        }
+    }
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let o = CalibrateOptions {
         time_seeds: a.time_seeds,

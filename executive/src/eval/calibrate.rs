@@ -13,11 +13,15 @@
 //!    right with probability q (a grid of q, every instance, several model seeds); then
 //!    each sweep level's per-step correctness is the mean of p(t) over the thinking
 //!    tokens t its steps actually received (measured in fit 1's runs), and the fit
-//!    minimises sum_b (S(mean p(t_b)) - SR_b)^2 + (S(mean p(t_b)) - C(b))^2 over the
-//!    levels b, where SR_b are the published rates and C the paper's fitted curve
-//!    (SR_max 15%, lambda 0.001, SR_min 0). The fitted model is
-//!    then run on the sweep (every instance) and its simulated success rates are the
-//!    residuals reported, beside the paper's 95% Wilson intervals.
+//!    maximises the binomial likelihood of the sweep's published counts (k of 100 per
+//!    level) with S(mean p(t_b)) as level b's rate. The fitted model is then run on the
+//!    sweep (every instance) and its simulated success rates are the residuals
+//!    reported, beside the paper's 95% Wilson intervals. `p_direct` (answers without
+//!    thinking) is the q at which S(q) is ReAct's rate.
+//! 3. **Open-loop plans** (`plan_line_p`, [`fit_plans`]): the probability that one line
+//!    of a whole-plan answer is the oracle's, found by bisection so that IO's mean steps
+//!    on every instance are the paper's (steps rise with it: the same draws decide each
+//!    line, so a higher probability keeps a superset of lines).
 //!
 //! Budgets are the paper's (`--budgets paper`: tokens only, fixed overhead), because the
 //! paper's figures come from methods without a deadline cut.
@@ -255,6 +259,19 @@ pub struct DirectCheck {
     pub simulated: f64,
 }
 
+/// The open-loop plan fit ([`fit_plans`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanFit {
+    /// The fitted probability that one plan line is the oracle's.
+    pub plan_line_p: f64,
+    /// The bisection's evaluations: (plan_line_p, IO's mean steps).
+    pub evaluations: Vec<(f64, f64)>,
+    /// IO and IO+Think under the fitted value, every instance, against the paper.
+    pub checks: Vec<DirectCheck>,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
 /// The calibration's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
@@ -276,6 +293,8 @@ pub struct Calibration {
     /// Success fit: objective (binomial negative log-likelihood of the paper's counts)
     /// and evaluations.
     pub success_objective: (f64, usize),
+    /// Open-loop plan fit.
+    pub plans: PlanFit,
     /// Wall seconds.
     pub wall_s: f64,
     /// Episodes run.
@@ -682,32 +701,24 @@ pub fn calibrate(
             inside: sim >= ci.0 - 1e-9 && sim <= ci.1 + 1e-9,
         });
     }
-    let direct: Vec<Arc<MethodConfig>> = ["react", "io"]
-        .iter()
-        .map(|m| paper_method(m).map(Arc::new))
-        .collect::<Result<_, _>>()
-        .map_err(EvalError::Options)?;
-    let d = run_batch(&jobs_for(&direct, &all, 0), &fitted, o.workers)?;
+    let react = Arc::new(paper_method("react").map_err(EvalError::Options)?);
+    let d = run_batch(&jobs_for(&[react], &all, 0), &fitted, o.workers)?;
     episodes += d.len();
-    let rate = |x: &[Summary]| {
-        100.0 * x.iter().filter(|s| s.success).count() as f64 / x.len().max(1) as f64
+    let direct_check = vec![DirectCheck {
+        what: "ReAct SR %".into(),
+        paper: paper::MAIN[2].1.sr,
+        simulated: success_pct(&d),
+    }];
+    // 5. Open-loop plans, on top of everything else.
+    let plans = fit_plans(&fitted, o.workers, &mut progress)?;
+    episodes += plans.episodes;
+    let fitted = ModelParams {
+        plan_line_p: Some(plans.plan_line_p),
+        ..fitted
     };
-    let steps =
-        |x: &[Summary]| x.iter().map(|s| f64::from(s.steps)).sum::<f64>() / x.len().max(1) as f64;
-    let direct_check = vec![
-        DirectCheck {
-            what: "ReAct SR %".into(),
-            paper: paper::MAIN[2].1.sr,
-            simulated: rate(&d[..n]),
-        },
-        DirectCheck {
-            what: "IO steps".into(),
-            paper: paper::MAIN[0].1.steps,
-            simulated: steps(&d[n..]),
-        },
-    ];
     Ok(Calibration {
         direct: direct_check,
+        plans,
         params: fitted,
         time,
         time_objective: (time_obj, time_evals),
@@ -718,6 +729,147 @@ pub fn calibrate(
         wall_s: started.elapsed().as_secs_f64(),
         episodes,
     })
+}
+
+fn success_pct(x: &[Summary]) -> f64 {
+    100.0 * x.iter().filter(|s| s.success).count() as f64 / x.len().max(1) as f64
+}
+
+fn mean_sd_steps(x: &[Summary]) -> (f64, f64) {
+    let n = x.len().max(1) as f64;
+    let mean = x.iter().map(|s| f64::from(s.steps)).sum::<f64>() / n;
+    let var = x
+        .iter()
+        .map(|s| (f64::from(s.steps) - mean).powi(2))
+        .sum::<f64>()
+        / (n - 1.0).max(1.0);
+    (mean, var.sqrt())
+}
+
+/// The `x` in [lo, hi] where the non-decreasing `f` reaches `target`, by `iters`
+/// bisections (the end of the range when `target` lies beyond it): of the points
+/// evaluated, the one whose value is nearest the target, since a step function (steps
+/// of episodes on fixed draws) may never meet it exactly. Also returns every evaluation.
+pub fn bisect_rising(
+    mut f: impl FnMut(f64) -> Result<f64, EvalError>,
+    (mut lo, mut hi): (f64, f64),
+    target: f64,
+    iters: usize,
+) -> Result<(f64, Vec<(f64, f64)>), EvalError> {
+    let mut seen = Vec::new();
+    let f_hi = f(hi)?;
+    seen.push((hi, f_hi));
+    if f_hi <= target {
+        return Ok((hi, seen));
+    }
+    let f_lo = f(lo)?;
+    seen.push((lo, f_lo));
+    if f_lo >= target {
+        return Ok((lo, seen));
+    }
+    for _ in 0..iters {
+        let mid = 0.5 * (lo + hi);
+        let v = f(mid)?;
+        seen.push((mid, v));
+        if v < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let best = seen
+        .iter()
+        .min_by(|a, b| (a.1 - target).abs().total_cmp(&(b.1 - target).abs()))
+        .map_or(0.5 * (lo + hi), |p| p.0);
+    Ok((best, seen))
+}
+
+/// Fits `plan_line_p` on top of `params`: IO (open loop, no thinking) on every instance,
+/// bisection until its mean steps are the paper's 3.71; then IO and IO+Think are run
+/// with the fitted value and checked against the paper's steps and success rates.
+pub fn fit_plans(
+    params: &ModelParams,
+    workers: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<PlanFit, EvalError> {
+    let all = instances(usize::MAX)?;
+    let io = Arc::new(paper_method("io").map_err(EvalError::Options)?);
+    let io_think = Arc::new(paper_method("io-think").map_err(EvalError::Options)?);
+    let target = paper::MAIN[0].1.steps;
+    let with = |p: f64| ModelParams {
+        plan_line_p: Some(p),
+        ..params.clone()
+    };
+    let mut episodes = 0usize;
+    let (plan_line_p, evaluations) = bisect_rising(
+        |p| {
+            let sums = run_batch(
+                &jobs_for(std::slice::from_ref(&io), &all, 0),
+                &with(p),
+                workers,
+            )?;
+            episodes += sums.len();
+            let steps = mean_sd_steps(&sums).0;
+            progress(&format!(
+                "plan fit: plan_line_p {p:.4}: IO steps {steps:.2}"
+            ));
+            Ok(steps)
+        },
+        (0.0, 1.0),
+        target,
+        12,
+    )?;
+    let fitted = with(plan_line_p);
+    let sums = run_batch(&jobs_for(&[io, io_think], &all, 0), &fitted, workers)?;
+    episodes += sums.len();
+    let n = all.len();
+    let (io_s, think_s) = sums.split_at(n);
+    let (io_steps, io_sd) = mean_sd_steps(io_s);
+    let (think_steps, think_sd) = mean_sd_steps(think_s);
+    let row = |i: usize| paper::MAIN[i].1;
+    let check = |what: &str, paper: f64, simulated: f64| DirectCheck {
+        what: what.into(),
+        paper,
+        simulated,
+    };
+    let checks = vec![
+        check("IO steps (mean)", row(0).steps, io_steps),
+        check("IO steps (sd)", row(0).steps_sd.unwrap_or(f64::NAN), io_sd),
+        check("IO SR %", row(0).sr, success_pct(io_s)),
+        check("IO+Think steps (mean)", row(1).steps, think_steps),
+        check(
+            "IO+Think steps (sd)",
+            row(1).steps_sd.unwrap_or(f64::NAN),
+            think_sd,
+        ),
+        check("IO+Think SR %", row(1).sr, success_pct(think_s)),
+    ];
+    Ok(PlanFit {
+        plan_line_p,
+        evaluations,
+        checks,
+        episodes,
+    })
+}
+
+/// The plan fit's section of `calibration.md` (also the whole report of `--only plans`).
+pub fn plans_md(p: &PlanFit) -> String {
+    let mut out = format!(
+        "## 5. Open-loop plans (plan_line_p)\n\nBisection on the probability that one line of a whole-plan answer is the oracle's, until IO's mean steps on every instance are the paper's: plan_line_p = {:.4} ({} evaluations, {} episodes). Checked with IO and IO+Think on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n",
+        p.plan_line_p,
+        p.evaluations.len(),
+        p.episodes
+    );
+    for d in &p.checks {
+        let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
+    }
+    out.push_str("\n| plan_line_p | IO steps |\n|---|---|\n");
+    let mut ev = p.evaluations.clone();
+    ev.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (x, s) in ev {
+        let _ = writeln!(out, "| {x:.4} | {s:.2} |");
+    }
+    out
 }
 
 /// `calibration.md`.
@@ -791,6 +943,8 @@ pub fn report_md(c: &Calibration) -> String {
     for d in &c.direct {
         let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
     }
+    out.push('\n');
+    out.push_str(&plans_md(&c.plans));
     out
 }
 
@@ -825,6 +979,26 @@ mod tests {
             (x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3,
             "{x:?}"
         );
+    }
+
+    #[test]
+    fn bisection_finds_the_crossing_and_clamps_to_the_range() {
+        let f = |x: f64| Ok::<f64, EvalError>(10.0 * x * x);
+        let (x, seen) = bisect_rising(f, (0.0, 1.0), 2.5, 30).unwrap();
+        assert!((x - 0.5).abs() < 1e-6, "{x}");
+        assert_eq!(seen.len(), 32);
+        // A step function: the evaluated point whose value is nearest.
+        let step = |x: f64| Ok::<f64, EvalError>(if x < 0.3 { 1.0 } else { 4.0 });
+        let (x, seen) = bisect_rising(step, (0.0, 1.0), 3.0, 10).unwrap();
+        assert_eq!(step(x).unwrap(), 4.0);
+        assert!(seen.iter().any(|p| p.0 == x));
+        // Beyond the range: its ends, after one or two evaluations.
+        assert_eq!(bisect_rising(f, (0.0, 1.0), 11.0, 30).unwrap().0, 1.0);
+        let (x, seen) = bisect_rising(f, (0.2, 1.0), 0.1, 30).unwrap();
+        assert_eq!((x, seen.len()), (0.2, 2));
+        // An error stops it.
+        let err = bisect_rising(|_| Err(EvalError::Options("x".into())), (0.0, 1.0), 1.0, 5);
+        assert!(err.is_err());
     }
 
     #[test]

@@ -111,6 +111,10 @@ pub struct SyntheticConfig {
     /// Probability of the right answer of a request that does not think at all (a
     /// non-thinking mode, as Qwen3's; `None`: `p_floor`, as after 0 thinking tokens).
     pub p_direct: Option<f64>,
+    /// Probability that one line of an open-loop plan is the oracle's (`None`: the
+    /// answer's own probability, p(t) or `p_direct`). A plan written in one go is not a
+    /// closed-loop answer repeated: its lines are fitted on their own, to IO's steps.
+    pub plan_line_p: Option<f64>,
     /// Share of wrong answers that are invalid strings (the rest: another valid action).
     pub invalid_share: f64,
     /// Model id reported by `/v1/models`.
@@ -196,6 +200,7 @@ impl Default for SyntheticConfig {
             p_ceil: 0.97,
             tau_tokens: 600.0,
             p_direct: None,
+            plan_line_p: None,
             invalid_share: 0.25,
             model_name: "pace-synthetic".into(),
             delimiters: Delimiters::default(),
@@ -230,6 +235,16 @@ impl SyntheticConfig {
             || !(0.0..=1.0).contains(&self.invalid_share)
         {
             return bad("soft_compliance and invalid_share must be in [0, 1]");
+        }
+        for (name, p) in [
+            ("p_direct", self.p_direct),
+            ("plan_line_p", self.plan_line_p),
+        ] {
+            if p.is_some_and(|p| !(0.0..=1.0).contains(&p)) {
+                return Err(ServeError::InvalidConfig(format!(
+                    "{name} must be in [0, 1]"
+                )));
+            }
         }
         if self.delimiters.think_start.is_empty() || self.delimiters.think_end.is_empty() {
             return bad("delimiters must not be empty");
@@ -1201,7 +1216,7 @@ fn plan_parts(
         (None, steps) => {
             let choices = model::choose_plan(
                 cfg,
-                p,
+                cfg.plan_line_p.unwrap_or(p),
                 base,
                 g.thinking_for_answer,
                 steps.as_deref().unwrap_or_default(),

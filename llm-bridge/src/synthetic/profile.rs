@@ -42,6 +42,10 @@ pub struct ModelParams {
     /// Probability of the right action of a request that does not think (`None`: as
     /// `p_floor`).
     pub p_direct: Option<f64>,
+    /// Probability that one line of an open-loop plan is right (`None`: the answer's
+    /// own probability). Absent from older stores' identities, which had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_line_p: Option<f64>,
     /// Share of wrong answers that are invalid strings.
     pub invalid_share: f64,
 }
@@ -114,6 +118,9 @@ impl Profile {
                 p_ceil: 0.509021883972722,
                 tau_tokens: 95.38887586464193,
                 p_direct: Some(0.475),
+                // `pace eval calibrate --only plans` on 2026-12-22, on the values above
+                // (bench/results/calibration_plans_2026-12-22/).
+                plan_line_p: Some(0.7578125),
                 ..defaults
             },
         }
@@ -142,6 +149,7 @@ impl ModelParams {
             p_ceil: cfg.p_ceil,
             tau_tokens: cfg.tau_tokens,
             p_direct: cfg.p_direct,
+            plan_line_p: cfg.plan_line_p,
             invalid_share: cfg.invalid_share,
         }
     }
@@ -162,6 +170,7 @@ impl ModelParams {
             p_ceil: self.p_ceil,
             tau_tokens: self.tau_tokens,
             p_direct: self.p_direct,
+            plan_line_p: self.plan_line_p,
             invalid_share: self.invalid_share,
             ..SyntheticConfig::default()
         }
@@ -191,10 +200,15 @@ impl ModelParams {
                 return Err(format!("{name} must lie in [0, 1] (got {v})"));
             }
         }
-        if let Some(p) = self.p_direct
-            && !(0.0..=1.0).contains(&p)
-        {
-            return Err(format!("p_direct must lie in [0, 1] (got {p})"));
+        for (name, p) in [
+            ("p_direct", self.p_direct),
+            ("plan_line_p", self.plan_line_p),
+        ] {
+            if let Some(p) = p
+                && !(0.0..=1.0).contains(&p)
+            {
+                return Err(format!("{name} must lie in [0, 1] (got {p})"));
+            }
         }
         for (name, v) in [
             ("ttft_base_s", self.ttft_base_s),
