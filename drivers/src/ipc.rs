@@ -271,27 +271,38 @@ pub const NEWS_SPIN: Nanos = Nanos::from_millis(1);
 /// How long [`Actuator::reset`] waits for its acknowledgement.
 pub const RESET_ACK_TIMEOUT: Nanos = Nanos::from_secs(2);
 
-/// [`wait_event`], after polling the listener for up to [`NEWS_SPIN`]: for waits whose
-/// event is due within microseconds (an action's end, an acknowledgement, the command
-/// that follows an end), where a sleeping thread's wake-up costs more than the poll.
+/// [`wait_event`], after polling the listener for up to `spin_left` (which the poll
+/// spends): for waits whose event is due within microseconds (an action's end, an
+/// acknowledgement, the command that follows an end), where a sleeping thread's wake-up
+/// costs more than the poll. The caller refills `spin_left` (to [`NEWS_SPIN`]) when a
+/// new event becomes due; a wait repeated for the same event then sleeps, so a
+/// real-time caller cannot starve the process it waits for on its own core.
 pub fn spin_then_wait(
     listener: &Listener<Svc>,
     deadline: MonoTime,
+    spin_left: &mut Nanos,
 ) -> Result<bool, TransportFailure> {
-    let spin_until = MonotonicClock.now() + NEWS_SPIN;
+    let started = MonotonicClock.now();
+    let spin_until = started + *spin_left;
+    let spent = |left: &mut Nanos| {
+        *left = left.saturating_sub(MonotonicClock.now().saturating_since(started))
+    };
     loop {
         let mut notified = false;
         listener
             .try_wait(|_| notified = true)
             .map_err(|_| TransportFailure::Event)?;
         if notified {
+            spent(spin_left);
             return Ok(true);
         }
         let now = MonotonicClock.now();
         if now >= deadline {
+            spent(spin_left);
             return Ok(false);
         }
         if now >= spin_until {
+            spent(spin_left);
             return wait_event(listener, deadline);
         }
         core::hint::spin_loop();
@@ -346,6 +357,11 @@ pub struct Iceoryx2Actuator<C: Clock = MonotonicClock> {
     pending: Option<(u64, Step)>,
     /// Commands published.
     sent: u64,
+    /// Polling left for the awaited message (an acknowledgement or a change of state):
+    /// [`NEWS_SPIN`] after each command sent and each change received, spent by the
+    /// waits, then they sleep. Without the bound a waiting real-time thread polls on and
+    /// on, and an actuator process on the same core never runs to answer it.
+    spin_left: Nanos,
 }
 
 impl<C: Clock> core::fmt::Debug for Iceoryx2Actuator<C> {
@@ -408,6 +424,7 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             lost_since: None,
             pending: None,
             sent: 0,
+            spin_left: NEWS_SPIN,
         };
         let real = MonotonicClock;
         let until = real.now() + me.cfg.connect_timeout;
@@ -506,6 +523,11 @@ impl<C: Clock> Iceoryx2Actuator<C> {
                 Ok(Some(sample)) => {
                     let msg = *sample;
                     if msg.version == crate::protocol::PROTOCOL_VERSION {
+                        // A change (not a heartbeat): the next awaited message may be
+                        // polled for again.
+                        if self.last.is_none_or(|l| !l.same_news(&msg)) {
+                            self.spin_left = NEWS_SPIN;
+                        }
                         self.last = Some(msg);
                         self.last_heard = self.clock.now();
                         n = n.saturating_add(1);
@@ -545,6 +567,7 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             .send_copy(msg)
             .map_err(|_| TransportFailure::Send)?;
         self.sent += 1;
+        self.spin_left = NEWS_SPIN;
         self.command_notifier
             .notify()
             .map_err(|_| TransportFailure::Event)?;
@@ -576,7 +599,11 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             // clock; with an injected mock clock it only paces the loop); polled first,
             // since the acknowledgement is one round trip away.
             let wait = until.saturating_since(now).min(Nanos::from_millis(1));
-            let _ = spin_then_wait(&self.state_listener, MonotonicClock.now() + wait);
+            let _ = spin_then_wait(
+                &self.state_listener,
+                MonotonicClock.now() + wait,
+                &mut self.spin_left,
+            );
         }
     }
 }
@@ -638,9 +665,10 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
     }
 
     /// Waits on the state event until `until` (`CLOCK_MONOTONIC`, whatever clock the
-    /// liveness uses): first polling it for up to [`NEWS_SPIN`], then sleeping on it.
+    /// liveness uses): first polling it for what is left of [`NEWS_SPIN`] since the last
+    /// command or change, then sleeping on it.
     fn wait_for_news(&mut self, until: MonoTime) -> bool {
-        spin_then_wait(&self.state_listener, until).is_ok()
+        spin_then_wait(&self.state_listener, until, &mut self.spin_left).is_ok()
     }
 
     /// A state message received after the loss ends it: the connection is live again
@@ -895,7 +923,9 @@ impl<A: Actuator> ActuatorServer<A> {
         // polled for first.
         if matches!(self.actuator.status(), ActuatorStatus::Done { .. }) && self.just_ended {
             self.just_ended = false;
-            spin_then_wait(&self.command_listener, wake).map_err(ServeError::Transport)?;
+            let mut spin = NEWS_SPIN;
+            spin_then_wait(&self.command_listener, wake, &mut spin)
+                .map_err(ServeError::Transport)?;
         } else {
             wait_event(&self.command_listener, wake).map_err(ServeError::Transport)?;
         }

@@ -242,6 +242,30 @@ pub struct StateMsg {
 }
 
 impl StateMsg {
+    /// Whether `other` says nothing new against this one: the same status, step, end,
+    /// acknowledgement and world (a heartbeat; its counter and timestamps differ).
+    pub fn same_news(&self, other: &StateMsg) -> bool {
+        (
+            self.status,
+            self.step,
+            self.outcome,
+            self.ack_seq,
+            self.ack,
+            self.end_ns,
+            self.world,
+            self.pid,
+        ) == (
+            other.status,
+            other.step,
+            other.outcome,
+            other.ack_seq,
+            other.ack,
+            other.end_ns,
+            other.world,
+            other.pid,
+        )
+    }
+
     /// An idle message with nothing acknowledged.
     pub fn idle(pid: u32, heartbeat: Nanos) -> Self {
         StateMsg {

@@ -222,3 +222,99 @@ fn a_reset_over_iceoryx2_restores_the_initial_world_and_refuses_what_it_cannot()
     stop.store(true, Ordering::Relaxed);
     server.join().unwrap();
 }
+
+/// A real-time client and the actuator on one core: the client's waits poll for a
+/// bounded time and then sleep, so the actuator (a normal thread there) runs and answers.
+/// Before the bound, a `SCHED_FIFO` client polled on through its whole acknowledgement
+/// timeout and the actuator it waited for never ran: every submit timed out, or the
+/// actuator was declared lost (the soak's "no state for 50 ms" under `pace supervise`).
+#[test]
+fn a_real_time_client_does_not_starve_an_actuator_on_its_own_core() {
+    use pace_drivers::rt::{RtConfig, RtItem, RtPolicy, apply};
+    use pace_drivers::timeline::TimeModel;
+    use pace_drivers::world::command_for;
+    let prefix = common::unique_prefix("samecore");
+    let stop = Arc::new(AtomicBool::new(false));
+    let on_core_0 = |fifo: RtPolicy| RtConfig {
+        core: 0,
+        pin: RtPolicy::Warn,
+        fifo_priority: 80,
+        fifo,
+        mlockall: RtPolicy::Off,
+    };
+    let server = {
+        let (prefix, stop) = (prefix.clone(), stop.clone());
+        let (tx, rx) = std::sync::mpsc::channel();
+        let h = std::thread::spawn(move || {
+            let _ = apply(&on_core_0(RtPolicy::Off));
+            let w = common::world();
+            let initial = w.initial_state();
+            let sim = SimActuator::new(
+                w,
+                initial,
+                MonotonicClock,
+                TimelineConfig {
+                    model: TimeModel::scaled(common::TIME_SCALE),
+                    ..TimelineConfig::default()
+                },
+            );
+            let mut server = ActuatorServer::new(sim, ServerConfig::new(&prefix)).unwrap();
+            tx.send(()).unwrap();
+            server.run(&stop).unwrap().commands
+        });
+        rx.recv().unwrap();
+        h
+    };
+    let client = {
+        let prefix = prefix.clone();
+        std::thread::spawn(move || -> Result<u32, String> {
+            let report = apply(&on_core_0(RtPolicy::Warn)).map_err(|e| e.to_string())?;
+            if report.fifo != RtItem::Applied || report.pin != RtItem::Applied {
+                return Err(format!(
+                    "skip: SCHED_FIFO or pinning not applied ({report:?})"
+                ));
+            }
+            // Bounds well above a scheduling delay on a loaded machine, well below the
+            // real-time throttling period (1 s) that would let a starved thread run.
+            let mut cfg = ClientConfig::new(&prefix);
+            cfg.ack_timeout = Nanos::from_millis(300);
+            cfg.liveness_timeout = Nanos::from_millis(400);
+            let mut a = Iceoryx2Actuator::connect(cfg).map_err(|e| format!("{e:?}"))?;
+            let w = common::world();
+            let p = w.problem().clone();
+            let mut s = w.initial_state();
+            let model = TimeModel::scaled(common::TIME_SCALE);
+            let mut done = 0;
+            for step in 0..5u32 {
+                let action = p.valid_actions(&s)[0];
+                a.submit(&command_for(&p, step, &action, &model))
+                    .map_err(|e| format!("submit {step}: {e:?}"))?;
+                // As the execution cycle waits for an end: news first, then a poll.
+                let guard = std::time::Instant::now();
+                loop {
+                    match a.poll().map_err(|e| format!("poll: {e:?}"))? {
+                        ActuatorStatus::Done { step: d, .. } if d == step => break,
+                        ActuatorStatus::Lost { .. } => return Err(format!("lost at {step}")),
+                        _ => {}
+                    }
+                    if guard.elapsed().as_secs() > 10 {
+                        return Err(format!("step {step} never ended"));
+                    }
+                    a.wait_for_news(
+                        pace_drivers::time::Clock::now(&MonotonicClock) + Nanos::from_millis(1),
+                    );
+                }
+                p.step(&mut s, &action).map_err(|e| e.to_string())?;
+                done += 1;
+            }
+            Ok(done)
+        })
+    };
+    let result = client.join().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    server.join().unwrap();
+    match result {
+        Err(e) if e.starts_with("skip:") => eprintln!("{e}"),
+        other => assert_eq!(other, Ok(5)),
+    }
+}

@@ -106,6 +106,14 @@ pub struct MethodConfig {
     /// methods stored before the field existed stay the same.
     #[serde(skip_serializing_if = "is_false")]
     pub constrain_answers: bool,
+    /// A visible thought before the action, ReAct's format: a request without a thinking
+    /// block opens its answer with `Thought:`, the model reasons in the answer, then
+    /// writes its `Action:` line. The thought's cap in tokens (added to the answer's
+    /// `c_output`); 0 = none, the answer opens with `Action:`. `react`: 1024, every other
+    /// preset 0. Such answers are never constrained (a constraint would cover the
+    /// thought). Left out of the serialized form while 0, so older hashes stay the same.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub max_thought_tokens: u32,
     /// The Dynamic Budget Allocator's parameters (paper defaults).
     pub budget: BudgetParams,
 }
@@ -126,10 +134,14 @@ impl Default for MethodConfig {
             step_limit_factor: 1.5,
             max_plan_tokens: 2048,
             constrain_answers: false,
+            max_thought_tokens: 0,
             budget: BudgetParams::default(),
         }
     }
 }
+
+/// The cap of ReAct's visible thought, tokens (`react`'s `max_thought_tokens`).
+pub const REACT_THOUGHT_TOKENS: u32 = 1024;
 
 /// The names [`MethodConfig::preset`] knows (`fixed-N` stands for any N).
 pub const PRESETS: &[&str] = &[
@@ -186,7 +198,12 @@ impl MethodConfig {
             // Closed-loop variants: one action per request, no history.
             "io-step" => serial(false, false),
             "io-think-step" => serial(true, false),
-            "react" => serial(false, true),
+            // ReAct reasons aloud before each action (Yao et al.; the paper's ReAct spends
+            // 3.3 s per step without a thinking block).
+            "react" => Self {
+                max_thought_tokens: REACT_THOUGHT_TOKENS,
+                ..serial(false, true)
+            },
             "react-think" => serial(true, true),
             "react-think-hb512" => Self {
                 control: Control::Hard,
@@ -313,6 +330,10 @@ fn is_false(b: &bool) -> bool {
     !*b
 }
 
+fn is_zero(n: &u32) -> bool {
+    *n == 0
+}
+
 fn merge(into: &mut toml::Table, from: toml::Table) {
     for (k, v) in from {
         match (into.get_mut(&k), v) {
@@ -353,6 +374,19 @@ mod tests {
             MethodConfig::preset("pace").unwrap(),
             MethodConfig::default()
         );
+        // Only ReAct reasons aloud; the field stays out of every other preset's TOML (and
+        // hash).
+        for name in PRESETS.iter().filter(|n| **n != "fixed-N") {
+            let c = MethodConfig::preset(name).unwrap();
+            let text = toml::to_string(&c).unwrap();
+            if *name == "react" {
+                assert_eq!(c.max_thought_tokens, REACT_THOUGHT_TOKENS);
+                assert!(text.contains("max_thought_tokens = 1024"), "{text}");
+            } else {
+                assert_eq!(c.max_thought_tokens, 0, "{name}");
+                assert!(!text.contains("max_thought_tokens"), "{name}: {text}");
+            }
+        }
         // IO as the paper runs it is open loop; the `-step` variants are closed loop.
         for (name, open, thinking) in [
             ("io", true, false),

@@ -43,6 +43,8 @@ pub struct PromptParts<'a> {
     pub budget_text: Option<&'a str>,
     /// Ask for the complete plan to the goal ([`PLAN_INSTRUCTION`]) instead of one action.
     pub plan: bool,
+    /// Ask for a visible thought (`Thought:`) before the action (ReAct's format).
+    pub thought: bool,
 }
 
 /// The system message.
@@ -96,12 +98,28 @@ pub fn user_message(p: &PromptParts<'_>) -> String {
     }
     if p.plan {
         s.push_str(PLAN_INSTRUCTION);
+    } else if p.thought {
+        s.push_str(THOUGHT_INSTRUCTION);
     } else {
         s.push_str(
             "Reply with one line `Action: <action>`, the action copied exactly from the valid actions.",
         );
     }
     s
+}
+
+/// The answer format of a method that reasons aloud (ReAct).
+pub const THOUGHT_INSTRUCTION: &str = "Reply with a line `Thought: <your reasoning about the next action>`, then one line `Action: <action>`, the action copied exactly from the valid actions.";
+
+/// The visible thought of an answer: the text after its first `Thought:` (or from its
+/// start) up to its last `Action:`, trimmed; empty when there is none.
+pub fn visible_thought(answer: &str) -> &str {
+    let end = answer.rfind("Action:").unwrap_or(answer.len());
+    let head = &answer[..end];
+    let start = head
+        .find(pace_llm_bridge::oracle::THOUGHT_PREFIX)
+        .map_or(0, |i| i + pace_llm_bridge::oracle::THOUGHT_PREFIX.len());
+    head[start..].trim()
 }
 
 /// Why an answer was not accepted.
@@ -227,6 +245,7 @@ mod tests {
             feedback: Some("The action 'fly' is not valid. Please provide a valid action."),
             budget_text: Some("Thinking budget: about 50 tokens."),
             plan: false,
+            thought: false,
         });
         assert!(msg.contains(" ...\nAction taken: "));
         assert!(msg.contains("rejected: The action 'fly'"));
@@ -245,6 +264,50 @@ mod tests {
         assert_eq!(parse_answer(&p, &s, "no idea"), Err(AnswerError::NoAction));
         let e = parse_answer(&p, &s, "Action: fly away").unwrap_err();
         assert!(e.to_string().contains("not valid"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod thought_tests {
+    use super::*;
+
+    #[test]
+    fn the_visible_thought_is_the_text_between_thought_and_the_last_action() {
+        assert_eq!(
+            visible_thought("Thought: first the bread.\nAction: move(a, b)\n"),
+            "first the bread."
+        );
+        // No `Thought:` line: everything before the action.
+        assert_eq!(visible_thought("I will move.\nAction: x"), "I will move.");
+        assert_eq!(visible_thought("Action: x"), "");
+        // No action: the whole thought (an answer cut inside it).
+        assert_eq!(visible_thought("Thought: hmm, the"), "hmm, the");
+        // The last action line counts; an earlier one is part of the thought.
+        assert_eq!(
+            visible_thought("Thought: not Action: y here\nAction: x"),
+            "not Action: y here"
+        );
+    }
+
+    #[test]
+    fn a_thought_prompt_asks_for_the_thought_then_the_action() {
+        let p = Problem::load_instance("synchronous/0_cheese_sandwich", Some(42)).unwrap();
+        let s = p.initial_state();
+        let obs = p.state_text(&s);
+        let valid = p.valid_action_texts(&s);
+        let msg = user_message(&PromptParts {
+            goal: p.goal_description(),
+            observation: &obs,
+            valid_actions: &valid,
+            history: None,
+            feedback: None,
+            budget_text: None,
+            plan: false,
+            thought: true,
+        });
+        assert!(msg.ends_with(THOUGHT_INSTRUCTION));
+        assert!(THOUGHT_INSTRUCTION.contains("`Thought:"));
+        assert!(THOUGHT_INSTRUCTION.contains("`Action: <action>`"));
     }
 }
 
@@ -271,6 +334,7 @@ mod plan_tests {
             feedback: None,
             budget_text: None,
             plan: true,
+            thought: false,
         });
         assert!(msg.ends_with(PLAN_INSTRUCTION));
         assert!(!msg.contains("`Action: <action>`"));
@@ -291,6 +355,7 @@ mod plan_tests {
             feedback: None,
             budget_text: None,
             plan: false,
+            thought: false,
         });
         assert!(!pace_llm_bridge::oracle::is_plan_request(&one));
     }

@@ -50,6 +50,10 @@ pub const PLAN_MARKER: &str = "`Plan:`";
 /// The line that opens the plan in an answer (and the answer prefix of a plan request).
 pub const PLAN_PREFIX: &str = "Plan:";
 
+/// The line that opens a visible thought before the action (ReAct's `Thought:`; the
+/// answer prefix of a request that reasons aloud instead of in a thinking block).
+pub const THOUGHT_PREFIX: &str = "Thought:";
+
 /// Whether the user part of a prompt asks for a whole plan (it contains [`PLAN_MARKER`]).
 pub fn is_plan_request(user: &str) -> bool {
     user.contains(PLAN_MARKER)

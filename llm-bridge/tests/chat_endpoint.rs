@@ -486,3 +486,45 @@ fn a_chat_plan_request_gets_the_whole_plan() {
         }
     }
 }
+
+/// ReAct over the chat endpoint: a request without thinking whose answer opens with
+/// `Thought:` gets the visible thought, then the action line, on every dialect that
+/// continues the assistant's message; on the generic one (no continuation, so nothing is
+/// opened) the synthetic model answers with the action line alone.
+#[test]
+fn a_chat_request_that_opens_a_thought_reasons_aloud_then_acts() {
+    let s = short_thinker(|c| {
+        c.p_direct = Some(1.0);
+        c.thought_median_tokens = 25.0;
+    });
+    for d in DIALECTS {
+        let mut req = ThinkRequest::from_template(
+            Template::Plain,
+            None,
+            &common::user_message(1),
+            &Delimiters::default(),
+            1,
+        );
+        req.thinking = false;
+        req.c_output = 60;
+        req.answer_prefix = pace_llm_bridge::oracle::THOUGHT_PREFIX.into();
+        let out = session(&s, d, |_| {})
+            .think(&req)
+            .unwrap_or_else(|e| panic!("{d:?}: {e}"));
+        let at = out.answer.rfind("Action:").expect("an action line");
+        let words = out.answer[..at].split_whitespace().count();
+        if d.continues_final_message() {
+            assert!(words >= 25, "{d:?}: {:?}", out.answer);
+            assert_eq!(
+                pace_llm_bridge::oracle::parse_action(&out.answer),
+                Some("pick(robot1, lettuce1)"),
+                "{d:?}: {:?}",
+                out.answer
+            );
+        } else {
+            // (The generic dialect cannot turn thinking off either: the model answers
+            // after an empty thought, with p_floor, not p_direct.)
+            assert_eq!(words, 0, "{d:?}: {:?}", out.answer);
+        }
+    }
+}

@@ -698,6 +698,57 @@ fn a_plan_line_probability_replaces_the_answers_for_plans_only() {
     assert!(bad.unwrap_err().to_string().contains("plan_line_p"));
 }
 
+/// A request without a thinking block whose answer opens with `Thought:` (ReAct) gets a
+/// visible thought of the configured length, then its `Action:` line; the virtual model
+/// gives the same answer (the chat endpoint: `chat_endpoint.rs`).
+#[test]
+fn a_request_that_opens_a_thought_reasons_aloud_then_acts() {
+    use pace_llm_bridge::synthetic::VirtualModel;
+    let cfg = |c: &mut SyntheticConfig| {
+        c.tokens_per_s = 0.0;
+        c.think_sigma = 0.0;
+        c.thought_median_tokens = 30.0;
+        c.p_direct = Some(1.0);
+    };
+    let srv = server(cfg);
+    let mut vcfg = SyntheticConfig::default();
+    cfg(&mut vcfg);
+    let mut model = VirtualModel::new(vcfg, Arc::new(TestOracle)).unwrap();
+    let mut req = ThinkRequest::new(
+        Template::Plain.apply(None, &user_message(4), &Delimiters::default()),
+        1,
+    );
+    req.thinking = false;
+    req.c_output = 30 + 12;
+    req.answer_prefix = pace_llm_bridge::oracle::THOUGHT_PREFIX.into();
+    let real = target(&srv).session().think(&req).unwrap();
+    let virt = model.think(&req, None).unwrap().outcome;
+    assert_eq!(
+        (&virt.answer, virt.answer_tokens),
+        (&real.answer, real.answer_tokens)
+    );
+    assert!(real.answer.starts_with("Thought:"), "{:?}", real.answer);
+    let (thought, action) = real.answer["Thought:".len()..]
+        .split_once('\n')
+        .expect("a line break after the thought");
+    assert_eq!(thought.split_whitespace().count(), 30, "{thought:?}");
+    assert_eq!(
+        pace_llm_bridge::oracle::parse_action(action),
+        Some("pick(robot1, lettuce1)")
+    );
+    assert_eq!(srv.stats().log[0].right, Some(true));
+    // A cap below the thought: the answer ends inside it, with no action.
+    req.c_output = 10;
+    let short = target(&srv).session().think(&req).unwrap();
+    assert_eq!(pace_llm_bridge::oracle::parse_action(&short.answer), None);
+    // Without the opening, no thought: the answer is the action line alone.
+    req.c_output = 42;
+    req.answer_prefix = "Action:".into();
+    let plain = target(&srv).session().think(&req).unwrap();
+    assert!(!plain.answer.contains("Thought:"), "{:?}", plain.answer);
+    assert!(plain.answer_tokens < 10, "{plain:?}");
+}
+
 /// A cut of a virtual thought keeps the tokens due before it and asks for the answer
 /// with the early-stopping sentence; its timeline follows the rate model.
 #[test]

@@ -28,6 +28,7 @@ fn prompt_and_choices() -> (String, Vec<String>) {
         feedback: None,
         budget_text: None,
         plan: false,
+        thought: false,
     });
     let mut choices = valid;
     choices.push(r#"say(robot1, "a\b" [c])"#.into());

@@ -189,6 +189,9 @@ fn unknown_names_are_refused_before_anything_runs() {
         ("seed", "--seeds", "43"),
         ("profile", "--profile", "strong"),
         ("clock", "--clock", "wall"),
+        ("rt policy", "--rt", "fast"),
+        // Virtual time has no real-time threads to apply a policy to.
+        ("rt in virtual time", "--rt", "warn"),
     ] {
         let d = tmp(&format!("unknown-{what}"));
         let code = pace(&["eval", flag, value, "--out", d.to_str().unwrap(), "--quiet"]);
@@ -308,5 +311,47 @@ fn real_time_episodes_and_gantt_charts() {
         "--quiet",
     ];
     assert_eq!(pace(&virt), 1);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// Two real-time workers under `--rt warn` run their execution threads on cores of their
+/// own (on a machine with at least two cores).
+#[test]
+fn real_time_workers_get_execution_cores_of_their_own() {
+    if pace_drivers::rt::online_cores() < 2 {
+        eprintln!("skipped: one core");
+        return;
+    }
+    let d = tmp("real-jobs");
+    let args = [
+        "eval",
+        "--clock",
+        "real",
+        "--time-scale",
+        "0.005",
+        "--methods",
+        "pace,react",
+        "--tasks",
+        "0",
+        "--seeds",
+        "42,84",
+        "--jobs",
+        "2",
+        "--rt",
+        "warn",
+        "--out",
+        d.to_str().unwrap(),
+        "--quiet",
+    ];
+    assert_eq!(pace(&args), 0);
+    let rows = lines(&d);
+    assert_eq!(rows.len(), 4);
+    let cores: std::collections::BTreeSet<u64> = rows
+        .iter()
+        .map(|r| r["metrics"]["exec_ran_on"].as_u64().expect("a pinned core"))
+        .collect();
+    // Worker 0 pins to core 0, worker 1 to core 1; each takes an episode from the queue
+    // of four as it starts.
+    assert_eq!(cores, [0, 1].into_iter().collect(), "{rows:?}");
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -58,8 +58,9 @@ pub struct CalibrateArgs {
     /// Start from this profile's parameters.
     #[arg(long, default_value = "paper")]
     pub profile: String,
-    /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p, about
-    /// a minute; writes calibration-plans.md and .json). Default: every stage.
+    /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p) or
+    /// `react` (thought_median_tokens); about a minute each; writes
+    /// calibration-STAGE.md and .json. Default: every stage.
     #[arg(long)]
     pub only: Option<String>,
 }
@@ -94,12 +95,18 @@ pub struct EvalArgs {
     /// nothing but rounding; 0.01 in real time).
     #[arg(long)]
     pub time_scale: Option<f64>,
-    /// Episodes in parallel (default: every core in virtual time; 1 in real time, because
-    /// each episode pins its execution thread and watchdog to core 0 and its reasoning
-    /// thread to core 1, and two episodes on one core 0 would delay each other's
-    /// execution cycles: the jitter a real-time table measures).
+    /// Episodes in parallel (default: every core in virtual time; 1 in real time). In
+    /// real time worker w runs its episodes' execution thread and watchdog on core
+    /// w mod cores and their reasoning thread on the next one, pinned and prioritised
+    /// under `--rt warn|strict`: with `--jobs 2 --rt warn` on 2 cores each execution
+    /// thread has a core of its own and preempts the other episode's reasoning there
+    /// (bench/EVAL.md measures the jitter of both).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Real-time policy of the real-time episodes' execution threads: off (default, as
+    /// `pace run`), warn or strict.
+    #[arg(long, default_value = "off")]
+    pub rt: String,
     /// How budgets are enforced: `paper` (in tokens only, with the fixed 0.2 s overhead,
     /// as the paper ran its methods: `deadline_cut = false`, `budget.live_overhead =
     /// false`) or `executive` (the presets as `pace run` runs them: the watchdog also cuts
@@ -217,6 +224,10 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
             .unwrap_or(1),
         (None, EvalClock::Real) => 1,
     };
+    let rt: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
+    if rt != pace_drivers::rt::RtPolicy::Off && clock == EvalClock::Virtual {
+        return Err("--rt applies to --clock real (virtual time has no real-time threads)".into());
+    }
     let endpoint = Endpoint::parse(&a.endpoint)
         .ok_or_else(|| format!("unknown --endpoint {} (completions or chat)", a.endpoint))?;
     let (model, server) = match &a.server {
@@ -242,6 +253,7 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
             clock,
             time_scale,
             jobs,
+            rt,
             model,
             server,
             gantt: a.gantt,
@@ -327,39 +339,44 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    match a.only.as_deref() {
-        None => {}
-        Some("plans") => {
-            std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-            let started = std::time::Instant::now();
-            let p = crate::eval::calibrate::fit_plans(&start, workers, |line| {
-                eprintln!("pace eval calibrate: {line}")
-            })
-            .map_err(|e| e.to_string())?;
-            let md = format!(
-                "# Calibration of the synthetic model: the plan stage only (`pace eval calibrate --only plans`)\n\nOn top of the `{}` profile as it stands; {:.0} s of wall time.\n\n{}",
-                a.profile,
-                started.elapsed().as_secs_f64(),
-                crate::eval::calibrate::plans_md(&p)
-            );
-            for (name, text) in [
-                ("calibration-plans.md", md.clone()),
-                (
-                    "calibration-plans.json",
-                    serde_json::to_string_pretty(&p).unwrap_or_default(),
-                ),
-            ] {
-                let path = a.out.join(name);
-                std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    if let Some(stage) = a.only.as_deref() {
+        use crate::eval::calibrate::{fit_plans, fit_react, plans_md, react_md};
+        let progress = |line: &str| eprintln!("pace eval calibrate: {line}");
+        let started = std::time::Instant::now();
+        let (section, json) = match stage {
+            "plans" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let p = fit_plans(&start, workers, progress).map_err(|e| e.to_string())?;
+                (plans_md(&p), serde_json::to_string_pretty(&p))
             }
-            println!("{md}");
-            return Ok(ExitCode::SUCCESS);
+            "react" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let t = fit_react(&start, workers, progress).map_err(|e| e.to_string())?;
+                (react_md(&t), serde_json::to_string_pretty(&t))
+            }
+            other => {
+                return Err(format!(
+                    "--only {other}: the stages that run alone are `plans` and `react`"
+                ));
+            }
+        };
+        let md = format!(
+            "# Calibration of the synthetic model: one stage (`pace eval calibrate --only {stage}`)\n\nOn top of the `{}` profile as it stands; {:.0} s of wall time.\n\n{section}",
+            a.profile,
+            started.elapsed().as_secs_f64(),
+        );
+        for (name, text) in [
+            (format!("calibration-{stage}.md"), md.clone()),
+            (
+                format!("calibration-{stage}.json"),
+                json.unwrap_or_default(),
+            ),
+        ] {
+            let path = a.out.join(name);
+            std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
         }
-        Some(other) => {
-            return Err(format!(
-                "--only {other}: the one stage that runs alone is `plans`"
-            ));
-        }
+        println!("{md}");
+        return Ok(ExitCode::SUCCESS);
     }
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let o = CalibrateOptions {

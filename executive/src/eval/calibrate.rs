@@ -272,6 +272,19 @@ pub struct PlanFit {
     pub episodes: usize,
 }
 
+/// The visible-thought fit ([`fit_react`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct ThoughtFit {
+    /// The fitted median length of a visible thought, tokens.
+    pub thought_median_tokens: f64,
+    /// The bisection's evaluations: (tokens, ReAct's thinking s per step).
+    pub evaluations: Vec<(f64, f64)>,
+    /// ReAct under the fitted value, every instance, against the paper.
+    pub checks: Vec<DirectCheck>,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
 /// The calibration's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
@@ -295,6 +308,8 @@ pub struct Calibration {
     pub success_objective: (f64, usize),
     /// Open-loop plan fit.
     pub plans: PlanFit,
+    /// ReAct's visible-thought fit.
+    pub react: ThoughtFit,
     /// Wall seconds.
     pub wall_s: f64,
     /// Episodes run.
@@ -709,16 +724,21 @@ pub fn calibrate(
         paper: paper::MAIN[2].1.sr,
         simulated: success_pct(&d),
     }];
-    // 5. Open-loop plans, on top of everything else.
+    // 5. Open-loop plans and ReAct's visible thought, on top of everything else (each
+    // touches only requests without a thinking block).
     let plans = fit_plans(&fitted, o.workers, &mut progress)?;
     episodes += plans.episodes;
+    let react = fit_react(&fitted, o.workers, &mut progress)?;
+    episodes += react.episodes;
     let fitted = ModelParams {
         plan_line_p: Some(plans.plan_line_p),
+        thought_median_tokens: Some(react.thought_median_tokens),
         ..fitted
     };
     Ok(Calibration {
         direct: direct_check,
         plans,
+        react,
         params: fitted,
         time,
         time_objective: (time_obj, time_evals),
@@ -852,6 +872,98 @@ pub fn fit_plans(
     })
 }
 
+/// Fits `thought_median_tokens` on top of `params`: ReAct on every instance, bisection
+/// (on the logarithm, 1 to 4096 tokens) until its thinking seconds per step are the
+/// paper's 109.24 / 32.74 = 3.34 s. ReAct's thinking is its whole request: no thinking
+/// block, the visible thought and the action line.
+pub fn fit_react(
+    params: &ModelParams,
+    workers: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<ThoughtFit, EvalError> {
+    let all = instances(usize::MAX)?;
+    let react = Arc::new(paper_method("react").map_err(EvalError::Options)?);
+    let row = paper::MAIN[2].1;
+    let target = row.think_s / row.steps;
+    let with = |tokens: f64| ModelParams {
+        thought_median_tokens: Some(tokens),
+        ..params.clone()
+    };
+    let mut episodes = 0usize;
+    let mut evaluations = Vec::new();
+    let (log_tokens, _) = bisect_rising(
+        |x| {
+            let tokens = x.exp();
+            let sums = run_batch(
+                &jobs_for(std::slice::from_ref(&react), &all, 0),
+                &with(tokens),
+                workers,
+            )?;
+            episodes += sums.len();
+            let per_step = per_step(&sums).0;
+            progress(&format!(
+                "thought fit: {tokens:.0} tokens: ReAct {per_step:.2} s per step"
+            ));
+            evaluations.push((tokens, per_step));
+            Ok(per_step)
+        },
+        (0.0, 4096f64.ln()),
+        target,
+        12,
+    )?;
+    let tokens = log_tokens.exp();
+    let sums = run_batch(&jobs_for(&[react], &all, 0), &with(tokens), workers)?;
+    episodes += sums.len();
+    let (steps, _) = mean_sd_steps(&sums);
+    let check = |what: &str, paper: f64, simulated: f64| DirectCheck {
+        what: what.into(),
+        paper,
+        simulated,
+    };
+    let n = sums.len().max(1) as f64;
+    let checks = vec![
+        check("ReAct think s per step", target, per_step(&sums).0),
+        check(
+            "ReAct think s",
+            row.think_s,
+            sums.iter().map(|s| s.think_s).sum::<f64>() / n,
+        ),
+        check("ReAct steps", row.steps, steps),
+        check("ReAct SR %", row.sr, success_pct(&sums)),
+        check(
+            "ReAct pipeline s",
+            row.pipeline_s,
+            sums.iter().map(|s| s.pipeline_measured_s).sum::<f64>() / n,
+        ),
+    ];
+    Ok(ThoughtFit {
+        thought_median_tokens: tokens,
+        evaluations,
+        checks,
+        episodes,
+    })
+}
+
+/// The thought fit's section of `calibration.md` (also the report of `--only react`).
+pub fn react_md(t: &ThoughtFit) -> String {
+    let mut out = format!(
+        "## 6. ReAct's visible thought (thought_median_tokens)\n\nBisection on the median length of the thought ReAct writes before its action (lognormal with think_sigma), until ReAct's thinking seconds per step on every instance are the paper's: {:.1} tokens ({} evaluations, {} episodes). Checked on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n",
+        t.thought_median_tokens,
+        t.evaluations.len(),
+        t.episodes
+    );
+    for d in &t.checks {
+        let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
+    }
+    out.push_str("\n| tokens | ReAct think s per step |\n|---|---|\n");
+    let mut ev = t.evaluations.clone();
+    ev.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (x, s) in ev {
+        let _ = writeln!(out, "| {x:.1} | {s:.2} |");
+    }
+    out
+}
+
 /// The plan fit's section of `calibration.md` (also the whole report of `--only plans`).
 pub fn plans_md(p: &PlanFit) -> String {
     let mut out = format!(
@@ -945,6 +1057,8 @@ pub fn report_md(c: &Calibration) -> String {
     }
     out.push('\n');
     out.push_str(&plans_md(&c.plans));
+    out.push('\n');
+    out.push_str(&react_md(&c.react));
     out
 }
 

@@ -84,8 +84,12 @@ pub struct EvalPlan {
     /// Wall seconds per nominal second (real time; 1 in virtual time, where it only
     /// scales the model's rates and the action durations together).
     pub time_scale: f64,
-    /// Worker threads.
+    /// Worker threads. In real time worker w pins its episodes' execution thread and
+    /// watchdog to core w mod cores and their reasoning thread to the next core (when
+    /// `rt` is not off), so two workers never share an execution core on 2 cores.
     pub jobs: usize,
+    /// Real-time policy of the real-time episodes' execution threads (off, warn, strict).
+    pub rt: pace_drivers::rt::RtPolicy,
     /// The synthetic model (`None` with a real server).
     pub model: Option<ModelParams>,
     /// A real server.
@@ -257,13 +261,13 @@ pub fn execute(plan: &EvalPlan, store: &mut Store) -> Result<RunReport, EvalErro
     let commit = env!("PACE_COMMIT");
 
     let outcome = std::thread::scope(|scope| -> Result<(), EvalError> {
-        for _ in 0..plan.jobs.max(1) {
+        for worker in 0..plan.jobs.max(1) {
             let (rx, tx, stop) = (job_rx.clone(), done_tx.clone(), stop.clone());
             scope.spawn(move || {
                 while !stop.load(Ordering::Relaxed) {
                     let Ok(job) = rx.recv() else { break };
                     let t = Instant::now();
-                    let r = run_one(plan, &job, &stop);
+                    let r = run_one(plan, &job, &stop, worker);
                     if tx.send((job, r, t.elapsed().as_secs_f64())).is_err() {
                         break;
                     }
@@ -372,7 +376,18 @@ fn progress_bar(visible: bool, n: u64) -> indicatif::ProgressBar {
     bar
 }
 
-fn run_one(plan: &EvalPlan, job: &Job, stop: &Arc<AtomicBool>) -> Result<Summary, EpisodeError> {
+/// The execution and reasoning cores of real-time worker `worker` on `cores` cores.
+pub fn worker_cores(worker: usize, cores: usize) -> (usize, usize) {
+    let cores = cores.max(1);
+    (worker % cores, (worker + 1) % cores)
+}
+
+fn run_one(
+    plan: &EvalPlan,
+    job: &Job,
+    stop: &Arc<AtomicBool>,
+    worker: usize,
+) -> Result<Summary, EpisodeError> {
     let m = &plan.methods[job.method];
     let mut method = m.config.clone();
     method.name = m.name.clone();
@@ -394,6 +409,9 @@ fn run_one(plan: &EvalPlan, job: &Job, stop: &Arc<AtomicBool>) -> Result<Summary
             Ok(run_virtual(&spec, setup)?)
         }
         EvalClock::Real => {
+            spec.rt = plan.rt;
+            (spec.exec_core, spec.reason_core) =
+                worker_cores(worker, pace_drivers::rt::online_cores());
             let _server = match (&plan.server, &plan.model) {
                 (Some(s), _) => {
                     spec.server = s.clone();
@@ -409,5 +427,21 @@ fn run_one(plan: &EvalPlan, job: &Job, stop: &Arc<AtomicBool>) -> Result<Summary
             };
             Ok(run_episode(&spec)?)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::worker_cores;
+
+    #[test]
+    fn workers_take_execution_cores_in_turn_and_reason_on_the_next() {
+        assert_eq!(worker_cores(0, 2), (0, 1));
+        assert_eq!(worker_cores(1, 2), (1, 0));
+        assert_eq!(worker_cores(2, 2), (0, 1));
+        assert_eq!(worker_cores(3, 4), (3, 0));
+        // One core: everything on it.
+        assert_eq!(worker_cores(5, 1), (0, 0));
+        assert_eq!(worker_cores(1, 0), (0, 0));
     }
 }

@@ -115,6 +115,10 @@ pub struct EpisodeMetrics {
     pub trace_lost: u64,
     /// Bus messages that did not decode.
     pub decode_errors: u64,
+    /// The core the execution thread ran on at its end (real time; pinned unless `--rt
+    /// off`). Absent from rows written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exec_ran_on: Option<usize>,
 }
 
 impl EpisodeMetrics {
@@ -154,6 +158,7 @@ impl EpisodeMetrics {
             cut_total_p99_us: s.cut_total_us.p99,
             trace_lost: s.trace_lost,
             decode_errors: s.decode_errors,
+            exec_ran_on: s.cores.exec_ran_on,
         }
     }
 }
@@ -505,6 +510,7 @@ mod tests {
                 cut_total_p99_us: 0.0,
                 trace_lost: 0,
                 decode_errors: 0,
+                exec_ran_on: None,
             },
         }
     }

@@ -232,7 +232,12 @@ impl ReasonCore {
                         self.history.push_back((
                             plan.job,
                             History {
-                                reasoning: o.thinking,
+                                // A method that reasons aloud keeps its visible thought.
+                                reasoning: if o.thinking.is_empty() {
+                                    prompt::visible_thought(&o.answer).to_string()
+                                } else {
+                                    o.thinking
+                                },
                                 action: p.action_text(&a),
                             },
                         ));
@@ -506,6 +511,9 @@ fn request(
     let budget_text = plan.budget_text();
     // Open loop: the one request asks for the whole plan.
     let whole_plan = cfg.method.open_loop();
+    // A request without a thinking block of a method that reasons aloud (ReAct).
+    let thinks = plan.think && cfg.template.thinks() && plan.hard_cap > 0;
+    let aloud = !whole_plan && !thinks && cfg.method.max_thought_tokens > 0;
     let user = prompt::user_message(&PromptParts {
         goal: p.goal_description(),
         observation: &obs,
@@ -514,6 +522,7 @@ fn request(
         feedback,
         budget_text: budget_text.as_deref(),
         plan: whole_plan,
+        thought: aloud,
     });
     let system = if whole_plan {
         prompt::SYSTEM_PLAN
@@ -541,6 +550,11 @@ fn request(
     if whole_plan {
         req.answer_prefix = pace_llm_bridge::oracle::PLAN_PREFIX.into();
         req.c_output = cfg.method.max_plan_tokens.max(1);
+    } else if aloud {
+        // The thought, then the action line; unconstrained (a choice would cover the
+        // thought too).
+        req.answer_prefix = pace_llm_bridge::oracle::THOUGHT_PREFIX.into();
+        req.c_output = req.c_output.saturating_add(cfg.method.max_thought_tokens);
     } else {
         req.answer_prefix = "Action:".into();
         // The valid actions were listed for the prompt already; the answer may name only
@@ -713,6 +727,61 @@ mod tests {
                 .request(&plan(3, 3, GrantReason::Misprediction), &state)
                 .1
         );
+    }
+
+    #[test]
+    fn react_reasons_aloud_unconstrained_and_its_thought_is_the_next_history() {
+        let (closed, state) = core();
+        let mut cfg = closed.cfg.clone();
+        cfg.method = MethodConfig {
+            constrain_answers: true,
+            ..MethodConfig::preset("react").unwrap()
+        };
+        let mut core = ReasonCore::new(cfg);
+        let first = ThinkPlan {
+            think: false,
+            tier: None,
+            ..plan(5, 0, GrantReason::First)
+        };
+        let (req, _) = core.request(&first, &state);
+        assert!(!req.thinking);
+        assert_eq!(req.answer_prefix, "Thought:");
+        assert_eq!(
+            req.c_output,
+            core.cfg.method.budget.c_output + crate::config::REACT_THOUGHT_TOKENS
+        );
+        assert!(
+            req.answer_choices.is_empty(),
+            "a thought is never constrained"
+        );
+        assert!(req.prompt.contains(prompt::THOUGHT_INSTRUCTION));
+        let action = first_valid(&core, &state);
+        let mut out = Proposal::for_plan(&first, ProposalKind::ServerError, MonoTime(1));
+        core.conclude(
+            &first,
+            &state,
+            Ok(outcome(
+                &format!("Thought: the bread goes first\nAction: {action}\n"),
+                "",
+                StopReason::NoThinking,
+            )),
+            &mut out,
+        );
+        assert_eq!(out.kind, ProposalKind::Valid);
+        let later = ThinkPlan {
+            history_job: Some(JobId(5)),
+            ..first
+        };
+        let prompt = core.request(&later, &state).0.prompt;
+        assert!(
+            prompt.contains("Reasoning: the bread goes first\n"),
+            "{prompt}"
+        );
+        // A method that thinks in a block does not also reason aloud.
+        let (pace, _) = self::core();
+        let (req, _) = pace.request(&plan(1, 0, GrantReason::First), &state);
+        assert_eq!(req.answer_prefix, "Action:");
+        assert!(!req.prompt.contains(prompt::THOUGHT_INSTRUCTION));
     }
 
     #[test]

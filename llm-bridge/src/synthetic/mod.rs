@@ -26,7 +26,9 @@ pub use profile::{ModelParams, Profile};
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
 use crate::error::{ApiError, ErrorCode, ServeError};
-use crate::oracle::{Oracle, OracleReply, PLAN_PREFIX, is_plan_request, valid_actions_block};
+use crate::oracle::{
+    Oracle, OracleReply, PLAN_PREFIX, THOUGHT_PREFIX, is_plan_request, valid_actions_block,
+};
 use crate::template::Delimiters;
 use http::Out;
 use model::{Choice, count_think_tokens, fnv, plan_step, think_token};
@@ -111,6 +113,10 @@ pub struct SyntheticConfig {
     /// Probability of the right answer of a request that does not think at all (a
     /// non-thinking mode, as Qwen3's; `None`: `p_floor`, as after 0 thinking tokens).
     pub p_direct: Option<f64>,
+    /// Median length of a visible thought (lognormal with `think_sigma`), tokens: what a
+    /// request whose answer opens with `Thought:` (ReAct, no thinking block) writes
+    /// before its `Action:` line.
+    pub thought_median_tokens: f64,
     /// Probability that one line of an open-loop plan is the oracle's (`None`: the
     /// answer's own probability, p(t) or `p_direct`). A plan written in one go is not a
     /// closed-loop answer repeated: its lines are fitted on their own, to IO's steps.
@@ -201,6 +207,7 @@ impl Default for SyntheticConfig {
             tau_tokens: 600.0,
             p_direct: None,
             plan_line_p: None,
+            thought_median_tokens: 40.0,
             invalid_share: 0.25,
             model_name: "pace-synthetic".into(),
             delimiters: Delimiters::default(),
@@ -248,6 +255,9 @@ impl SyntheticConfig {
         }
         if self.delimiters.think_start.is_empty() || self.delimiters.think_end.is_empty() {
             return bad("delimiters must not be empty");
+        }
+        if !(self.thought_median_tokens.is_finite() && self.thought_median_tokens >= 1.0) {
+            return bad("thought_median_tokens must be >= 1");
         }
         if self.chunk_tokens == 0 {
             return bad("chunk_tokens must be >= 1");
@@ -461,6 +471,33 @@ pub(crate) fn unreadable_prompt(e: &crate::OracleError) -> ApiError {
     }
 }
 
+/// What a request's prompt (or continued assistant message) already opened
+/// (`ThinkRequest::answer_prefix`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Opening {
+    /// Nothing: the model writes the whole answer.
+    Nothing,
+    /// The answer line (`Action:`, or `Plan:` for a plan request): the model writes the
+    /// rest of it.
+    Answer,
+    /// A visible thought (`Thought:`): the model reasons aloud, then writes its
+    /// `Action:` line.
+    Thought,
+}
+
+impl Opening {
+    fn of(text: &str) -> Self {
+        let t = text.trim_end();
+        if t.ends_with("Action:") || t.ends_with(PLAN_PREFIX) {
+            Opening::Answer
+        } else if t.ends_with(THOUGHT_PREFIX) {
+            Opening::Thought
+        } else {
+            Opening::Nothing
+        }
+    }
+}
+
 /// The token plan of one request.
 struct Gen {
     mode: &'static str,
@@ -602,12 +639,11 @@ fn content_text(v: &Value) -> String {
 
 /// Reads a chat request's messages as the model sees them: the user part (system and
 /// last user message, trimmed), what the model already said after the thinking start
-/// (`None`: not thinking), whether the answer line is already open, and the prefix-cache
-/// key.
+/// (`None`: not thinking), what the request already opened, and the prefix-cache key.
 fn read_chat(
     cfg: &SyntheticConfig,
     v: &Value,
-) -> Result<(String, Option<String>, bool, String), String> {
+) -> Result<(String, Option<String>, Opening, String), String> {
     let msgs = v["messages"]
         .as_array()
         .ok_or("messages must be an array")?;
@@ -648,16 +684,16 @@ fn read_chat(
     };
     let (after, opens) = match (cont, last_assistant) {
         (true, Some(a)) => {
-            let opens = a.trim_end().ends_with("Action:") || a.trim_end().ends_with(PLAN_PREFIX);
+            let opens = Opening::of(&a);
             match a.find(&d.think_start) {
                 Some(i) => (Some(a[i + d.think_start.len()..].to_string()), opens),
                 None => (None, opens),
             }
         }
         _ => match fallback {
-            Some(f) => (Some(f.to_string()), false),
-            None if thinking => (Some(String::new()), false),
-            None => (None, false),
+            Some(f) => (Some(f.to_string()), Opening::Nothing),
+            None if thinking => (Some(String::new()), Opening::Nothing),
+            None => (None, Opening::Nothing),
         },
     };
     let key = format!("{user_part}{}", after.as_deref().unwrap_or(""));
@@ -1109,19 +1145,26 @@ fn plan_request(
     };
     // A request that already opens the answer (`ThinkRequest::answer_prefix`): an answer
     // request ending in `Action:`, or a plan request (not thinking) ending in `Plan:`.
+    // A request without a thinking block (or after one) that ends in `Thought:` asks the
+    // model to reason aloud before its `Action:` line.
     let answering = after.is_some_and(|t| t.contains(&d.think_end));
-    let strip_action = if is_plan_request(user) {
-        let thinking = after.is_some() && !answering;
-        !thinking && prompt.trim_end().ends_with(PLAN_PREFIX)
+    let thinking = after.is_some() && !answering;
+    let tail = prompt.trim_end();
+    let opening = if is_plan_request(user) && !thinking && tail.ends_with(PLAN_PREFIX)
+        || !is_plan_request(user) && answering && tail.ends_with("Action:")
+    {
+        Opening::Answer
+    } else if !thinking && tail.ends_with(THOUGHT_PREFIX) {
+        Opening::Thought
     } else {
-        answering && prompt.trim_end().ends_with("Action:")
+        Opening::Nothing
     };
     plan_parts(
         cfg,
         oracle,
         user,
         after,
-        strip_action,
+        opening,
         thinking_budget,
         req_seed,
         allowed,
@@ -1130,8 +1173,8 @@ fn plan_request(
 
 /// Draws everything the model will emit for a user part and what follows the thinking
 /// start (`None`: no thinking block; with the end delimiter: an answer request).
-/// `opens_answer`: the request already opened the answer line (`Action:`, or `Plan:` for
-/// a plan request). A user part with [`crate::oracle::PLAN_MARKER`] asks for the whole plan: the oracle's
+/// `opening`: what the request already opened (the answer line, `Action:` or `Plan:` for
+/// a plan request, or a visible thought, `Thought:`). A user part with [`crate::oracle::PLAN_MARKER`] asks for the whole plan: the oracle's
 /// plan, each action kept with the probability of a right answer (see SYNTHETIC.md).
 /// `allowed`: the answer is exactly one of these texts (a constraint; the thought stays
 /// free, as on servers whose grammar waits for the reasoning end).
@@ -1141,7 +1184,7 @@ fn plan_parts(
     oracle: &dyn Oracle,
     user: &str,
     after: Option<&str>,
-    opens_answer: bool,
+    opening: Opening,
     thinking_budget: Option<u32>,
     req_seed: u64,
     allowed: Option<&[String]>,
@@ -1226,9 +1269,15 @@ fn plan_parts(
         }
     };
     // A prompt that already opens the answer line (`ThinkRequest::answer_prefix`) gets
-    // only the rest of it.
-    if opens_answer && g.mode != "think" {
+    // only the rest of it; one that opens a thought gets the thought first.
+    if opening == Opening::Answer && g.mode != "think" {
         answer.remove(0);
+    }
+    if opening == Opening::Thought && g.mode != "think" {
+        let n = model::thought_length(cfg, base);
+        g.tail
+            .extend((0..n).map(|i| format!(" {}", think_token(base ^ 0x7407, i))));
+        g.tail.push("\n".into());
     }
     g.tail.extend(answer);
     Ok(g)

@@ -130,6 +130,15 @@ pub(crate) fn plan_step(cfg: &SyntheticConfig, base: u64, user: &str) -> StepPla
     }
 }
 
+/// Length of a visible thought (a request whose answer opens with `Thought:`): lognormal
+/// around `thought_median_tokens` with `think_sigma`, clamped to [1, `think_max_tokens`].
+pub(crate) fn thought_length(cfg: &SyntheticConfig, base: u64) -> u32 {
+    let mut r = Rng::new(base ^ 0x7407_7407);
+    (cfg.thought_median_tokens * (cfg.think_sigma * r.normal()).exp())
+        .clamp(1.0, cfg.think_max_tokens)
+        .round() as u32
+}
+
 /// Probability of the right answer after `t` thinking tokens.
 pub(crate) fn p_correct(cfg: &SyntheticConfig, t: u32) -> f64 {
     let x = f64::from(t) / cfg.tau_tokens.max(1e-9);

@@ -46,6 +46,10 @@ pub struct ModelParams {
     /// own probability). Absent from older stores' identities, which had none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_line_p: Option<f64>,
+    /// Median length of a visible thought (ReAct's `Thought:` before its action), tokens
+    /// (`None`: the server's default, 40).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thought_median_tokens: Option<f64>,
     /// Share of wrong answers that are invalid strings.
     pub invalid_share: f64,
 }
@@ -121,6 +125,9 @@ impl Profile {
                 // `pace eval calibrate --only plans` on 2026-12-22, on the values above
                 // (bench/results/calibration_plans_2026-12-22/).
                 plan_line_p: Some(0.7578125),
+                // `pace eval calibrate --only react`, 2026-12-22, on the values above
+                // (bench/results/calibration_react_2026-12-22/).
+                thought_median_tokens: Some(250.5),
                 ..defaults
             },
         }
@@ -150,6 +157,9 @@ impl ModelParams {
             tau_tokens: cfg.tau_tokens,
             p_direct: cfg.p_direct,
             plan_line_p: cfg.plan_line_p,
+            thought_median_tokens: (cfg.thought_median_tokens
+                != SyntheticConfig::default().thought_median_tokens)
+                .then_some(cfg.thought_median_tokens),
             invalid_share: cfg.invalid_share,
         }
     }
@@ -171,6 +181,9 @@ impl ModelParams {
             tau_tokens: self.tau_tokens,
             p_direct: self.p_direct,
             plan_line_p: self.plan_line_p,
+            thought_median_tokens: self
+                .thought_median_tokens
+                .unwrap_or(SyntheticConfig::default().thought_median_tokens),
             invalid_share: self.invalid_share,
             ..SyntheticConfig::default()
         }
@@ -209,6 +222,11 @@ impl ModelParams {
             {
                 return Err(format!("{name} must lie in [0, 1] (got {p})"));
             }
+        }
+        if let Some(t) = self.thought_median_tokens
+            && !(t.is_finite() && t >= 1.0)
+        {
+            return Err(format!("thought_median_tokens must be >= 1 (got {t})"));
         }
         for (name, v) in [
             ("ttft_base_s", self.ttft_base_s),
