@@ -261,11 +261,14 @@ pub fn wait_event(listener: &Listener<Svc>, deadline: MonoTime) -> Result<bool, 
     }
 }
 
-/// How long [`Iceoryx2Actuator::wait_for_news`] polls the state event before it sleeps
-/// on it. The execution thread waits for news only past a running action's expected
-/// end, when the end is due within tens of microseconds; a sleeping thread's wake-up by
-/// the notification costs a cross-core wake (about 1 ms at this VM's tail, where a timer
-/// wake-up is tens of microseconds: `bench/DRIVERS.md`), the poll none.
+/// How long the waits for one awaited message (an acknowledgement, an action's end) poll
+/// the event before they sleep on it, in all. The execution thread waits for news only
+/// past a running action's expected end, when the end is due within tens of
+/// microseconds; a sleeping thread's wake-up by the notification costs a cross-core wake
+/// (about 1 ms at this VM's tail, where a timer wake-up is tens of microseconds:
+/// `bench/DRIVERS.md`), the poll none. A budget, not a per-wait bound: a repeated wait
+/// that polled each time would keep a real-time thread on its core and starve an
+/// actuator process there.
 pub const NEWS_SPIN: Nanos = Nanos::from_millis(1);
 
 /// How long [`Actuator::reset`] waits for its acknowledgement.
@@ -362,6 +365,9 @@ pub struct Iceoryx2Actuator<C: Clock = MonotonicClock> {
     /// waits, then they sleep. Without the bound a waiting real-time thread polls on and
     /// on, and an actuator process on the same core never runs to answer it.
     spin_left: Nanos,
+    /// The actuator process last checked by [`Self::poll_budget`] and whether it may run
+    /// on this thread's core (then no wait polls: the poller would keep it off the core).
+    peer_core: Option<(u32, bool)>,
 }
 
 impl<C: Clock> core::fmt::Debug for Iceoryx2Actuator<C> {
@@ -425,6 +431,7 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             pending: None,
             sent: 0,
             spin_left: NEWS_SPIN,
+            peer_core: None,
         };
         let real = MonotonicClock;
         let until = real.now() + me.cfg.connect_timeout;
@@ -539,6 +546,25 @@ impl<C: Clock> Iceoryx2Actuator<C> {
         }
     }
 
+    /// The polling budget a wait may spend now: nothing when the actuator process may run
+    /// on this thread's core (checked once per actuator process: two syscalls, no
+    /// allocation), else what is left of [`NEWS_SPIN`].
+    fn poll_budget(&mut self) -> &mut Nanos {
+        let pid = self.last.map_or(0, |m| m.pid);
+        let shares = match self.peer_core {
+            Some((p, shares)) if p == pid => shares,
+            _ => {
+                let shares = pid == 0 || crate::rt::may_share_core(pid);
+                self.peer_core = Some((pid, shares));
+                shares
+            }
+        };
+        if shares {
+            self.spin_left = Nanos::ZERO;
+        }
+        &mut self.spin_left
+    }
+
     fn refresh(&mut self) -> Result<ActuatorStatus, TransportFailure> {
         if let Some(since) = self.lost_since {
             self.status = ActuatorStatus::Lost { since };
@@ -599,11 +625,11 @@ impl<C: Clock> Iceoryx2Actuator<C> {
             // clock; with an injected mock clock it only paces the loop); polled first,
             // since the acknowledgement is one round trip away.
             let wait = until.saturating_since(now).min(Nanos::from_millis(1));
-            let _ = spin_then_wait(
-                &self.state_listener,
-                MonotonicClock.now() + wait,
-                &mut self.spin_left,
-            );
+            let until = MonotonicClock.now() + wait;
+            let budget = self.poll_budget();
+            let mut left = *budget;
+            let _ = spin_then_wait(&self.state_listener, until, &mut left);
+            self.spin_left = left;
         }
     }
 }
@@ -666,9 +692,13 @@ impl<C: Clock> Actuator for Iceoryx2Actuator<C> {
 
     /// Waits on the state event until `until` (`CLOCK_MONOTONIC`, whatever clock the
     /// liveness uses): first polling it for what is left of [`NEWS_SPIN`] since the last
-    /// command or change, then sleeping on it.
+    /// command or change (nothing if the actuator process may share this thread's
+    /// core), then sleeping on it.
     fn wait_for_news(&mut self, until: MonoTime) -> bool {
-        spin_then_wait(&self.state_listener, until, &mut self.spin_left).is_ok()
+        let mut left = *self.poll_budget();
+        let r = spin_then_wait(&self.state_listener, until, &mut left).is_ok();
+        self.spin_left = left;
+        r
     }
 
     /// A state message received after the loss ends it: the connection is live again

@@ -190,6 +190,25 @@ pub fn current_cpu() -> Option<usize> {
     usize::try_from(c).ok()
 }
 
+/// Whether process (or thread) `pid` may run on the core the calling thread runs on now:
+/// its affinity mask holds that core. `true` when either cannot be read, so a caller that
+/// would otherwise poll for `pid`'s answer sleeps instead.
+pub fn may_share_core(pid: u32) -> bool {
+    let (Some(cpu), Ok(pid)) = (current_cpu(), libc::pid_t::try_from(pid)) else {
+        return true;
+    };
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return true;
+    }
+    // SAFETY: an all-zero cpu_set_t is a valid empty set.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    // SAFETY: `set` is a valid cpu_set_t of the size passed; the call only writes it.
+    let rc =
+        unsafe { libc::sched_getaffinity(pid, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    // SAFETY: `cpu` is below CPU_SETSIZE (checked above) and `set` was initialised.
+    rc != 0 || unsafe { libc::CPU_ISSET(cpu, &set) }
+}
+
 // Checked against the online cores, not the process's affinity mask: on a robot computer
 // the execution core is isolated (`isolcpus=`, systemd `CPUAffinity=` of the
 // housekeeping cores), so it is outside the mask the process starts with, and
@@ -332,6 +351,54 @@ pub fn current_scheduling() -> (i32, i32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_process_pinned_elsewhere_does_not_share_the_callers_core() {
+        if online_cores() < 2 {
+            eprintln!("skipped: one core");
+            return;
+        }
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        let set_child = |cores: &[usize]| {
+            // SAFETY: an all-zero cpu_set_t is a valid empty set.
+            let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+            for &c in cores {
+                // SAFETY: `c` is a core below CPU_SETSIZE and `set` is initialised.
+                unsafe { libc::CPU_SET(c, &mut set) };
+            }
+            // SAFETY: `set` is a valid cpu_set_t of the size passed.
+            let rc = unsafe {
+                libc::sched_setaffinity(
+                    pid as libc::pid_t,
+                    core::mem::size_of::<libc::cpu_set_t>(),
+                    &set,
+                )
+            };
+            assert_eq!(rc, 0);
+        };
+        let from_core_0 = move || {
+            std::thread::spawn(move || {
+                assert!(core_affinity::set_for_current(core_affinity::CoreId {
+                    id: 0
+                }));
+                may_share_core(pid)
+            })
+            .join()
+            .unwrap()
+        };
+        set_child(&[1]);
+        assert!(!from_core_0());
+        set_child(&[0, 1]);
+        assert!(from_core_0());
+        // Unknown processes count as sharing.
+        assert!(may_share_core(u32::MAX));
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
 
     #[test]
     fn off_applies_nothing() {

@@ -100,7 +100,7 @@ pub struct EvalArgs {
     /// w mod cores and their reasoning thread on the next one, pinned and prioritised
     /// under `--rt warn|strict`: with `--jobs 2 --rt warn` on 2 cores each execution
     /// thread has a core of its own and preempts the other episode's reasoning there
-    /// (bench/EVAL.md measures the jitter of both).
+    /// (not yet measured against `--jobs 1`, so `--jobs 1` stays the default).
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Real-time policy of the real-time episodes' execution threads: off (default, as
