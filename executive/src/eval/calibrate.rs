@@ -944,44 +944,52 @@ pub fn fit_react(
     })
 }
 
-/// The thought fit's section of `calibration.md` (also the report of `--only react`).
-pub fn react_md(t: &ThoughtFit) -> String {
-    let mut out = format!(
-        "## 6. ReAct's visible thought (thought_median_tokens)\n\nBisection on the median length of the thought ReAct writes before its action (lognormal with think_sigma), until ReAct's thinking seconds per step on every instance are the paper's: {:.1} tokens ({} evaluations, {} episodes). Checked on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n",
-        t.thought_median_tokens,
-        t.evaluations.len(),
-        t.episodes
-    );
-    for d in &t.checks {
+/// A one-stage fit's tables: its checks against the paper, then its evaluations sorted
+/// by the parameter (`digits` decimals), under `header`.
+fn stage_tables(
+    checks: &[DirectCheck],
+    evaluations: &[(f64, f64)],
+    header: &str,
+    digits: usize,
+) -> String {
+    let mut out = String::from("| check | paper | simulated |\n|---|---|---|\n");
+    for d in checks {
         let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
     }
-    out.push_str("\n| tokens | ReAct think s per step |\n|---|---|\n");
-    let mut ev = t.evaluations.clone();
+    let _ = write!(out, "\n{header}\n|---|---|\n");
+    let mut ev = evaluations.to_vec();
     ev.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (x, s) in ev {
-        let _ = writeln!(out, "| {x:.1} | {s:.2} |");
+    for (x, v) in ev {
+        let _ = writeln!(out, "| {x:.digits$} | {v:.2} |");
     }
     out
 }
 
+/// The thought fit's section of `calibration.md` (also the report of `--only react`).
+pub fn react_md(t: &ThoughtFit) -> String {
+    format!(
+        "## 6. ReAct's visible thought (thought_median_tokens)\n\nBisection on the median length of the thought ReAct writes before its action (lognormal with think_sigma), until ReAct's thinking seconds per step on every instance are the paper's: {:.1} tokens ({} evaluations, {} episodes). Checked on every instance:\n\n{}",
+        t.thought_median_tokens,
+        t.evaluations.len(),
+        t.episodes,
+        stage_tables(
+            &t.checks,
+            &t.evaluations,
+            "| tokens | ReAct think s per step |",
+            1
+        )
+    )
+}
+
 /// The plan fit's section of `calibration.md` (also the whole report of `--only plans`).
 pub fn plans_md(p: &PlanFit) -> String {
-    let mut out = format!(
-        "## 5. Open-loop plans (plan_line_p)\n\nBisection on the probability that one line of a whole-plan answer is the oracle's, until IO's mean steps on every instance are the paper's: plan_line_p = {:.4} ({} evaluations, {} episodes). Checked with IO and IO+Think on every instance:\n\n| check | paper | simulated |\n|---|---|---|\n",
+    format!(
+        "## 5. Open-loop plans (plan_line_p)\n\nBisection on the probability that one line of a whole-plan answer is the oracle's, until IO's mean steps on every instance are the paper's: plan_line_p = {:.4} ({} evaluations, {} episodes). Checked with IO and IO+Think on every instance:\n\n{}",
         p.plan_line_p,
         p.evaluations.len(),
-        p.episodes
-    );
-    for d in &p.checks {
-        let _ = writeln!(out, "| {} | {:.2} | {:.2} |", d.what, d.paper, d.simulated);
-    }
-    out.push_str("\n| plan_line_p | IO steps |\n|---|---|\n");
-    let mut ev = p.evaluations.clone();
-    ev.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (x, s) in ev {
-        let _ = writeln!(out, "| {x:.4} | {s:.2} |");
-    }
-    out
+        p.episodes,
+        stage_tables(&p.checks, &p.evaluations, "| plan_line_p | IO steps |", 4)
+    )
 }
 
 /// `calibration.md`.
