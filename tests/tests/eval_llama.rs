@@ -20,7 +20,10 @@ fn an_eval_of_two_methods_runs_against_llama_server() {
         std::fs::write(
             &p,
             format!(
-                "base = \"{base}\"\nname = \"{name}\"\nstep_limit_factor = 0.2\nmax_exhausted = 20\n"
+                "base = \"{base}\"\nname = \"{name}\"\nstep_limit_factor = 0.2\nmax_exhausted = 20\n{}",
+                // ReAct's visible thought, short: the tiny model on one CPU writes about
+                // 30 tokens a second, and 1024 per try would take minutes.
+                if base == "react" { "max_thought_tokens = 48\n" } else { "" }
             ),
         )
         .unwrap();
