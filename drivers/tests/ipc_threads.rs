@@ -14,9 +14,21 @@ use pace_drivers::time::{MockClock, MonotonicClock, Nanos};
 use pace_drivers::timeline::{FaultPlan, TimeModel, TimelineConfig};
 
 fn spawn_server(prefix: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
+    let faults = FaultPlan::fail_steps(&[common::FAIL_STEP]).unwrap();
+    spawn_server_with(prefix, stop, faults, || {})
+}
+
+/// The conformance actuator served on a thread of its own, after `setup` ran there.
+fn spawn_server_with(
+    prefix: &str,
+    stop: Arc<AtomicBool>,
+    faults: FaultPlan,
+    setup: impl FnOnce() + Send + 'static,
+) -> std::thread::JoinHandle<u64> {
     let prefix = prefix.to_owned();
     let (tx, rx) = std::sync::mpsc::channel();
     let h = std::thread::spawn(move || {
+        setup();
         let w = common::world();
         let initial = w.initial_state();
         let sim = SimActuator::new(
@@ -25,7 +37,7 @@ fn spawn_server(prefix: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<
             MonotonicClock,
             TimelineConfig {
                 model: TimeModel::scaled(common::TIME_SCALE),
-                faults: FaultPlan::fail_steps(&[common::FAIL_STEP]).unwrap(),
+                faults,
                 ..TimelineConfig::default()
             },
         );
@@ -242,29 +254,9 @@ fn a_real_time_client_does_not_starve_an_actuator_on_its_own_core() {
         fifo,
         mlockall: RtPolicy::Off,
     };
-    let server = {
-        let (prefix, stop) = (prefix.clone(), stop.clone());
-        let (tx, rx) = std::sync::mpsc::channel();
-        let h = std::thread::spawn(move || {
-            let _ = apply(&on_core_0(RtPolicy::Off));
-            let w = common::world();
-            let initial = w.initial_state();
-            let sim = SimActuator::new(
-                w,
-                initial,
-                MonotonicClock,
-                TimelineConfig {
-                    model: TimeModel::scaled(common::TIME_SCALE),
-                    ..TimelineConfig::default()
-                },
-            );
-            let mut server = ActuatorServer::new(sim, ServerConfig::new(&prefix)).unwrap();
-            tx.send(()).unwrap();
-            server.run(&stop).unwrap().commands
-        });
-        rx.recv().unwrap();
-        h
-    };
+    let server = spawn_server_with(&prefix, stop.clone(), FaultPlan::default(), move || {
+        let _ = apply(&on_core_0(RtPolicy::Off));
+    });
     let client = {
         let prefix = prefix.clone();
         std::thread::spawn(move || -> Result<u32, String> {
