@@ -167,6 +167,61 @@ pub const PRESETS: &[&str] = &[
     "adaptive",
 ];
 
+/// One PACE variant (the paper names them, but publishes no hyper-parameters): the
+/// shape of its difficulty factor, and the scale `k` that `pace eval calibrate --only
+/// variants` fitted so that its thinking seconds per episode are the paper's
+/// (`executive/METHODS.md`; `bench/results/calibration_variants_2026-12-23/`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaceVariant {
+    /// The preset's name.
+    pub name: &'static str,
+    /// alpha_init, alpha_min, alpha_max before scaling.
+    pub shape: [f64; 3],
+    /// alpha's multiplier after a success.
+    pub alpha_on_success: f64,
+    /// The fitted scale of the alpha range.
+    pub k: f64,
+}
+
+impl PaceVariant {
+    /// The paper's budget parameters with this variant's alpha range scaled by `k`.
+    pub fn budget(&self, k: f64) -> BudgetParams {
+        BudgetParams {
+            alpha_init: self.shape[0] * k,
+            alpha_min: self.shape[1] * k,
+            alpha_max: self.shape[2] * k,
+            alpha_on_success: self.alpha_on_success,
+            ..BudgetParams::default()
+        }
+    }
+}
+
+/// PACE-A (time-optimised: starts below the window and never grows far past it),
+/// PACE-B (balanced: the default's shape) and PACE-C (precision-optimised: never below
+/// its window's share, a success shrinks it gently). The k values: 2026-12-23, on the
+/// `paper` profile; PACE-A's is the fit range's floor (0.1): with more steps per episode
+/// than the paper's, its thinking cannot fall to the paper's 99 s.
+pub const PACE_VARIANTS: [PaceVariant; 3] = [
+    PaceVariant {
+        name: "pace-a",
+        shape: [0.7, 0.5, 1.2],
+        alpha_on_success: 0.8,
+        k: 0.1,
+    },
+    PaceVariant {
+        name: "pace-b",
+        shape: [1.0, 0.5, 2.0],
+        alpha_on_success: 0.8,
+        k: 0.7945491448897177,
+    },
+    PaceVariant {
+        name: "pace-c",
+        shape: [1.5, 1.0, 2.0],
+        alpha_on_success: 0.9,
+        k: 0.46855768981290646,
+    },
+];
+
 impl MethodConfig {
     /// A named preset, `None` for an unknown name.
     pub fn preset(name: &str) -> Option<Self> {
@@ -214,27 +269,15 @@ impl MethodConfig {
                 },
                 ..serial(true, true)
             },
-            "pace" | "adaptive" | "pace-b" => Self {
+            "pace" | "adaptive" => Self {
                 name: name.into(),
                 ..pace
             },
-            // Time-optimised: start below the window and never grow past it much, so
-            // thoughts end before the action does and gaps are rare.
-            "pace-a" => with_budget(BudgetParams {
-                alpha_init: 0.7,
-                alpha_min: 0.5,
-                alpha_max: 1.2,
-                ..b
-            }),
-            // Precision-optimised: think longer than the window from the start and accept
-            // the gaps (the deadline cut still bounds each one).
-            "pace-c" => with_budget(BudgetParams {
-                alpha_init: 1.5,
-                alpha_min: 1.0,
-                alpha_max: 2.0,
-                alpha_on_success: 0.9,
-                ..b
-            }),
+            // PACE-A, -B, -C: each variant's shape scaled by its fitted k.
+            "pace-a" | "pace-b" | "pace-c" => {
+                let v = PACE_VARIANTS.iter().find(|v| v.name == name)?;
+                with_budget(v.budget(v.k))
+            }
             "pace-hard" => Self {
                 name: name.into(),
                 control: Control::Hard,
@@ -441,7 +484,8 @@ mod tests {
         .unwrap();
         assert_eq!(c.name, "x");
         assert_eq!(c.budget.c_output, 40);
-        assert_eq!(c.budget.alpha_init, 0.7);
+        let a = PACE_VARIANTS[0];
+        assert_eq!(c.budget.alpha_init, a.shape[0] * a.k);
         assert_eq!(c.budget.allocation, Allocation::Fixed(256));
         let d = MethodConfig::from_toml("").unwrap();
         assert_eq!(d.budget, BudgetParams::default());

@@ -58,8 +58,14 @@ pub struct CalibrateArgs {
     /// Start from this profile's parameters.
     #[arg(long, default_value = "paper")]
     pub profile: String,
-    /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p) or
-    /// `react` (thought_median_tokens); about a minute each; writes
+    /// `--only success`: the hardness values the surrogate fit is held at (each
+    /// candidate is then simulated on every row), besides leaving it free.
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,1.5,2")]
+    pub sigma_grid: Vec<f64>,
+    /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p),
+    /// `react` (thought_median_tokens), about a minute each, or `success` (the success
+    /// curve with hard states and overthinking, checked on the adaptive methods) or
+    /// `variants` (the alpha scale of PACE-A, -B, -C, fitted to their thinking); writes
     /// calibration-STAGE.md and .json. Default: every stage.
     #[arg(long)]
     pub only: Option<String>,
@@ -354,9 +360,37 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
                 let t = fit_react(&start, workers, progress).map_err(|e| e.to_string())?;
                 (react_md(&t), serde_json::to_string_pretty(&t))
             }
+            "success" => {
+                if let Some(s) = a.sigma_grid.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
+                    return Err(format!("--sigma-grid: {s} is not a hardness (>= 0)"));
+                }
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let o = crate::eval::success_fit::SuccessFitOptions {
+                    q_grid: (from, to, step),
+                    replicas: a.replicas,
+                    verify_replicas: a.verify_replicas,
+                    sigma_grid: a.sigma_grid.clone(),
+                    workers,
+                };
+                let f = crate::eval::success_fit::fit_success(&start, &o, progress)
+                    .map_err(|e| e.to_string())?;
+                (
+                    crate::eval::success_fit::success_md(&f),
+                    serde_json::to_string_pretty(&f),
+                )
+            }
+            "variants" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let f = crate::eval::variant_fit::fit_variants(&start, workers, progress)
+                    .map_err(|e| e.to_string())?;
+                (
+                    crate::eval::variant_fit::variants_md(&f),
+                    serde_json::to_string_pretty(&f),
+                )
+            }
             other => {
                 return Err(format!(
-                    "--only {other}: the stages that run alone are `plans` and `react`"
+                    "--only {other}: the stages that run alone are `plans`, `react`, `success` and `variants`"
                 ));
             }
         };

@@ -316,7 +316,7 @@ pub struct Calibration {
     pub episodes: usize,
 }
 
-fn instances(seeds_per_task: usize) -> Result<Vec<Arc<Problem>>, EvalError> {
+pub(super) fn instances(seeds_per_task: usize) -> Result<Vec<Arc<Problem>>, EvalError> {
     let mut out = Vec::new();
     for (task, seeds) in
         super::suite::instances("synchronous", &[], &[]).map_err(EvalError::Options)?
@@ -331,7 +331,7 @@ fn instances(seeds_per_task: usize) -> Result<Vec<Arc<Problem>>, EvalError> {
     Ok(out)
 }
 
-fn jobs_for(
+pub(super) fn jobs_for(
     methods: &[Arc<MethodConfig>],
     problems: &[Arc<Problem>],
     offset: u64,
@@ -437,18 +437,18 @@ fn time_targets(f: &TimeFigures) -> Vec<TimeTarget> {
     v
 }
 
-fn sigmoid(x: f64) -> f64 {
+pub(super) fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 
-fn logit(p: f64) -> f64 {
+pub(super) fn logit(p: f64) -> f64 {
     let p = p.clamp(1e-6, 1.0 - 1e-6);
     (p / (1.0 - p)).ln()
 }
 
 /// The non-decreasing least-squares fit to `grid`'s values (pool adjacent violators,
 /// equal weights).
-fn isotonic(grid: &[(f64, f64)]) -> Vec<(f64, f64)> {
+pub(super) fn isotonic(grid: &[(f64, f64)]) -> Vec<(f64, f64)> {
     // Blocks of (sum, count); a block whose mean falls below its predecessor's merges.
     let mut blocks: Vec<(f64, usize)> = Vec::with_capacity(grid.len());
     for &(_, y) in grid {
@@ -472,13 +472,13 @@ fn isotonic(grid: &[(f64, f64)]) -> Vec<(f64, f64)> {
 
 /// Negative log-likelihood of `k` successes in `n` at rate `p` (the binomial
 /// coefficient left out: it does not depend on `p`).
-fn binomial_nll(k: f64, n: f64, p: f64) -> f64 {
+pub(super) fn binomial_nll(k: f64, n: f64, p: f64) -> f64 {
     let p = p.clamp(1e-6, 1.0 - 1e-6);
     -(k * p.ln() + (n - k) * (1.0 - p).ln())
 }
 
 /// P(lo <= X <= hi) for X ~ Binomial(n, p), with the bounds in percent of n.
-fn binomial_inside(n: u64, p: f64, lo_pct: f64, hi_pct: f64) -> f64 {
+pub(super) fn binomial_inside(n: u64, p: f64, lo_pct: f64, hi_pct: f64) -> f64 {
     use statrs::distribution::{Binomial, DiscreteCDF};
     let Ok(b) = Binomial::new(p.clamp(0.0, 1.0), n) else {
         return 0.0;
@@ -493,7 +493,7 @@ fn binomial_inside(n: u64, p: f64, lo_pct: f64, hi_pct: f64) -> f64 {
 }
 
 /// S(q) by linear interpolation on the measured grid (clamped at its ends).
-fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
+pub(super) fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
     if grid.is_empty() {
         return 0.0;
     }
@@ -510,7 +510,7 @@ fn s_at(grid: &[(f64, f64)], q: f64) -> f64 {
 }
 
 /// The smallest q with S(q) = `target` on the measured grid (linear between points).
-fn s_inverse(grid: &[(f64, f64)], target: f64) -> f64 {
+pub(super) fn s_inverse(grid: &[(f64, f64)], target: f64) -> f64 {
     for w in grid.windows(2) {
         let ((q0, s0), (q1, s1)) = (w[0], w[1]);
         if s0 <= target && target <= s1 && s1 > s0 {
@@ -521,8 +521,7 @@ fn s_inverse(grid: &[(f64, f64)], target: f64) -> f64 {
 }
 
 fn p_of(params: &ModelParams, t: u32) -> f64 {
-    params.p_floor
-        + (params.p_ceil - params.p_floor) * (1.0 - (-f64::from(t) / params.tau_tokens).exp())
+    params.success_curve().mean_p(t)
 }
 
 /// Runs the calibration.

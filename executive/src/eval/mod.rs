@@ -12,4 +12,6 @@ pub mod report;
 pub mod runner;
 pub mod stats;
 pub mod store;
+pub mod success_fit;
 pub mod suite;
+pub mod variant_fit;

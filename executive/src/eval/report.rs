@@ -224,6 +224,45 @@ fn fit_summary(f: &stats::BudgetFit) -> FitSummary {
     }
 }
 
+/// Pearson's chi-square test of homogeneity over one suite's methods: on the measured
+/// counts, and on the paper's published counts (k of 100) for the same methods.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuiteHomogeneity {
+    /// The suite.
+    pub suite: Suite,
+    /// Methods tested (every row of the table).
+    pub methods: Vec<String>,
+    /// (statistic, dof, p) on the measured counts; `None` if not testable (fewer than
+    /// two rows, or no row or every row succeeded).
+    pub measured: Option<(f64, u64, f64)>,
+    /// The same on the paper's counts, where every row has a paper row.
+    pub paper: Option<(f64, u64, f64)>,
+}
+
+fn homogeneity_of(t: &SuiteTable) -> SuiteHomogeneity {
+    let test = |groups: &[(u64, u64)]| {
+        stats::homogeneity(groups)
+            .ok()
+            .map(|h| (h.statistic, h.dof, h.p))
+    };
+    let measured: Vec<(u64, u64)> = t
+        .rows
+        .iter()
+        .map(|(m, _)| (m.successes as u64, m.n as u64))
+        .collect();
+    let paper: Option<Vec<(u64, u64)>> = t
+        .rows
+        .iter()
+        .map(|(_, p)| p.map(|p| (p.sr.round() as u64, 100)))
+        .collect();
+    SuiteHomogeneity {
+        suite: t.suite,
+        methods: t.rows.iter().map(|(m, _)| m.method.clone()).collect(),
+        measured: test(&measured),
+        paper: paper.as_deref().and_then(test),
+    }
+}
+
 /// Everything `summary.json` holds.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalSummary {
@@ -243,6 +282,8 @@ pub struct EvalSummary {
     pub paired: Vec<Paired>,
     /// Sweep fit.
     pub sweep_fit: Option<SweepFitReport>,
+    /// Per suite: could its methods share one success rate (measured and paper)?
+    pub homogeneity: Vec<SuiteHomogeneity>,
     /// Episodes in the plan / run now / skipped.
     pub episodes: (usize, usize, usize),
     /// Wall seconds of this invocation.
@@ -327,6 +368,7 @@ pub fn build(
         .flat_map(|m| episodes_of(&rows, m, plan))
         .map(|r| r.wall_s)
         .sum();
+    let homogeneity = tables.iter().map(homogeneity_of).collect();
     EvalSummary {
         command: command.into(),
         run: plan.identity(),
@@ -336,6 +378,7 @@ pub fn build(
         per_task,
         paired,
         sweep_fit,
+        homogeneity,
         episodes: (run.planned, run.ran, run.skipped),
         wall_s: run.wall_s,
         episode_wall_s,
@@ -661,6 +704,29 @@ correction). No multiple-comparison correction, as in the paper.\n\n",
     }
     if s.paired.is_empty() {
         out.push_str("\n(No pair of the paper's comparisons was run: run the main suite.)\n");
+    }
+    out.push_str(
+        "\n## Could a suite's methods share one success rate?\n\n\
+Pearson's chi-square test of homogeneity over every method of the table (as scipy \
+`chi2_contingency(..., correction=False)`), on the measured counts and on the paper's \
+published counts (k of 100) of the same methods. A large p means the rates cannot be told \
+apart at this n: their order is then not evidence of anything.\n\n\
+| suite | methods | measured chi² (dof), p | paper chi² (dof), p |\n|---|---|---|---|\n",
+    );
+    let cell = |t: Option<(f64, u64, f64)>| {
+        t.map_or("–".to_string(), |(x, d, p)| {
+            format!("{x:.2} ({d}), {}", p_fmt(p))
+        })
+    };
+    for h in &s.homogeneity {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} |",
+            h.suite.name(),
+            h.methods.len(),
+            cell(h.measured),
+            cell(h.paper)
+        );
     }
     out
 }

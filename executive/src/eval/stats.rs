@@ -48,7 +48,7 @@
 //! # Ok::<(), pace_executive::eval::stats::StatsError>(())
 //! ```
 
-use statrs::distribution::{Binomial, ContinuousCDF, DiscreteCDF, Normal};
+use statrs::distribution::{Binomial, ChiSquared, ContinuousCDF, DiscreteCDF, Normal};
 
 /// Everything that can be wrong with the input of this module's functions.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -116,6 +116,69 @@ pub enum StatsError {
         /// Distinct budgets given.
         got: usize,
     },
+}
+
+/// Pearson's chi-square test that several groups share one success rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Homogeneity {
+    /// The chi-square statistic.
+    pub statistic: f64,
+    /// Degrees of freedom: groups - 1.
+    pub dof: u64,
+    /// P(X >= statistic) for X ~ chi-square(dof).
+    pub p: f64,
+    /// The pooled success rate.
+    pub pooled: f64,
+}
+
+/// Pearson's chi-square test of homogeneity on `groups` of (successes, trials): could
+/// every group have the same success rate? As scipy `chi2_contingency([[k, n - k], ...],
+/// correction=False)`. Needs two groups or more, every one with trials, and a pooled rate
+/// strictly between 0 and 1 (else an expected count is zero and the statistic undefined:
+/// [`StatsError::InvalidParameter`] on `pooled`).
+pub fn homogeneity(groups: &[(u64, u64)]) -> Result<Homogeneity, StatsError> {
+    if groups.len() < 2 {
+        return Err(StatsError::TooFewPoints {
+            needed: 2,
+            got: groups.len(),
+        });
+    }
+    let (mut k_all, mut n_all) = (0u64, 0u64);
+    for &(k, n) in groups {
+        if n == 0 {
+            return Err(StatsError::Empty);
+        }
+        if k > n {
+            return Err(StatsError::SuccessesExceedTrials { successes: k, n });
+        }
+        k_all = k_all.saturating_add(k);
+        n_all = n_all.saturating_add(n);
+    }
+    let pooled = k_all as f64 / n_all as f64;
+    if pooled <= 0.0 || pooled >= 1.0 {
+        return Err(StatsError::InvalidParameter {
+            name: "pooled",
+            value: pooled,
+            expected: "a pooled success rate strictly between 0 and 1",
+        });
+    }
+    let statistic: f64 = groups
+        .iter()
+        .map(|&(k, n)| {
+            let (k, n) = (k as f64, n as f64);
+            let (e_yes, e_no) = (n * pooled, n * (1.0 - pooled));
+            (k - e_yes).powi(2) / e_yes + ((n - k) - e_no).powi(2) / e_no
+        })
+        .sum();
+    let dof = groups.len() as u64 - 1;
+    // dof >= 1, so the distribution exists.
+    let p = ChiSquared::new(dof as f64).map_or(f64::NAN, |d| d.sf(statistic));
+    Ok(Homogeneity {
+        statistic,
+        dof,
+        p,
+        pooled,
+    })
 }
 
 /// A confidence interval on a proportion, as fractions in `[0, 1]`.
@@ -878,6 +941,62 @@ mod tests {
             (got - want).abs() <= tol,
             "got {got:e}, want {want:e} (rel {rel:e})"
         );
+    }
+
+    #[test]
+    fn homogeneity_matches_scipy_chi2_contingency() {
+        // scipy 1.17.1: chi2_contingency([[k, 100 - k] for k in ks], correction=False)
+        let of = |ks: &[u64]| ks.iter().map(|&k| (k, 100)).collect::<Vec<_>>();
+        let cases: [(&[u64], f64, u64, f64); 4] = [
+            // The paper's main table without IO: ReAct .. PACE-C.
+            (
+                &[5, 6, 9, 10, 10, 11, 13],
+                5.640723270440252,
+                6,
+                0.4646141456448146,
+            ),
+            // The whole main table.
+            (
+                &[0, 2, 5, 6, 9, 10, 10, 11, 13],
+                22.367560497056903,
+                8,
+                0.004278590767057197,
+            ),
+            // The paper's budget sweep.
+            (
+                &[0, 2, 6, 8, 5, 10, 8, 8, 14],
+                22.087184196643157,
+                8,
+                0.0047568933778338995,
+            ),
+            (&[3, 7], 1.6842105263157896, 1, 0.19436591080310542),
+        ];
+        for (ks, stat, dof, p) in cases {
+            let h = homogeneity(&of(ks)).unwrap();
+            close(h.statistic, stat, 1e-9);
+            assert_eq!(h.dof, dof);
+            close(h.p, p, 1e-7);
+        }
+    }
+
+    #[test]
+    fn homogeneity_refuses_what_it_cannot_test() {
+        assert!(matches!(
+            homogeneity(&[(1, 10)]),
+            Err(StatsError::TooFewPoints { .. })
+        ));
+        assert!(matches!(
+            homogeneity(&[(1, 10), (0, 0)]),
+            Err(StatsError::Empty)
+        ));
+        assert!(matches!(
+            homogeneity(&[(11, 10), (0, 10)]),
+            Err(StatsError::SuccessesExceedTrials { .. })
+        ));
+        assert!(matches!(
+            homogeneity(&[(0, 10), (0, 20)]),
+            Err(StatsError::InvalidParameter { name: "pooled", .. })
+        ));
     }
 
     #[test]

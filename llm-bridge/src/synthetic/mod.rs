@@ -22,6 +22,7 @@ pub(crate) mod model;
 pub mod profile;
 mod virtual_model;
 
+pub use model::SuccessCurve;
 pub use profile::{ModelParams, Profile};
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
@@ -108,8 +109,14 @@ pub struct SyntheticConfig {
     pub p_floor: f64,
     /// Probability of the right answer with unlimited thinking.
     pub p_ceil: f64,
-    /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
+    /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil` (in a state
+    /// of median hardness).
     pub tau_tokens: f64,
+    /// Log-standard deviation of a state's own tau around `tau_tokens` (0: every state
+    /// is as hard as any other). See [`SuccessCurve`].
+    pub difficulty_sigma: f64,
+    /// Scale of the decline of p(t) with long thoughts, tokens (`None`: no decline).
+    pub overthink_tokens: Option<f64>,
     /// Probability of the right answer of a request that does not think at all (a
     /// non-thinking mode, as Qwen3's; `None`: `p_floor`, as after 0 thinking tokens).
     pub p_direct: Option<f64>,
@@ -205,6 +212,8 @@ impl Default for SyntheticConfig {
             p_floor: 0.35,
             p_ceil: 0.97,
             tau_tokens: 600.0,
+            difficulty_sigma: 0.0,
+            overthink_tokens: None,
             p_direct: None,
             plan_line_p: None,
             thought_median_tokens: 40.0,
@@ -221,6 +230,17 @@ impl Default for SyntheticConfig {
 }
 
 impl SyntheticConfig {
+    /// The answer's probability of being right as a function of thinking and hardness.
+    pub fn success_curve(&self) -> SuccessCurve {
+        SuccessCurve {
+            p_floor: self.p_floor,
+            p_ceil: self.p_ceil,
+            tau_tokens: self.tau_tokens,
+            difficulty_sigma: self.difficulty_sigma,
+            overthink_tokens: self.overthink_tokens,
+        }
+    }
+
     fn validate(&self) -> Result<(), ServeError> {
         let bad = |m: &str| Err(ServeError::InvalidConfig(m.to_string()));
         if self.tokens_per_s < 0.0 || self.tokens_per_s.is_nan() {
@@ -261,6 +281,15 @@ impl SyntheticConfig {
         }
         if self.chunk_tokens == 0 {
             return bad("chunk_tokens must be >= 1");
+        }
+        if !(self.difficulty_sigma.is_finite() && self.difficulty_sigma >= 0.0) {
+            return bad("difficulty_sigma must be >= 0");
+        }
+        if self
+            .overthink_tokens
+            .is_some_and(|o| !(o.is_finite() && o > 0.0))
+        {
+            return bad("overthink_tokens must be > 0");
         }
         Ok(())
     }
@@ -1229,7 +1258,16 @@ fn plan_parts(
         }
         None => {}
     }
-    let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer);
+    // A state's hardness is the state's, not the prompt's: the same in every retry.
+    let hardness = match (&reply, &oracle_plan) {
+        (Some(r), _) => model::state_hardness(cfg.seed, &r.best_action, &r.valid_actions),
+        (None, Some(steps)) => steps
+            .first()
+            .map(|s| model::state_hardness(cfg.seed, &s.action, &s.valid_actions))
+            .unwrap_or(0.0),
+        (None, None) => 0.0,
+    };
+    let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer, hardness);
     if let Some(texts) = allowed {
         // The answer is one allowed text, then the end of the sequence.
         let best = match (&reply, &oracle_plan) {

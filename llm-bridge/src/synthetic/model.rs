@@ -139,10 +139,81 @@ pub(crate) fn thought_length(cfg: &SyntheticConfig, base: u64) -> u32 {
         .round() as u32
 }
 
-/// Probability of the right answer after `t` thinking tokens.
-pub(crate) fn p_correct(cfg: &SyntheticConfig, t: u32) -> f64 {
-    let x = f64::from(t) / cfg.tau_tokens.max(1e-9);
-    cfg.p_floor + (cfg.p_ceil - cfg.p_floor) * (1.0 - (-x).exp())
+/// How likely an answer is right after `t` thinking tokens, in a state of a given
+/// hardness: p(t) = (p_floor + (p_ceil - p_floor) (1 - exp(-t / tau_s))) exp(-t / T_o),
+/// where tau_s = tau e^(sigma_d z) is the state's own scale (z ~ N(0, 1), drawn from the
+/// state: [`state_hardness`]) and T_o is `overthink_tokens` (no decline when `None`).
+///
+/// The hardness is why the DBA's extra budget after a failure can pay: a state the model
+/// got wrong is likely a hard one, and an invalid answer leaves the episode in it. The
+/// decline is the "overthinking" of long thoughts (a reasoning model that runs on past
+/// the point of deciding drifts), which the paper's figures show: 14 % with thinking cut
+/// at 2,400 tokens, 6 % with none cut (about 4,800 per step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SuccessCurve {
+    /// Probability of the right answer with no thinking.
+    pub p_floor: f64,
+    /// Probability of the right answer with unlimited thinking, before the decline.
+    pub p_ceil: f64,
+    /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil` in a state of
+    /// median hardness.
+    pub tau_tokens: f64,
+    /// Log-standard deviation of a state's own tau around `tau_tokens` (0: every state
+    /// alike).
+    pub difficulty_sigma: f64,
+    /// Scale of the decline with long thoughts, tokens (`None`: no decline).
+    pub overthink_tokens: Option<f64>,
+}
+
+/// Nodes of the hardness average: the midpoints of 32 equal-probability slices of
+/// N(0, 1), so the mean over them is E_z[p] up to the quadrature's error.
+const HARDNESS_NODES: usize = 32;
+
+impl SuccessCurve {
+    /// p(t) in a state of hardness `z` (standard normal; 0 is the median state).
+    pub fn p(&self, t: u32, z: f64) -> f64 {
+        let tau = (self.tau_tokens * (self.difficulty_sigma * z).exp()).max(1e-9);
+        let t = f64::from(t);
+        let rise = self.p_floor + (self.p_ceil - self.p_floor) * (1.0 - (-t / tau).exp());
+        match self.overthink_tokens {
+            Some(o) if o > 0.0 => rise * (-t / o).exp(),
+            _ => rise,
+        }
+    }
+
+    /// p(t) averaged over the hardness of states: the rate a random state is answered
+    /// right after `t` tokens.
+    pub fn mean_p(&self, t: u32) -> f64 {
+        if self.difficulty_sigma == 0.0 {
+            return self.p(t, 0.0);
+        }
+        hardness_nodes().iter().map(|&z| self.p(t, z)).sum::<f64>() / HARDNESS_NODES as f64
+    }
+}
+
+fn hardness_nodes() -> &'static [f64; HARDNESS_NODES] {
+    use statrs::distribution::{ContinuousCDF, Normal};
+    static NODES: std::sync::OnceLock<[f64; HARDNESS_NODES]> = std::sync::OnceLock::new();
+    NODES.get_or_init(|| {
+        let n = Normal::standard();
+        std::array::from_fn(|i| n.inverse_cdf((i as f64 + 0.5) / HARDNESS_NODES as f64))
+    })
+}
+
+/// The hardness z ~ N(0, 1) of the state an oracle reply describes (its right action and
+/// valid actions, not the history), so a state keeps its hardness across retries; `seed`
+/// (the model's) draws another assignment.
+pub(crate) fn state_hardness(seed: u64, best: &str, valid: &[String]) -> f64 {
+    let mut h = fnv(best.as_bytes());
+    for a in valid {
+        h = h.rotate_left(5) ^ fnv(a.as_bytes());
+    }
+    Rng::new(h ^ seed.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0xd1ff).normal()
+}
+
+/// Probability of the right answer after `t` thinking tokens in a state of hardness `z`.
+pub(crate) fn p_correct(cfg: &SyntheticConfig, t: u32, z: f64) -> f64 {
+    cfg.success_curve().p(t, z)
 }
 
 /// What the model answers.
@@ -169,16 +240,16 @@ pub(crate) fn choose(
     best: &str,
     valid: &[String],
 ) -> Choice {
-    choose_with(cfg, p_correct(cfg, t), base, t, best, valid)
+    choose_with(cfg, p_correct(cfg, t, 0.0), base, t, best, valid)
 }
 
 /// The probability of the right answer: `p_direct` for a request that does not think
 /// (no thinking block at all; a thinking-mode answer after 0 tokens is `p_floor`), else
-/// p(t).
-pub(crate) fn p_answer(cfg: &SyntheticConfig, thinking: bool, t: u32) -> f64 {
+/// p(t) in a state of hardness `z`.
+pub(crate) fn p_answer(cfg: &SyntheticConfig, thinking: bool, t: u32, z: f64) -> f64 {
     match cfg.p_direct {
         Some(p) if !thinking => p,
-        _ => p_correct(cfg, t),
+        _ => p_correct(cfg, t, z),
     }
 }
 
@@ -327,31 +398,31 @@ mod tests {
             p_direct: Some(0.9),
             ..SyntheticConfig::default()
         };
-        assert_eq!(p_answer(&cfg, false, 0), 0.9);
-        assert_eq!(p_answer(&cfg, true, 0), cfg.p_floor);
-        assert_eq!(p_answer(&cfg, true, 500), p_correct(&cfg, 500));
+        assert_eq!(p_answer(&cfg, false, 0, 0.0), 0.9);
+        assert_eq!(p_answer(&cfg, true, 0, 0.0), cfg.p_floor);
+        assert_eq!(p_answer(&cfg, true, 500, 0.0), p_correct(&cfg, 500, 0.0));
         let unset = SyntheticConfig::default();
-        assert_eq!(p_answer(&unset, false, 0), unset.p_floor);
+        assert_eq!(p_answer(&unset, false, 0, 0.0), unset.p_floor);
     }
 
     #[test]
     fn plan_actions_are_replaced_per_step_deterministically() {
         let cfg = SyntheticConfig::default();
         let plan = plan_of(400);
-        let c = choose_plan(&cfg, p_correct(&cfg, 0), 7, 0, &plan);
+        let c = choose_plan(&cfg, p_correct(&cfg, 0, 0.0), 7, 0, &plan);
         assert_eq!(
             c,
-            choose_plan(&cfg, p_correct(&cfg, 0), 7, 0, &plan),
+            choose_plan(&cfg, p_correct(&cfg, 0, 0.0), 7, 0, &plan),
             "deterministic"
         );
         assert_ne!(
             c,
-            choose_plan(&cfg, p_correct(&cfg, 0), 8, 0, &plan),
+            choose_plan(&cfg, p_correct(&cfg, 0, 0.0), 8, 0, &plan),
             "seeded"
         );
         assert_eq!(c.len(), plan.len());
         let kept = c.iter().filter(|c| matches!(c, Choice::Right(_))).count() as f64;
-        let p = p_correct(&cfg, 0);
+        let p = p_correct(&cfg, 0, 0.0);
         assert!((kept / 400.0 - p).abs() < 0.08, "kept {kept} of 400, p {p}");
         let (mut valid, mut invalid) = (0, 0);
         for (choice, step) in c.iter().zip(&plan) {
@@ -374,7 +445,7 @@ mod tests {
         );
         // More thinking keeps more of the plan.
         let kept_after = |t: u32| {
-            choose_plan(&cfg, p_correct(&cfg, t), 7, t, &plan)
+            choose_plan(&cfg, p_correct(&cfg, t, 0.0), 7, t, &plan)
                 .iter()
                 .filter(|c| matches!(c, Choice::Right(_)))
                 .count()
@@ -385,8 +456,8 @@ mod tests {
     #[test]
     fn more_thinking_is_more_often_right() {
         let cfg = SyntheticConfig::default();
-        assert!(p_correct(&cfg, 0) < p_correct(&cfg, 500));
-        assert!(p_correct(&cfg, 500) < p_correct(&cfg, 5000));
+        assert!(p_correct(&cfg, 0, 0.0) < p_correct(&cfg, 500, 0.0));
+        assert!(p_correct(&cfg, 500, 0.0) < p_correct(&cfg, 5000, 0.0));
         let valid = vec!["a".to_string(), "b".to_string(), "c".to_string()];
         let rate = |t: u32| {
             (0..4000u64)
@@ -395,8 +466,8 @@ mod tests {
                 / 4000.0
         };
         let (lo, hi) = (rate(0), rate(4000));
-        assert!((lo - p_correct(&cfg, 0)).abs() < 0.03, "{lo}");
-        assert!((hi - p_correct(&cfg, 4000)).abs() < 0.03, "{hi}");
+        assert!((lo - p_correct(&cfg, 0, 0.0)).abs() < 0.03, "{lo}");
+        assert!((hi - p_correct(&cfg, 4000, 0.0)).abs() < 0.03, "{hi}");
         let wrong: Vec<Choice> = (0..500u64)
             .map(|i| choose(&cfg, i, 0, "a", &valid))
             .filter(|c| !matches!(c, Choice::Right(_)))
@@ -411,5 +482,79 @@ mod tests {
             count_think_tokens("state goal Considering the limited time now"),
             2
         );
+    }
+
+    fn curve(difficulty_sigma: f64, overthink_tokens: Option<f64>) -> SuccessCurve {
+        SuccessCurve {
+            p_floor: 0.05,
+            p_ceil: 0.6,
+            tau_tokens: 200.0,
+            difficulty_sigma,
+            overthink_tokens,
+        }
+    }
+
+    #[test]
+    fn without_hardness_or_decline_the_curve_is_the_single_exponential() {
+        let c = curve(0.0, None);
+        assert_eq!(c.p(0, 1.5), 0.05);
+        let at_tau = 0.05 + 0.55 * (1.0 - (-1.0f64).exp());
+        assert!((c.p(200, 0.0) - at_tau).abs() < 1e-12);
+        assert_eq!(c.mean_p(200), c.p(200, 0.0));
+    }
+
+    #[test]
+    fn a_hard_state_needs_more_thinking_for_the_same_chance() {
+        let c = curve(1.0, None);
+        assert!(c.p(300, 1.0) < c.p(300, 0.0));
+        assert!(c.p(300, 0.0) < c.p(300, -1.0));
+        // Every state gets there with enough thinking.
+        assert!((c.p(1_000_000, 2.0) - 0.6).abs() < 1e-6);
+        // The average over states rises more slowly than the median state's curve.
+        assert!(c.mean_p(200) < c.p(200, 0.0));
+    }
+
+    #[test]
+    fn the_hardness_average_matches_a_monte_carlo_one() {
+        let c = curve(1.2, Some(20_000.0));
+        let mut r = Rng::new(3);
+        for t in [30u32, 300, 2400, 6000] {
+            let n = 200_000;
+            let mc = (0..n).map(|_| c.p(t, r.normal())).sum::<f64>() / f64::from(n);
+            assert!(
+                (c.mean_p(t) - mc).abs() < 0.005,
+                "t {t}: {} vs {mc}",
+                c.mean_p(t)
+            );
+        }
+    }
+
+    #[test]
+    fn long_thoughts_decline_past_their_peak() {
+        let c = curve(1.0, Some(10_000.0));
+        assert!(c.mean_p(2400) > c.mean_p(300));
+        assert!(c.mean_p(8000) < c.mean_p(2400));
+        let no_decline = curve(1.0, None);
+        assert!(c.mean_p(2400) < no_decline.mean_p(2400));
+    }
+
+    #[test]
+    fn a_state_keeps_its_hardness_and_states_differ() {
+        let valid = vec![
+            "move(robot1, a, b)".to_string(),
+            "stack(robot1, x, y)".to_string(),
+        ];
+        let z = state_hardness(42, "move(robot1, a, b)", &valid);
+        assert_eq!(z, state_hardness(42, "move(robot1, a, b)", &valid));
+        assert_ne!(z, state_hardness(43, "move(robot1, a, b)", &valid));
+        assert_ne!(z, state_hardness(42, "stack(robot1, x, y)", &valid));
+        // Over many states the hardness is a standard normal.
+        let zs: Vec<f64> = (0..20_000)
+            .map(|i| state_hardness(7, &format!("a{i}"), &valid))
+            .collect();
+        let mean = zs.iter().sum::<f64>() / zs.len() as f64;
+        let var = zs.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / zs.len() as f64;
+        assert!(mean.abs() < 0.03, "{mean}");
+        assert!((var - 1.0).abs() < 0.05, "{var}");
     }
 }

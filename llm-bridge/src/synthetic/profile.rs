@@ -39,6 +39,13 @@ pub struct ModelParams {
     pub p_ceil: f64,
     /// Thinking tokens for (1 - 1/e) of the way from `p_floor` to `p_ceil`.
     pub tau_tokens: f64,
+    /// Log-standard deviation of a state's own tau (`None`: 0, every state alike).
+    /// Absent from older stores' identities, which had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub difficulty_sigma: Option<f64>,
+    /// Scale of the decline of p(t) with long thoughts, tokens (`None`: no decline).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overthink_tokens: Option<f64>,
     /// Probability of the right action of a request that does not think (`None`: as
     /// `p_floor`).
     pub p_direct: Option<f64>,
@@ -141,6 +148,17 @@ impl std::fmt::Display for Profile {
 }
 
 impl ModelParams {
+    /// The answer's probability of being right as a function of thinking and hardness.
+    pub fn success_curve(&self) -> super::SuccessCurve {
+        super::SuccessCurve {
+            p_floor: self.p_floor,
+            p_ceil: self.p_ceil,
+            tau_tokens: self.tau_tokens,
+            difficulty_sigma: self.difficulty_sigma.unwrap_or(0.0),
+            overthink_tokens: self.overthink_tokens,
+        }
+    }
+
     /// The model parameters of `cfg`, named `profile`.
     pub fn from_config(profile: &str, cfg: &SyntheticConfig) -> Self {
         ModelParams {
@@ -155,6 +173,8 @@ impl ModelParams {
             p_floor: cfg.p_floor,
             p_ceil: cfg.p_ceil,
             tau_tokens: cfg.tau_tokens,
+            difficulty_sigma: (cfg.difficulty_sigma != 0.0).then_some(cfg.difficulty_sigma),
+            overthink_tokens: cfg.overthink_tokens,
             p_direct: cfg.p_direct,
             plan_line_p: cfg.plan_line_p,
             thought_median_tokens: (cfg.thought_median_tokens
@@ -179,6 +199,8 @@ impl ModelParams {
             p_floor: self.p_floor,
             p_ceil: self.p_ceil,
             tau_tokens: self.tau_tokens,
+            difficulty_sigma: self.difficulty_sigma.unwrap_or(0.0),
+            overthink_tokens: self.overthink_tokens,
             p_direct: self.p_direct,
             plan_line_p: self.plan_line_p,
             thought_median_tokens: self
@@ -222,6 +244,16 @@ impl ModelParams {
             {
                 return Err(format!("{name} must lie in [0, 1] (got {p})"));
             }
+        }
+        if let Some(s) = self.difficulty_sigma
+            && !(s.is_finite() && s >= 0.0)
+        {
+            return Err(format!("difficulty_sigma must be >= 0 (got {s})"));
+        }
+        if let Some(o) = self.overthink_tokens
+            && !(o.is_finite() && o > 0.0)
+        {
+            return Err(format!("overthink_tokens must be > 0 (got {o})"));
         }
         if let Some(t) = self.thought_median_tokens
             && !(t.is_finite() && t >= 1.0)
