@@ -37,10 +37,13 @@ def main(dirs):
         late = sum(x.get("actuator_late_ends", 0) for x in m)
         over = sum(x.get("cycle_overruns", 0) for x in m)
         lost = sum(x.get("trace_lost", 0) for x in m)
+        def f(x):
+            return "–" if x != x else f"{x:.0f}"
+
         print(
-            f"| {d} | {len(rows)} | {wall:.0f} | {pct(jit,50):.0f} / {pct(jit,90):.0f} / {max(jit, default=float('nan')):.0f} "
-            f"| {pct(ho,50):.0f} / {pct(ho,90):.0f} / {max(ho, default=float('nan')):.0f} "
-            f"| {pct(cut,50):.0f} / {max(cut, default=float('nan')):.0f} | {late} | {over} | {lost} |"
+            f"| {d} | {len(rows)} | {wall:.0f} | {f(pct(jit, 50))} / {f(pct(jit, 90))} / {f(max(jit, default=float('nan')))} "
+            f"| {f(pct(ho, 50))} / {f(pct(ho, 90))} / {f(max(ho, default=float('nan')))} "
+            f"| {f(pct(cut, 50))} / {f(max(cut, default=float('nan')))} | {late} | {over} | {lost} |"
         )
 
 

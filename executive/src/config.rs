@@ -212,13 +212,13 @@ pub const PACE_VARIANTS: [PaceVariant; 3] = [
         name: "pace-b",
         shape: [1.0, 0.5, 2.0],
         alpha_on_success: 0.8,
-        k: 0.7945491448897177,
+        k: 0.7919144423319789,
     },
     PaceVariant {
         name: "pace-c",
         shape: [1.5, 1.0, 2.0],
         alpha_on_success: 0.9,
-        k: 0.46855768981290646,
+        k: 0.46894692785828024,
     },
 ];
 

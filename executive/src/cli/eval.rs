@@ -101,12 +101,13 @@ pub struct EvalArgs {
     /// nothing but rounding; 0.01 in real time).
     #[arg(long)]
     pub time_scale: Option<f64>,
-    /// Episodes in parallel (default: every core in virtual time; 1 in real time). In
-    /// real time worker w runs its episodes' execution thread and watchdog on core
-    /// w mod cores and their reasoning thread on the next one, pinned and prioritised
-    /// under `--rt warn|strict`: with `--jobs 2 --rt warn` on 2 cores each execution
-    /// thread has a core of its own and preempts the other episode's reasoning there
-    /// (not yet measured against `--jobs 1`, so `--jobs 1` stays the default).
+    /// Episodes in parallel (default: every core in virtual time, and in real time under
+    /// `--rt warn|strict`; 1 in real time with `--rt off`). In real time worker w runs
+    /// its episodes' execution thread and watchdog on core w mod cores and their
+    /// reasoning thread on the next one, pinned and prioritised under `--rt warn|strict`:
+    /// with 2 workers on 2 cores each execution thread has a core of its own and
+    /// preempts the other episode's reasoning there (measured against 1 worker in
+    /// bench/EVAL.md: the same jitter, half the wall time).
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Real-time policy of the real-time episodes' execution threads: off (default, as
@@ -222,15 +223,19 @@ pub fn plan(a: &EvalArgs) -> Result<(EvalPlan, Vec<Suite>), String> {
     if !(time_scale.is_finite() && time_scale > 0.0) {
         return Err("--time-scale must be > 0".into());
     }
+    let rt: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let jobs = match (a.jobs, clock) {
         (Some(0), _) => return Err("--jobs must be >= 1".into()),
         (Some(n), _) => n,
-        (None, EvalClock::Virtual) => std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
+        (None, EvalClock::Virtual) => cores,
+        // Pinned and prioritised, parallel episodes kept their execution threads' jitter
+        // (bench/EVAL.md); unpinned, one episode's reasoning would share the other's core.
+        (None, EvalClock::Real) if rt != pace_drivers::rt::RtPolicy::Off => cores,
         (None, EvalClock::Real) => 1,
     };
-    let rt: pace_drivers::rt::RtPolicy = a.rt.parse().map_err(|e| format!("--rt {}: {e}", a.rt))?;
     if rt != pace_drivers::rt::RtPolicy::Off && clock == EvalClock::Virtual {
         return Err("--rt applies to --clock real (virtual time has no real-time threads)".into());
     }

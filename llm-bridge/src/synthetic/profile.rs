@@ -118,16 +118,20 @@ impl Profile {
                 tau_tokens: DEMO_TAU_TOKENS,
                 ..defaults
             },
-            // Fitted by `pace eval calibrate` on 2026-12-17 (SYNTHETIC.md, "Calibration";
-            // the run's report: bench/results/calibration_2026-12-17.md).
+            // Time: `pace eval calibrate` on 2026-12-17 (SYNTHETIC.md, "Calibration"; the
+            // run's report: bench/results/calibration_2026-12-17.md). Success curve with
+            // hard states and overthinking: `--only success` on 2026-12-23
+            // (bench/results/calibration_success_2026-12-23/).
             Profile::Paper => ModelParams {
                 profile: "paper".into(),
                 ttft_base_s: 0.8005,
                 soft_compliance: 0.34720908367711734,
                 soft_noise_sigma: 0.15357382702500535,
-                p_floor: 0.0019393792552873342,
-                p_ceil: 0.509021883972722,
-                tau_tokens: 95.38887586464193,
+                p_floor: 0.00019635487110811545,
+                p_ceil: 0.5282001276882579,
+                tau_tokens: 42.485842472356794,
+                difficulty_sigma: Some(1.5),
+                overthink_tokens: Some(76835.83408867726),
                 p_direct: Some(0.475),
                 // `pace eval calibrate --only plans` on 2026-12-22, on the values above
                 // (bench/results/calibration_plans_2026-12-22/).
