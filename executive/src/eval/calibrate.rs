@@ -524,6 +524,48 @@ fn p_of(params: &ModelParams, t: u32) -> f64 {
     params.success_curve().mean_p(t)
 }
 
+/// S(q): the episode success rate on every instance of `all` (`fixed-100`, `replicas`
+/// model seeds each) when every answer is right with probability q, for q over the grid
+/// (from, to, step), under `start`'s other parameters. No hardness and no decline: q is
+/// the answer's probability, whatever the state and the thought's length.
+pub(super) fn measure_s_of_q(
+    start: &ModelParams,
+    all: &[Arc<Problem>],
+    (q_from, q_to, q_step): (f64, f64, f64),
+    replicas: u64,
+    workers: usize,
+    episodes: &mut usize,
+    progress: &mut impl FnMut(&str),
+) -> Result<Vec<(f64, f64)>, EvalError> {
+    let s_method = Arc::new(paper_method("fixed-100").map_err(EvalError::Options)?);
+    let points = ((q_to - q_from) / q_step + 1e-9).floor() as usize + 1;
+    let mut s_of_q = Vec::new();
+    for k in 0..points {
+        // By index, clamped: accumulated steps must not leave [0, 1].
+        let q = (q_from + k as f64 * q_step).clamp(0.0, 1.0);
+        let params = ModelParams {
+            p_floor: q,
+            p_ceil: q,
+            p_direct: Some(q),
+            difficulty_sigma: None,
+            overthink_tokens: None,
+            ..start.clone()
+        };
+        let (mut wins, mut n) = (0usize, 0usize);
+        for r in 0..replicas {
+            let jobs = jobs_for(std::slice::from_ref(&s_method), all, 7919 * r);
+            let sums = run_batch(&jobs, &params, workers)?;
+            *episodes += sums.len();
+            wins += sums.iter().filter(|s| s.success).count();
+            n += sums.len();
+        }
+        let sr = wins as f64 / n.max(1) as f64;
+        progress(&format!("S({q:.3}) = {:.1}% over {n} episodes", 100.0 * sr));
+        s_of_q.push((q, sr));
+    }
+    Ok(s_of_q)
+}
+
 /// Runs the calibration.
 pub fn calibrate(
     o: &CalibrateOptions,
@@ -583,32 +625,15 @@ pub fn calibrate(
     let time = time_targets(&figures);
 
     // 2. S(q): constant correctness q on every instance, several model seeds.
-    let s_method = Arc::new(paper_method("fixed-100").map_err(EvalError::Options)?);
-    let mut s_of_q = Vec::new();
-    let (q_from, q_to, q_step) = o.q_grid;
-    let points = ((q_to - q_from) / q_step + 1e-9).floor() as usize + 1;
-    for k in 0..points {
-        // By index, clamped: accumulated steps must not leave [0, 1].
-        let q = (q_from + k as f64 * q_step).clamp(0.0, 1.0);
-        let params = ModelParams {
-            p_floor: q,
-            p_ceil: q,
-            p_direct: Some(q),
-            ..timed.clone()
-        };
-        let mut wins = 0usize;
-        let mut n = 0usize;
-        for r in 0..o.success_replicas {
-            let jobs = jobs_for(std::slice::from_ref(&s_method), &all, 7919 * r);
-            let sums = run_batch(&jobs, &params, o.workers)?;
-            episodes += sums.len();
-            wins += sums.iter().filter(|s| s.success).count();
-            n += sums.len();
-        }
-        let sr = wins as f64 / n.max(1) as f64;
-        progress(&format!("S({q:.3}) = {:.1}% over {n} episodes", 100.0 * sr));
-        s_of_q.push((q, sr));
-    }
+    let s_of_q = measure_s_of_q(
+        &timed,
+        &all,
+        o.q_grid,
+        o.success_replicas,
+        o.workers,
+        &mut episodes,
+        &mut progress,
+    )?;
     let s_of_q_measured = s_of_q;
     let s_of_q = isotonic(&s_of_q_measured);
 

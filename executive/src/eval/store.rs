@@ -532,7 +532,10 @@ mod tests {
         id.model = Some(m);
         let d = tmp("roundtrip");
         let mut s = Store::open(&d, &id).unwrap();
-        s.append(row("pace", "h1", 42)).unwrap();
+        let mut r = row("pace", "h1", 42);
+        r.run_hash = id.hash();
+        r.run = id.clone();
+        s.append(r).unwrap();
         drop(s);
         assert_eq!(Store::open(&d, &id).unwrap().rows().len(), 1);
         std::fs::remove_dir_all(&d).unwrap();

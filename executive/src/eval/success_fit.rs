@@ -27,8 +27,8 @@
 //!    gives its budget to the states it failed on).
 
 use super::calibrate::{
-    DirectCheck, binomial_inside, binomial_nll, instances, isotonic, jobs_for, nelder_mead,
-    paper_method, run_batch, s_at, s_inverse, sigmoid,
+    DirectCheck, binomial_inside, binomial_nll, instances, isotonic, jobs_for, measure_s_of_q,
+    nelder_mead, paper_method, run_batch, s_at, s_inverse, sigmoid,
 };
 use super::paper;
 use super::runner::EvalError;
@@ -263,38 +263,15 @@ pub fn fit_success(
     ));
 
     // 2. S(q).
-    let s_method = method("fixed-100")?;
-    let (q_from, q_to, q_step) = o.q_grid;
-    let points = ((q_to - q_from) / q_step + 1e-9).floor() as usize + 1;
-    let mut s_of_q_measured = Vec::new();
-    for k in 0..points {
-        let q = (q_from + k as f64 * q_step).clamp(0.0, 1.0);
-        let params = ModelParams {
-            p_floor: q,
-            p_ceil: q,
-            p_direct: Some(q),
-            difficulty_sigma: None,
-            overthink_tokens: None,
-            ..start.clone()
-        };
-        let (mut wins, mut total) = (0usize, 0usize);
-        for r in 0..o.replicas {
-            let sums = run_batch(
-                &jobs_for(std::slice::from_ref(&s_method), &all, 7919 * r),
-                &params,
-                o.workers,
-            )?;
-            episodes += sums.len();
-            wins += sums.iter().filter(|s| s.success).count();
-            total += sums.len();
-        }
-        let sr = wins as f64 / total.max(1) as f64;
-        progress(&format!(
-            "S({q:.3}) = {:.1}% over {total} episodes",
-            100.0 * sr
-        ));
-        s_of_q_measured.push((q, sr));
-    }
+    let s_of_q_measured = measure_s_of_q(
+        start,
+        &all,
+        o.q_grid,
+        o.replicas,
+        o.workers,
+        &mut episodes,
+        &mut progress,
+    )?;
     let s_of_q = isotonic(&s_of_q_measured);
 
     // 3. Maximum likelihood of the published counts through the surrogate, with the
