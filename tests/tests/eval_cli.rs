@@ -106,11 +106,11 @@ fn outputs_resume_and_shared_configurations() {
     assert_eq!(pace(&args), 0);
     assert_eq!(std::fs::read(d.join("episodes.jsonl")).unwrap(), before);
 
-    // `pace-b` is `pace` under another name: it shares the stored episodes.
+    // `adaptive` is `pace` under another name: it shares the stored episodes.
     let args_b = [
         "eval",
         "--methods",
-        "pace,pace-b",
+        "pace,adaptive",
         "--tasks",
         "0,3",
         "--seeds",
@@ -122,7 +122,8 @@ fn outputs_resume_and_shared_configurations() {
     assert_eq!(pace(&args_b), 0);
     assert_eq!(lines(&d).len(), 8);
     let md = std::fs::read_to_string(d.join("table-main.md")).unwrap();
-    assert!(md.contains("| PACE-B (balanced) | 4 |"), "{md}");
+    // Not a main-suite method: its row joins the main table under its own name.
+    assert!(md.contains("| adaptive | 4 |"), "{md}");
 
     // Power loss in the middle of the last line: it is dropped and its episode runs again.
     let text = String::from_utf8(before).unwrap();
