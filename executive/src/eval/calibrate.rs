@@ -524,6 +524,32 @@ fn p_of(params: &ModelParams, t: u32) -> f64 {
     params.success_curve().mean_p(t)
 }
 
+/// Every method on every instance of `all` under `params`, once per model seed
+/// (`replicas` of them, the same seeds for every call): `wins[method][replica]`, the
+/// successes of that method over the instances in that replica.
+pub(super) fn wins_per_replica(
+    methods: &[Arc<MethodConfig>],
+    all: &[Arc<Problem>],
+    params: &ModelParams,
+    replicas: u64,
+    workers: usize,
+    episodes: &mut usize,
+) -> Result<Vec<Vec<usize>>, EvalError> {
+    let n = all.len();
+    let mut wins = vec![vec![0usize; replicas as usize]; methods.len()];
+    for r in 0..replicas {
+        let sums = run_batch(&jobs_for(methods, all, 7919 * r), params, workers)?;
+        *episodes += sums.len();
+        for (i, w) in wins.iter_mut().enumerate() {
+            w[r as usize] = sums[i * n..(i + 1) * n]
+                .iter()
+                .filter(|s| s.success)
+                .count();
+        }
+    }
+    Ok(wins)
+}
+
 /// S(q): the episode success rate on every instance of `all` (`fixed-100`, `replicas`
 /// model seeds each) when every answer is right with probability q, for q over the grid
 /// (from, to, step), under `start`'s other parameters. No hardness and no decline: q is
@@ -702,21 +728,14 @@ pub fn calibrate(
         .map_err(EvalError::Options)?;
     let n = all.len();
     // wins[level][replica]
-    let mut wins = vec![vec![0usize; o.verify_replicas as usize]; SWEEP_LEVELS.len()];
-    for r in 0..o.verify_replicas {
-        let sums = run_batch(
-            &jobs_for(&sweep_methods, &all, 7919 * r),
-            &fitted,
-            o.workers,
-        )?;
-        episodes += sums.len();
-        for (i, level) in wins.iter_mut().enumerate() {
-            level[r as usize] = sums[i * n..(i + 1) * n]
-                .iter()
-                .filter(|s| s.success)
-                .count();
-        }
-    }
+    let wins = wins_per_replica(
+        &sweep_methods,
+        &all,
+        &fitted,
+        o.verify_replicas,
+        o.workers,
+        &mut episodes,
+    )?;
     let predicted = predict(&fitted);
     let mut success = Vec::new();
     for (i, (b, row)) in paper::SWEEP.iter().enumerate() {

@@ -28,7 +28,7 @@
 
 use super::calibrate::{
     DirectCheck, binomial_inside, binomial_nll, instances, isotonic, jobs_for, measure_s_of_q,
-    nelder_mead, paper_method, run_batch, s_at, s_inverse, sigmoid,
+    nelder_mead, paper_method, run_batch, s_at, s_inverse, sigmoid, wins_per_replica,
 };
 use super::paper;
 use super::runner::EvalError;
@@ -124,15 +124,6 @@ pub struct ProfilePoint {
     pub simulated_nll: f64,
     /// Simulated success rate per row, %.
     pub sr: Vec<(String, f64)>,
-}
-
-struct Candidate {
-    sigma_grid: Option<f64>,
-    params: ModelParams,
-    surrogate_nll: f64,
-    surrogate_evals: usize,
-    simulated_nll: f64,
-    wins: Vec<Vec<usize>>,
 }
 
 /// Nelder-Mead starts of the surrogate fit, in its coordinates (logit p_floor, logit of
@@ -346,17 +337,14 @@ pub fn fit_success(
             params.difficulty_sigma.unwrap_or(0.0),
             params.overthink_tokens.unwrap_or(f64::INFINITY),
         ));
-        let mut wins = vec![vec![0usize; o.verify_replicas as usize]; names.len()];
-        for r in 0..o.verify_replicas {
-            let sums = run_batch(&jobs_for(&methods, &all, 7919 * r), &params, o.workers)?;
-            episodes += sums.len();
-            for (i, w) in wins.iter_mut().enumerate() {
-                w[r as usize] = sums[i * n..(i + 1) * n]
-                    .iter()
-                    .filter(|s| s.success)
-                    .count();
-            }
-        }
+        let wins = wins_per_replica(
+            &methods,
+            &all,
+            &params,
+            o.verify_replicas,
+            o.workers,
+            &mut episodes,
+        )?;
         let simulated_nll: f64 = names
             .iter()
             .zip(&wins)
@@ -368,23 +356,35 @@ pub fn fit_success(
         progress(&format!(
             "success fit: simulated nll of every row {simulated_nll:.3}"
         ));
-        candidates.push(Candidate {
-            sigma_grid: sigma,
-            params,
-            surrogate_nll: nll,
-            surrogate_evals: evals,
-            simulated_nll,
+        let sr = names
+            .iter()
+            .zip(&wins)
+            .map(|((m, _, _), w)| {
+                let rate = w.iter().sum::<usize>() as f64 / (n * w.len()).max(1) as f64;
+                (m.clone(), 100.0 * rate)
+            })
+            .collect();
+        candidates.push((
+            ProfilePoint {
+                sigma_grid: sigma,
+                params,
+                surrogate_nll: nll,
+                surrogate_evals: evals,
+                simulated_nll,
+                sr,
+            },
             wins,
-        });
+        ));
     }
     let best_i = (0..candidates.len())
         .min_by(|&a, &b| {
             candidates[a]
+                .0
                 .simulated_nll
-                .total_cmp(&candidates[b].simulated_nll)
+                .total_cmp(&candidates[b].0.simulated_nll)
         })
         .unwrap_or(0);
-    let chosen = &candidates[best_i];
+    let (chosen, chosen_wins) = &candidates[best_i];
     let fitted = chosen.params.clone();
     let interval = |k: u64, n: u64| {
         stats::wilson(k, n, 0.95)
@@ -393,7 +393,7 @@ pub fn fit_success(
     };
     let mut rows = Vec::new();
     for (i, (m, paper_row, in_fit)) in names.iter().enumerate() {
-        let w = &chosen.wins[i];
+        let w = &chosen_wins[i];
         let total: usize = w.iter().sum();
         let sim_n = n * w.len();
         let sim = 100.0 * total as f64 / sim_n.max(1) as f64;
@@ -423,26 +423,7 @@ pub fn fit_success(
             p_draw_inside: binomial_inside(100, sim / 100.0, paper_ci.0, paper_ci.1),
         });
     }
-    let profile = candidates
-        .iter()
-        .map(|c| ProfilePoint {
-            sigma_grid: c.sigma_grid,
-            params: c.params.clone(),
-            surrogate_nll: c.surrogate_nll,
-            surrogate_evals: c.surrogate_evals,
-            simulated_nll: c.simulated_nll,
-            sr: names
-                .iter()
-                .zip(&c.wins)
-                .map(|((m, _, _), w)| {
-                    (
-                        m.clone(),
-                        100.0 * w.iter().sum::<usize>() as f64 / (n * w.len()).max(1) as f64,
-                    )
-                })
-                .collect(),
-        })
-        .collect();
+    let profile = candidates.into_iter().map(|(p, _)| p).collect();
     let order = main_order(&rows);
     let react_row = rows.iter().find(|r| r.method == "react");
     let direct = vec![DirectCheck {
