@@ -356,3 +356,37 @@ fn real_time_workers_get_execution_cores_of_their_own() {
     assert_eq!(cores, [0, 1].into_iter().collect(), "{rows:?}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn every_suite_reports_what_it_cost() {
+    let d = tmp("suite-time");
+    let out = d.to_str().unwrap();
+    let args = [
+        "eval", "--suite", "all", "--tasks", "0", "--seeds", "42", "--out", out, "--quiet",
+    ];
+    assert_eq!(pace(&args), 0);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    let times = summary["suite_time"].as_array().unwrap();
+    let names: Vec<&str> = times.iter().map(|t| t["suite"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["main", "control", "allocation", "sweep", "complexity"]
+    );
+    // One instance: a suite has one episode per method; PACE's is shared, not rerun.
+    for t in times {
+        assert_eq!(t["episodes"], t["methods"], "{t}");
+        assert!(t["worker_s"].as_f64().unwrap() > 0.0, "{t}");
+    }
+    let sweep = times.iter().find(|t| t["suite"] == "sweep").unwrap();
+    assert_eq!(sweep["methods"], 9);
+    let stored = lines(&d).len();
+    let counted: u64 = times.iter().map(|t| t["episodes"].as_u64().unwrap()).sum();
+    assert!(
+        counted > stored as u64,
+        "shared episodes count in each suite"
+    );
+    let readme = std::fs::read_to_string(d.join("README.md")).unwrap();
+    assert!(readme.contains("| sweep | 9 | 9 |"), "{readme}");
+    std::fs::remove_dir_all(&d).unwrap();
+}

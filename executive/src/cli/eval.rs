@@ -62,6 +62,12 @@ pub struct CalibrateArgs {
     /// candidate is then simulated on every row), besides leaving it free.
     #[arg(long, value_delimiter = ',', default_value = "0.5,1,1.5,2")]
     pub sigma_grid: Vec<f64>,
+    /// `--only success`: hold the sweep target as a constraint, every sweep level's
+    /// expected rate this many binomial standard deviations (one draw of 100) inside the
+    /// paper's 95% interval, and prefer the candidates with the most simulated levels
+    /// inside; `off` (default, as the `paper` profile was fitted): the likelihood alone.
+    #[arg(long, default_value = "off")]
+    pub sweep_margin: String,
     /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p),
     /// `react` (thought_median_tokens), about a minute each, or `success` (the success
     /// curve with hard states and overthinking, checked on the adaptive methods) or
@@ -369,8 +375,20 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
                 if let Some(s) = a.sigma_grid.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
                     return Err(format!("--sigma-grid: {s} is not a hardness (>= 0)"));
                 }
+                let sweep_margin = match a.sweep_margin.as_str() {
+                    "off" => None,
+                    z => match z.parse::<f64>() {
+                        Ok(z) if z.is_finite() && z >= 0.0 => Some(z),
+                        _ => {
+                            return Err(format!(
+                                "--sweep-margin: {z} is neither `off` nor a number of standard deviations (>= 0)"
+                            ));
+                        }
+                    },
+                };
                 std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
                 let o = crate::eval::success_fit::SuccessFitOptions {
+                    sweep_margin,
                     q_grid: (from, to, step),
                     replicas: a.replicas,
                     verify_replicas: a.verify_replicas,

@@ -290,6 +290,21 @@ pub struct EvalSummary {
     pub wall_s: f64,
     /// Wall seconds of all stored episodes of the plan (sum over workers).
     pub episode_wall_s: f64,
+    /// What each suite cost.
+    pub suite_time: Vec<SuiteTime>,
+}
+
+/// The episodes of one suite and the worker time they took.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuiteTime {
+    /// The suite.
+    pub suite: Suite,
+    /// Its methods in this plan.
+    pub methods: usize,
+    /// Its stored episodes (an episode several suites share counts in each).
+    pub episodes: usize,
+    /// Wall seconds of those episodes, summed over workers.
+    pub worker_s: f64,
 }
 
 /// Builds the report of `plan` from `store`.
@@ -368,6 +383,25 @@ pub fn build(
         .flat_map(|m| episodes_of(&rows, m, plan))
         .map(|r| r.wall_s)
         .sum();
+    let suite_time = suites
+        .iter()
+        .map(|&suite| {
+            let methods: Vec<&MethodEntry> = suite_methods(plan, suites, suite)
+                .iter()
+                .filter_map(|n| entry(n))
+                .collect();
+            let eps: Vec<&EpisodeRow> = methods
+                .iter()
+                .flat_map(|m| episodes_of(&rows, m, plan))
+                .collect();
+            SuiteTime {
+                suite,
+                methods: methods.len(),
+                episodes: eps.len(),
+                worker_s: eps.iter().map(|r| r.wall_s).sum(),
+            }
+        })
+        .collect();
     let homogeneity = tables.iter().map(homogeneity_of).collect();
     EvalSummary {
         command: command.into(),
@@ -382,6 +416,7 @@ pub fn build(
         episodes: (run.planned, run.ran, run.skipped),
         wall_s: run.wall_s,
         episode_wall_s,
+        suite_time,
     }
 }
 
@@ -841,6 +876,23 @@ earlier invocations (`episodes.jsonl`).\n",
 worker-seconds in all.\n",
         s.wall_s, s.episode_wall_s
     );
+    if s.suite_time.len() > 1 {
+        out.push_str(
+            "Per suite (an episode several suites share, PACE's say, is run once and \
+counted in each):\n\n| suite | methods | episodes | worker-seconds |\n|---|---|---|---|\n",
+        );
+        for t in &s.suite_time {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {:.1} |",
+                t.suite.name(),
+                t.methods,
+                t.episodes,
+                t.worker_s
+            );
+        }
+        out.push('\n');
+    }
     let _ = writeln!(
         out,
         "Commits of the stored episodes: {}\n",

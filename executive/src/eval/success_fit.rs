@@ -25,6 +25,13 @@
 //!    every instance with several model seeds. Those rates, not the surrogate's, are the
 //!    residuals; the adaptive rows are out of sample (S(mean p) cannot see that a DBA
 //!    gives its budget to the states it failed on).
+//!
+//! `--sweep-margin Z` holds the issue's sweep target as a constraint: a penalty in the
+//! surrogate's objective when a sweep level's rate is less than Z binomial standard
+//! deviations inside the paper's 95% interval, and candidates with more simulated sweep
+//! levels inside are preferred over a better likelihood. Off by default: the `paper`
+//! profile was fitted without it, and the one constrained fit (sigma_d 3) that put every
+//! level inside lost the adaptive rows (bench/results/calibration_success_sweep_margin_2026-12-23/).
 
 use super::calibrate::{
     DirectCheck, binomial_inside, binomial_nll, instances, isotonic, jobs_for, measure_s_of_q,
@@ -52,8 +59,28 @@ pub struct SuccessFitOptions {
     /// The hardness values (difficulty_sigma) the profile holds the surrogate fit at,
     /// besides leaving it free.
     pub sigma_grid: Vec<f64>,
+    /// The issue's target as a constraint: every sweep level's expected rate at least
+    /// this many binomial standard deviations (of one draw of 100) inside the paper's
+    /// 95% Wilson interval, by a penalty in the surrogate's likelihood and by preferring
+    /// candidates whose simulated levels are inside. `None`: the likelihood alone.
+    pub sweep_margin: Option<f64>,
     /// Worker threads.
     pub workers: usize,
+}
+
+/// Weight of the sweep constraint, per squared standard deviation outside: large
+/// against the likelihood's own slopes (a few units of nll per level), so the fit
+/// treats it as a wall, yet smooth for Nelder-Mead.
+const SWEEP_PENALTY: f64 = 100.0;
+
+/// The penalty of a level whose expected rate is `rate` (a fraction) against the
+/// interval `[lo, hi]` (percent) shrunk by `margin` standard deviations of one draw of
+/// 100 at that rate: 0 inside, quadratic in the shortfall outside.
+fn sweep_penalty(rate: f64, (lo, hi): (f64, f64), margin: f64) -> f64 {
+    let sd = (rate * (1.0 - rate) / 100.0).sqrt().max(1e-3);
+    let below = (lo / 100.0 + margin * sd - rate).max(0.0);
+    let above = (rate - (hi / 100.0 - margin * sd)).max(0.0);
+    SWEEP_PENALTY * ((below / sd).powi(2) + (above / sd).powi(2))
 }
 
 /// One published row the fit uses or checks.
@@ -124,6 +151,8 @@ pub struct ProfilePoint {
     pub simulated_nll: f64,
     /// Simulated success rate per row, %.
     pub sr: Vec<(String, f64)>,
+    /// Sweep levels whose simulated rate (every replica) is inside the paper's interval.
+    pub sweep_inside: usize,
 }
 
 /// Nelder-Mead starts of the surrogate fit, in its coordinates (logit p_floor, logit of
@@ -155,6 +184,8 @@ pub struct SuccessFit {
     pub order: Vec<OrderPair>,
     /// ReAct with the refitted `p_direct`.
     pub direct: Vec<DirectCheck>,
+    /// The sweep constraint's margin in standard deviations (`None`: off).
+    pub sweep_margin: Option<f64>,
     /// Episodes run.
     pub episodes: usize,
 }
@@ -172,6 +203,13 @@ fn fit_rows() -> Vec<(String, paper::PaperRow)> {
     }
     v.extend(paper::row_for("control", "pace-soft").map(|r| ("pace-soft".to_string(), r)));
     v
+}
+
+/// Whether a fit row is a level of the budget sweep (the rows the target holds).
+fn is_sweep_level(method: &str) -> bool {
+    paper::SWEEP
+        .iter()
+        .any(|(b, _)| method == format!("fixed-{b}"))
 }
 
 /// The rows checked only: budgets that adapt to the episode.
@@ -268,6 +306,17 @@ pub fn fit_success(
     // 3. Maximum likelihood of the published counts through the surrogate, with the
     // hardness free, then held at each value of the profile grid.
     let counts: Vec<f64> = fit.iter().map(|(_, r)| r.sr.round()).collect();
+    let wilson_pct = |k: f64| {
+        stats::wilson(k as u64, 100, 0.95)
+            .map(|c| (100.0 * c.lo, 100.0 * c.hi))
+            .unwrap_or((0.0, 100.0))
+    };
+    // The interval each sweep level must land in (None: not a sweep level).
+    let sweep_bounds: Vec<Option<(f64, f64)>> = fit
+        .iter()
+        .zip(&counts)
+        .map(|((m, _), &k)| is_sweep_level(m).then(|| wilson_pct(k)))
+        .collect();
     let react_sr = paper::row_for("main", "react").map_or(5.0, |r| r.sr) / 100.0;
     let p_direct = Some(s_inverse(&s_of_q, react_sr));
     let surrogate = |sigma: Option<f64>| -> (ModelParams, f64, usize) {
@@ -279,13 +328,26 @@ pub fn fit_success(
                 None => x.to_vec(),
             }
         };
-        let objective = |x: &[f64]| -> f64 {
+        // (likelihood, penalty) of the fit rows.
+        let score = |x: &[f64]| -> (f64, f64) {
             let p = from_x(start, &full(x));
             received
                 .iter()
                 .zip(&counts)
-                .map(|(h, &k)| binomial_nll(k, 100.0, s_at(&s_of_q, mean_p(&p, h))))
-                .sum()
+                .zip(&sweep_bounds)
+                .map(|((h, &k), bounds)| {
+                    let rate = s_at(&s_of_q, mean_p(&p, h));
+                    let wall = match (bounds, o.sweep_margin) {
+                        (Some(b), Some(z)) => sweep_penalty(rate, *b, z),
+                        _ => 0.0,
+                    };
+                    (binomial_nll(k, 100.0, rate), wall)
+                })
+                .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
+        };
+        let objective = |x: &[f64]| -> f64 {
+            let (nll, wall) = score(x);
+            nll + wall
         };
         let (mut best, mut evals) = ((Vec::new(), f64::INFINITY, 0usize), 0);
         for x0 in SURROGATE_STARTS {
@@ -306,7 +368,7 @@ pub fn fit_success(
             p_direct,
             ..from_x(start, &full(&best.0))
         };
-        (params, best.1, evals)
+        (params, score(&best.0).0, evals)
     };
 
     // 4. Every candidate, simulated on every row (fit and check) and ReAct with the
@@ -329,13 +391,13 @@ pub fn fit_success(
     for sigma in grid {
         let (params, nll, evals) = surrogate(sigma);
         progress(&format!(
-            "success fit ({}): p_floor {:.4}, p_ceil {:.4}, tau {:.1}, sigma_d {:.3}, overthink {:.0}: surrogate nll {nll:.3} ({evals} evaluations)",
+            "success fit ({}): p_floor {:.4}, p_ceil {:.4}, tau {:.1}, sigma_d {:.3}, overthink {}: surrogate nll {nll:.3} ({evals} evaluations)",
             sigma.map_or("free".to_string(), |s| format!("sigma_d = {s}")),
             params.p_floor,
             params.p_ceil,
             params.tau_tokens,
             params.difficulty_sigma.unwrap_or(0.0),
-            params.overthink_tokens.unwrap_or(f64::INFINITY),
+            overthink(params.overthink_tokens),
         ));
         let wins = wins_per_replica(
             &methods,
@@ -356,7 +418,7 @@ pub fn fit_success(
         progress(&format!(
             "success fit: simulated nll of every row {simulated_nll:.3}"
         ));
-        let sr = names
+        let sr: Vec<(String, f64)> = names
             .iter()
             .zip(&wins)
             .map(|((m, _, _), w)| {
@@ -364,6 +426,14 @@ pub fn fit_success(
                 (m.clone(), 100.0 * rate)
             })
             .collect();
+        let sweep_inside = names
+            .iter()
+            .zip(&sr)
+            .filter(|((m, row, _), (_, rate))| {
+                let (lo, hi) = wilson_pct(row.sr.round());
+                is_sweep_level(m) && *rate >= lo - 1e-9 && *rate <= hi + 1e-9
+            })
+            .count();
         candidates.push((
             ProfilePoint {
                 sigma_grid: sigma,
@@ -372,16 +442,25 @@ pub fn fit_success(
                 surrogate_evals: evals,
                 simulated_nll,
                 sr,
+                sweep_inside,
             },
             wins,
         ));
     }
+    // Under the constraint, the most sweep levels inside first; then the likelihood.
     let best_i = (0..candidates.len())
         .min_by(|&a, &b| {
-            candidates[a]
-                .0
-                .simulated_nll
-                .total_cmp(&candidates[b].0.simulated_nll)
+            let (a, b) = (&candidates[a].0, &candidates[b].0);
+            let inside = |c: &ProfilePoint| {
+                if o.sweep_margin.is_some() {
+                    c.sweep_inside
+                } else {
+                    0
+                }
+            };
+            inside(b)
+                .cmp(&inside(a))
+                .then(a.simulated_nll.total_cmp(&b.simulated_nll))
         })
         .unwrap_or(0);
     let (chosen, chosen_wins) = &candidates[best_i];
@@ -440,6 +519,7 @@ pub fn fit_success(
         rows,
         order,
         direct,
+        sweep_margin: o.sweep_margin,
         episodes,
     })
 }
@@ -486,8 +566,8 @@ pub fn success_md(f: &SuccessFit) -> String {
          | p_floor | {:.4} |\n| p_ceil | {:.4} |\n| tau_tokens | {:.1} |\n| difficulty_sigma | {:.3} |\n| overthink_tokens (T_o) | {} |\n| p_direct (S(q) = ReAct's rate) | {:.4} |\n\n\
          {} episodes in all.\n\n\
          ### Candidates\n\n\
-         The surrogate (S(mean p) as each fit row's rate, maximum likelihood of the published counts, Nelder-Mead from 4 starts) with the hardness free, then held at each grid value; each candidate then simulated on every row with the same model seeds. The chosen one has the least simulated negative log-likelihood of all {} published counts.\n\n\
-         | sigma_d | p_floor | p_ceil | tau | T_o | surrogate nll (fit rows) | simulated nll (every row) | chosen |\n|---|---|---|---|---|---|---|---|",
+         The surrogate (S(mean p) as each fit row's rate, maximum likelihood of the published counts, Nelder-Mead from 4 starts) with the hardness free, then held at each grid value; each candidate then simulated on every row with the same model seeds. {}\n\n\
+         | sigma_d | p_floor | p_ceil | tau | T_o | surrogate nll (fit rows) | simulated nll (every row) | sweep levels inside (simulated) | chosen |\n|---|---|---|---|---|---|---|---|---|",
         p.p_floor,
         p.p_ceil,
         p.tau_tokens,
@@ -495,12 +575,21 @@ pub fn success_md(f: &SuccessFit) -> String {
         overthink(p.overthink_tokens),
         p.p_direct.unwrap_or(f64::NAN),
         f.episodes,
-        f.rows.len(),
+        match f.sweep_margin {
+            Some(z) => format!(
+                "The target held as a constraint: the surrogate's rate at every sweep level at least {z} binomial sd (one draw of 100) inside the paper's 95% interval (a penalty of {SWEEP_PENALTY} per squared sd outside, not part of the nll shown). The chosen candidate has the most simulated sweep levels inside, then the least simulated negative log-likelihood of all {} published counts.",
+                f.rows.len()
+            ),
+            None => format!(
+                "The chosen one has the least simulated negative log-likelihood of all {} published counts.",
+                f.rows.len()
+            ),
+        },
     );
     for (i, c) in f.profile.iter().enumerate() {
         let _ = writeln!(
             out,
-            "| {} | {:.4} | {:.4} | {:.1} | {} | {:.3} | {:.3} | {} |",
+            "| {} | {:.4} | {:.4} | {:.1} | {} | {:.3} | {:.3} | {} of {} | {} |",
             c.sigma_grid.map_or_else(
                 || format!("free: {:.3}", c.params.difficulty_sigma.unwrap_or(0.0)),
                 |s| format!("{s}")
@@ -511,6 +600,8 @@ pub fn success_md(f: &SuccessFit) -> String {
             overthink(c.params.overthink_tokens),
             c.surrogate_nll,
             c.simulated_nll,
+            c.sweep_inside,
+            paper::SWEEP.len(),
             if i == f.chosen { "**yes**" } else { "" },
         );
     }
@@ -608,6 +699,74 @@ mod tests {
         for (m, _) in fit.iter().chain(&checks) {
             paper_method(m).unwrap();
         }
+    }
+
+    #[test]
+    fn the_sweep_constraint_is_a_wall_outside_the_shrunk_interval_only() {
+        // 14 of 100: Wilson [8.5, 22.1] %. At 12 % one draw's sd is 3.25 points, so
+        // one sd inside the lower bound is 11.75 %: 12 % is free, 10 % is not.
+        let bounds = (8.5, 22.1);
+        assert_eq!(sweep_penalty(0.12, bounds, 1.0), 0.0);
+        let short = sweep_penalty(0.10, bounds, 1.0);
+        assert!(short > 0.0);
+        // Farther out costs more, on either side.
+        assert!(sweep_penalty(0.07, bounds, 1.0) > short);
+        assert!(sweep_penalty(0.21, bounds, 1.0) > 0.0);
+        assert_eq!(sweep_penalty(0.15, bounds, 1.0), 0.0);
+        // With no margin the interval itself is the wall.
+        assert_eq!(sweep_penalty(0.086, bounds, 0.0), 0.0);
+        assert!(sweep_penalty(0.084, bounds, 0.0) > 0.0);
+        // At 10 % the sd is 3 points: the wall is at 11.5 %, half an sd away.
+        let want = SWEEP_PENALTY * 0.5f64.powi(2);
+        assert!((short - want).abs() < 1e-9, "{short} vs {want}");
+    }
+
+    /// The calibration's acceptance check, slow (about 4 minutes on 2 cores, release):
+    /// `cargo test --release -p pace-executive --lib -- --ignored --nocapture
+    /// every_sweep_level`. Under the `paper` profile, every sweep level's rate over 8
+    /// model seeds per instance (n = 800) lies inside the paper value's 95% Wilson
+    /// interval at n = 100: the issue's target in expectation. One draw of 100 per level
+    /// (what `pace eval` reports) can still fall outside.
+    #[test]
+    #[ignore = "slow: 7,200 episodes"]
+    fn every_sweep_level_lies_inside_the_papers_interval_in_expectation() {
+        let all = instances(usize::MAX).unwrap();
+        let params = pace_llm_bridge::synthetic::Profile::Paper.params();
+        let levels: Vec<(String, paper::PaperRow)> = paper::SWEEP
+            .iter()
+            .map(|(b, r)| (format!("fixed-{b}"), *r))
+            .collect();
+        let methods: Vec<Arc<MethodConfig>> = levels
+            .iter()
+            .map(|(m, _)| Arc::new(paper_method(m).unwrap()))
+            .collect();
+        let mut episodes = 0;
+        let wins = wins_per_replica(&methods, &all, &params, 8, 2, &mut episodes).unwrap();
+        let mut outside = Vec::new();
+        for ((m, row), w) in levels.iter().zip(&wins) {
+            let rate = 100.0 * w.iter().sum::<usize>() as f64 / (all.len() * w.len()) as f64;
+            let ci = stats::wilson(row.sr.round() as u64, 100, 0.95).unwrap();
+            let (lo, hi) = (100.0 * ci.lo, 100.0 * ci.hi);
+            eprintln!(
+                "{m}: {rate:.2} % over {} episodes (per draw of 100: {w:?}); paper {} [{lo:.1}, {hi:.1}]",
+                all.len() * w.len(),
+                row.sr
+            );
+            if !(lo..=hi).contains(&rate) {
+                outside.push(m.clone());
+            }
+        }
+        assert!(
+            outside.is_empty(),
+            "outside the paper's interval: {outside:?}"
+        );
+    }
+
+    #[test]
+    fn only_the_sweep_levels_are_held() {
+        assert!(is_sweep_level("fixed-2400") && is_sweep_level("fixed-30"));
+        assert!(!is_sweep_level("fixed-512") && !is_sweep_level("react-think-hb512"));
+        assert!(!is_sweep_level("pace-soft"));
     }
 
     #[test]
