@@ -71,8 +71,10 @@ pub struct CalibrateArgs {
     /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p),
     /// `react` (thought_median_tokens), about a minute each, or `success` (the success
     /// curve with hard states and overthinking, checked on the adaptive methods) or
-    /// `variants` (the alpha scale of PACE-A, -B, -C, fitted to their thinking); writes
-    /// calibration-STAGE.md and .json. Default: every stage.
+    /// `variants` (the alpha scale of PACE-A, -B, -C, fitted to their thinking), or
+    /// `check` (no fit: every published row's rate under the profile with
+    /// --verify-replicas model seeds, against the paper's intervals, and the main table's
+    /// order in expectation); writes calibration-STAGE.md and .json. Default: every stage.
     #[arg(long)]
     pub only: Option<String>,
 }
@@ -411,9 +413,23 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
                     serde_json::to_string_pretty(&f),
                 )
             }
+            "check" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let c = crate::eval::success_fit::check_profile(
+                    &start,
+                    a.verify_replicas,
+                    workers,
+                    progress,
+                )
+                .map_err(|e| e.to_string())?;
+                (
+                    crate::eval::success_fit::check_md(&c),
+                    serde_json::to_string_pretty(&c),
+                )
+            }
             other => {
                 return Err(format!(
-                    "--only {other}: the stages that run alone are `plans`, `react`, `success` and `variants`"
+                    "--only {other}: the stages that run alone are `plans`, `react`, `success`, `variants` and `check`"
                 ));
             }
         };

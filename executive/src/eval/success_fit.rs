@@ -306,16 +306,11 @@ pub fn fit_success(
     // 3. Maximum likelihood of the published counts through the surrogate, with the
     // hardness free, then held at each value of the profile grid.
     let counts: Vec<f64> = fit.iter().map(|(_, r)| r.sr.round()).collect();
-    let wilson_pct = |k: f64| {
-        stats::wilson(k as u64, 100, 0.95)
-            .map(|c| (100.0 * c.lo, 100.0 * c.hi))
-            .unwrap_or((0.0, 100.0))
-    };
     // The interval each sweep level must land in (None: not a sweep level).
     let sweep_bounds: Vec<Option<(f64, f64)>> = fit
         .iter()
         .zip(&counts)
-        .map(|((m, _), &k)| is_sweep_level(m).then(|| wilson_pct(k)))
+        .map(|((m, _), &k)| is_sweep_level(m).then(|| wilson_pct(k as u64, 100)))
         .collect();
     let react_sr = paper::row_for("main", "react").map_or(5.0, |r| r.sr) / 100.0;
     let p_direct = Some(s_inverse(&s_of_q, react_sr));
@@ -430,7 +425,7 @@ pub fn fit_success(
             .iter()
             .zip(&sr)
             .filter(|((m, row, _), (_, rate))| {
-                let (lo, hi) = wilson_pct(row.sr.round());
+                let (lo, hi) = wilson_pct(row.sr.round() as u64, 100);
                 is_sweep_level(m) && *rate >= lo - 1e-9 && *rate <= hi + 1e-9
             })
             .count();
@@ -465,18 +460,8 @@ pub fn fit_success(
         .unwrap_or(0);
     let (chosen, chosen_wins) = &candidates[best_i];
     let fitted = chosen.params.clone();
-    let interval = |k: u64, n: u64| {
-        stats::wilson(k, n, 0.95)
-            .map(|c| (100.0 * c.lo, 100.0 * c.hi))
-            .unwrap_or((0.0, 100.0))
-    };
     let mut rows = Vec::new();
     for (i, (m, paper_row, in_fit)) in names.iter().enumerate() {
-        let w = &chosen_wins[i];
-        let total: usize = w.iter().sum();
-        let sim_n = n * w.len();
-        let sim = 100.0 * total as f64 / sim_n.max(1) as f64;
-        let paper_ci = interval(paper_row.sr.round() as u64, 100);
         let q = in_fit.then(|| mean_p(&fitted, &received[i]));
         let tokens_per_step = received.get(i).filter(|_| *in_fit).map_or(f64::NAN, |h| {
             let steps: u32 = h.values().sum();
@@ -486,20 +471,11 @@ pub fn fit_success(
                 / f64::from(steps.max(1))
         });
         rows.push(FitRow {
-            method: m.clone(),
-            label: paper_row.label.to_string(),
             in_fit: *in_fit,
             tokens_per_step,
             q,
             predicted_sr: q.map(|q| 100.0 * s_at(&s_of_q, q)),
-            simulated_sr: sim,
-            simulated_n: sim_n,
-            simulated_ci: interval(total as u64, sim_n as u64),
-            first_draw_sr: 100.0 * w.first().copied().unwrap_or(0) as f64 / n.max(1) as f64,
-            paper_sr: paper_row.sr,
-            paper_ci,
-            inside: sim >= paper_ci.0 - 1e-9 && sim <= paper_ci.1 + 1e-9,
-            p_draw_inside: binomial_inside(100, sim / 100.0, paper_ci.0, paper_ci.1),
+            ..simulated_row(m, paper_row, &chosen_wins[i], n)
         });
     }
     let profile = candidates.into_iter().map(|(p, _)| p).collect();
@@ -522,6 +498,187 @@ pub fn fit_success(
         sweep_margin: o.sweep_margin,
         episodes,
     })
+}
+
+fn wilson_pct(k: u64, n: u64) -> (f64, f64) {
+    stats::wilson(k, n, 0.95)
+        .map(|c| (100.0 * c.lo, 100.0 * c.hi))
+        .unwrap_or((0.0, 100.0))
+}
+
+/// A row's simulated rate from its wins per replica (of `n` instances each), against the
+/// paper's; a checked row (no fit fields).
+fn simulated_row(method: &str, paper_row: &paper::PaperRow, wins: &[usize], n: usize) -> FitRow {
+    let total: usize = wins.iter().sum();
+    let sim_n = n * wins.len();
+    let sim = 100.0 * total as f64 / sim_n.max(1) as f64;
+    let paper_ci = wilson_pct(paper_row.sr.round() as u64, 100);
+    FitRow {
+        method: method.to_string(),
+        label: paper_row.label.to_string(),
+        in_fit: false,
+        tokens_per_step: f64::NAN,
+        q: None,
+        predicted_sr: None,
+        simulated_sr: sim,
+        simulated_n: sim_n,
+        simulated_ci: wilson_pct(total as u64, sim_n as u64),
+        first_draw_sr: 100.0 * wins.first().copied().unwrap_or(0) as f64 / n.max(1) as f64,
+        paper_sr: paper_row.sr,
+        paper_ci,
+        inside: sim >= paper_ci.0 - 1e-9 && sim <= paper_ci.1 + 1e-9,
+        p_draw_inside: binomial_inside(100, sim / 100.0, paper_ci.0, paper_ci.1),
+    }
+}
+
+/// `--only check`: the profile as it is, every published row with a success rate
+/// (the sweep, the main table with IO, the control and allocation ablations) simulated
+/// with `replicas` model seeds per instance: the expected rates against the paper's
+/// intervals, and the main table's order by success rate in expectation.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProfileCheck {
+    /// The profile checked.
+    pub params: ModelParams,
+    /// Model seeds per instance.
+    pub replicas: u64,
+    /// Every row.
+    pub rows: Vec<FitRow>,
+    /// Main-table pairs by success rate.
+    pub order: Vec<OrderPair>,
+    /// Draws (replicas) whose nine sweep levels all lie inside the paper's intervals.
+    pub sweep_draws_all_inside: usize,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
+/// The rows of the check: every method of every published table, once.
+fn check_profile_rows() -> Vec<(String, paper::PaperRow)> {
+    let mut v: Vec<(String, paper::PaperRow)> = paper::SWEEP
+        .iter()
+        .map(|(b, r)| (format!("fixed-{b}"), *r))
+        .collect();
+    for (m, r) in paper::MAIN {
+        v.push((m.to_string(), r));
+    }
+    for m in ["pace-hard", "pace-soft", "pace-none"] {
+        v.extend(paper::row_for("control", m).map(|r| (m.to_string(), r)));
+    }
+    for m in ["proportional", "adaptive"] {
+        v.extend(paper::row_for("allocation", m).map(|r| (m.to_string(), r)));
+    }
+    v
+}
+
+/// Runs the check stage.
+pub fn check_profile(
+    params: &ModelParams,
+    replicas: u64,
+    workers: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<ProfileCheck, EvalError> {
+    let all = instances(usize::MAX)?;
+    let n = all.len();
+    let names = check_profile_rows();
+    let methods: Vec<Arc<MethodConfig>> = names
+        .iter()
+        .map(|(m, _)| paper_method(m).map(Arc::new).map_err(EvalError::Options))
+        .collect::<Result<_, _>>()?;
+    let mut episodes = 0;
+    progress(&format!(
+        "check: {} rows x {n} instances x {replicas} model seeds",
+        names.len()
+    ));
+    let wins = wins_per_replica(&methods, &all, params, replicas, workers, &mut episodes)?;
+    let rows: Vec<FitRow> = names
+        .iter()
+        .zip(&wins)
+        .map(|((m, r), w)| simulated_row(m, r, w, n))
+        .collect();
+    let sweep: Vec<(&Vec<usize>, (f64, f64))> = names
+        .iter()
+        .zip(&wins)
+        .filter(|((m, _), _)| is_sweep_level(m))
+        .map(|((_, r), w)| (w, wilson_pct(r.sr.round() as u64, 100)))
+        .collect();
+    let sweep_draws_all_inside = (0..replicas as usize)
+        .filter(|&d| {
+            sweep.iter().all(|(w, (lo, hi))| {
+                let sr = 100.0 * w[d] as f64 / n.max(1) as f64;
+                sr >= lo - 1e-9 && sr <= hi + 1e-9
+            })
+        })
+        .count();
+    Ok(ProfileCheck {
+        params: params.clone(),
+        replicas,
+        order: main_order(&rows),
+        rows,
+        sweep_draws_all_inside,
+        episodes,
+    })
+}
+
+/// The check's report (`calibration-check.md`).
+pub fn check_md(c: &ProfileCheck) -> String {
+    let mut out = format!(
+        "## The profile in expectation\n\n\
+         Profile `{}` as it is (no fit): every published row simulated on the 100 instances with {} model seeds each ({} episodes). Simulated rates are a property of the simulation.\n\n\
+         | row | method | simulated % [95% CI] | one draw % (replica 0) | paper % [95% CI] | inside | P(draw inside) |\n|---|---|---|---|---|---|---|\n",
+        c.params.profile, c.replicas, c.episodes
+    );
+    for r in &c.rows {
+        let _ = writeln!(
+            out,
+            "| {} | `{}` | {:.2} [{:.1}, {:.1}] (n = {}) | {:.0} | {:.0} [{:.1}, {:.1}] | {} | {:.2} |",
+            r.label,
+            r.method,
+            r.simulated_sr,
+            r.simulated_ci.0,
+            r.simulated_ci.1,
+            r.simulated_n,
+            r.first_draw_sr,
+            r.paper_sr,
+            r.paper_ci.0,
+            r.paper_ci.1,
+            if r.inside { "yes" } else { "**no**" },
+            r.p_draw_inside,
+        );
+    }
+    let sweep_inside = c
+        .rows
+        .iter()
+        .filter(|r| is_sweep_level(&r.method) && r.inside)
+        .count();
+    let _ = writeln!(
+        out,
+        "\nSweep: {sweep_inside} of {} levels inside the paper's interval in expectation; {} of {} draws of 100 (replicas) have all of them inside.",
+        paper::SWEEP.len(),
+        c.sweep_draws_all_inside,
+        c.replicas
+    );
+    order_md(&mut out, &c.order);
+    out
+}
+
+/// The order table, shared by the fit's and the check's reports.
+fn order_md(out: &mut String, order: &[OrderPair]) {
+    let agree = order.iter().filter(|o| o.agrees).count();
+    let _ = writeln!(
+        out,
+        "\n### Main-table order by success rate\n\n{agree} of {} pairs in the paper's order (a tie in the paper agrees with either order).\n\n| a | b | paper a - b | simulated a - b | agrees |\n|---|---|---|---|---|",
+        order.len()
+    );
+    for o in order {
+        let _ = writeln!(
+            out,
+            "| `{}` | `{}` | {:+.0} | {:+.1} | {} |",
+            o.a,
+            o.b,
+            o.paper_delta,
+            o.simulated_delta,
+            if o.agrees { "yes" } else { "**no**" }
+        );
+    }
 }
 
 /// Every pair of main-table methods among `rows`, by success rate: the paper's order
@@ -659,23 +816,7 @@ pub fn success_md(f: &SuccessFit) -> String {
             r.p_draw_inside,
         );
     }
-    let agree = f.order.iter().filter(|o| o.agrees).count();
-    let _ = writeln!(
-        out,
-        "\n### Main-table order by success rate\n\n{agree} of {} pairs in the paper's order (a tie in the paper agrees with either order).\n\n| a | b | paper a - b | simulated a - b | agrees |\n|---|---|---|---|---|",
-        f.order.len()
-    );
-    for o in &f.order {
-        let _ = writeln!(
-            out,
-            "| `{}` | `{}` | {:+.0} | {:+.1} | {} |",
-            o.a,
-            o.b,
-            o.paper_delta,
-            o.simulated_delta,
-            if o.agrees { "yes" } else { "**no**" }
-        );
-    }
+    order_md(&mut out, &f.order);
     out.push_str("\n### S(q)\n\n| q | measured % | non-decreasing % |\n|---|---|---|\n");
     for ((q, m), (_, s)) in f.s_of_q_measured.iter().zip(&f.s_of_q) {
         let _ = writeln!(out, "| {q:.3} | {:.1} | {:.1} |", 100.0 * m, 100.0 * s);
@@ -760,6 +901,68 @@ mod tests {
             outside.is_empty(),
             "outside the paper's interval: {outside:?}"
         );
+    }
+
+    #[test]
+    fn the_check_covers_every_published_rate_once() {
+        let rows = check_profile_rows();
+        let names: Vec<&str> = rows.iter().map(|(m, _)| m.as_str()).collect();
+        assert_eq!(rows.len(), 9 + 9 + 3 + 2, "{names:?}");
+        for m in [
+            "io",
+            "io-think",
+            "fixed-2400",
+            "pace-c",
+            "pace-none",
+            "adaptive",
+        ] {
+            assert!(names.contains(&m), "{m} missing: {names:?}");
+            paper_method(m).unwrap();
+        }
+        let mut unique = names.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "a row twice: {names:?}");
+    }
+
+    #[test]
+    fn a_simulated_row_counts_every_replica_and_keeps_the_first_draw() {
+        let row = paper::row_for("main", "pace").unwrap();
+        let r = simulated_row("pace", &row, &[7, 13], 100);
+        assert_eq!(r.simulated_n, 200);
+        assert!((r.simulated_sr - 10.0).abs() < 1e-12);
+        assert!((r.first_draw_sr - 7.0).abs() < 1e-12);
+        assert!(r.inside, "10 % inside [5.5, 17.4]");
+        // The paper's 10 of 100: Wilson [5.52, 17.44] (statsmodels proportion_confint
+        // method="wilson").
+        assert!((r.paper_ci.0 - 5.52).abs() < 0.01 && (r.paper_ci.1 - 17.44).abs() < 0.01);
+        let low = simulated_row("pace", &row, &[2, 2], 100);
+        assert!(!low.inside && low.p_draw_inside < 0.1);
+    }
+
+    #[test]
+    fn the_check_report_is_markdown_with_every_row_and_the_order() {
+        let main = paper::row_for("main", "pace").unwrap();
+        let react = paper::row_for("main", "react").unwrap();
+        let rows = vec![
+            simulated_row("pace", &main, &[10], 100),
+            simulated_row("react", &react, &[4], 100),
+        ];
+        let c = ProfileCheck {
+            params: pace_llm_bridge::synthetic::Profile::Paper.params(),
+            replicas: 1,
+            order: main_order(&rows),
+            rows,
+            sweep_draws_all_inside: 0,
+            episodes: 200,
+        };
+        let md = check_md(&c);
+        assert!(md.lines().all(|l| !l.starts_with(' ')), "{md}");
+        assert!(
+            md.contains("| PACE (default) | `pace` | 10.00 [5.5, 17.4] (n = 100) | 10 |"),
+            "{md}"
+        );
+        assert!(md.contains("1 of 1 pairs in the paper's order"), "{md}");
     }
 
     #[test]
