@@ -194,15 +194,20 @@ pub struct SuccessFit {
 /// all (ReAct+Think), plus PACE-Soft, whose thoughts follow its prompt only weakly and
 /// so are the only published rate between 2,400 tokens and none cut.
 fn fit_rows() -> Vec<(String, paper::PaperRow)> {
-    let mut v: Vec<(String, paper::PaperRow)> = paper::SWEEP
-        .iter()
-        .map(|(b, r)| (format!("fixed-{b}"), *r))
-        .collect();
+    let mut v = sweep_rows();
     for m in ["react-think", "react-think-hb512"] {
         v.extend(paper::row_for("main", m).map(|r| (m.to_string(), r)));
     }
     v.extend(paper::row_for("control", "pace-soft").map(|r| ("pace-soft".to_string(), r)));
     v
+}
+
+/// The budget sweep's levels as rows (`fixed-N` and the paper's figures).
+fn sweep_rows() -> Vec<(String, paper::PaperRow)> {
+    paper::SWEEP
+        .iter()
+        .map(|(b, r)| (format!("fixed-{b}"), *r))
+        .collect()
 }
 
 /// Whether a fit row is a level of the budget sweep (the rows the target holds).
@@ -553,10 +558,7 @@ pub struct ProfileCheck {
 
 /// The rows of the check: every method of every published table, once.
 fn check_profile_rows() -> Vec<(String, paper::PaperRow)> {
-    let mut v: Vec<(String, paper::PaperRow)> = paper::SWEEP
-        .iter()
-        .map(|(b, r)| (format!("fixed-{b}"), *r))
-        .collect();
+    let mut v = sweep_rows();
     for (m, r) in paper::MAIN {
         v.push((m.to_string(), r));
     }
@@ -873,10 +875,7 @@ mod tests {
     fn every_sweep_level_lies_inside_the_papers_interval_in_expectation() {
         let all = instances(usize::MAX).unwrap();
         let params = pace_llm_bridge::synthetic::Profile::Paper.params();
-        let levels: Vec<(String, paper::PaperRow)> = paper::SWEEP
-            .iter()
-            .map(|(b, r)| (format!("fixed-{b}"), *r))
-            .collect();
+        let levels = sweep_rows();
         let methods: Vec<Arc<MethodConfig>> = levels
             .iter()
             .map(|(m, _)| Arc::new(paper_method(m).unwrap()))
