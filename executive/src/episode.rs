@@ -113,7 +113,8 @@ pub struct EpisodeOptions {
     pub synthetic_tokens_per_s: f64,
     /// Parameters of the in-process synthetic model: `demo` (a stronger simulated
     /// reasoner: the default episode usually reaches its goal) or `paper` (fitted to the
-    /// paper's tables, as `pace eval` uses). Success under either is a property of the
+    /// paper's tables, as `pace eval` uses), or a TOML file of parameters on top of one
+    /// (`base`, `name`, any model parameter). Success under any is a property of the
     /// simulation.
     #[arg(long, default_value = "demo")]
     pub profile: String,
@@ -214,19 +215,88 @@ pub fn synthetic_server_with(
     Ok((server, c))
 }
 
-/// The model parameters of `--profile` with `--synthetic-tokens-per-s`.
+/// The model parameters of `--profile` with `--synthetic-tokens-per-s`: a profile name,
+/// or a TOML file (`*.toml`) of parameters on top of a named profile (see
+/// [`profile_file`]).
 pub fn model_params(profile: &str, tokens_per_s: f64) -> Result<ModelParams, String> {
-    let p = Profile::parse(profile).ok_or_else(|| {
-        let names: Vec<&str> = Profile::ALL.iter().map(|p| p.name()).collect();
-        format!("unknown --profile {profile} (one of {})", names.join(", "))
-    })?;
+    if profile.ends_with(".toml") {
+        let text = std::fs::read_to_string(profile)
+            .map_err(|e| format!("--profile {profile}: cannot read it: {e}"))?;
+        return profile_file(profile, &text, tokens_per_s);
+    }
+    let base = named_profile(profile)?;
     let params = ModelParams {
         tokens_per_s,
-        ..p.params()
+        ..base.params()
     };
     params
         .validate()
         .map_err(|e| format!("--synthetic-tokens-per-s: {e}"))?;
+    Ok(params)
+}
+
+fn named_profile(name: &str) -> Result<Profile, String> {
+    Profile::parse(name).ok_or_else(|| {
+        let names: Vec<&str> = Profile::ALL.iter().map(|p| p.name()).collect();
+        format!(
+            "unknown --profile {name} (one of {}, or a TOML file *.toml)",
+            names.join(", ")
+        )
+    })
+}
+
+/// A profile file: `base = "paper"` (or `demo`; default `paper`), `name = "..."` (default:
+/// the file's stem) and any [`ModelParams`] field, which replaces the base's value, e.g.
+///
+/// ```toml
+/// base = "paper"
+/// name = "paper-more-invalid"
+/// invalid_share = 0.5
+/// ```
+///
+/// `tokens_per_s` from the file wins over `tokens_per_s` (the CLI's). An unknown field,
+/// a value of the wrong type or one out of its range is an error naming the file and the
+/// field.
+pub fn profile_file(path: &str, text: &str, tokens_per_s: f64) -> Result<ModelParams, String> {
+    let err = |e: String| format!("--profile {path}: {e}");
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| err(e.to_string()))?;
+    let base = match table.remove("base") {
+        None => Profile::Paper,
+        Some(toml::Value::String(b)) => named_profile(&b).map_err(|e| err(format!("base: {e}")))?,
+        Some(v) => return Err(err(format!("base: expected a profile name, got {v}"))),
+    };
+    let name = match table.remove("name") {
+        None => std::path::Path::new(path)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("custom")
+            .to_string(),
+        Some(toml::Value::String(n)) if !n.trim().is_empty() => n,
+        Some(v) => return Err(err(format!("name: expected a non-empty string, got {v}"))),
+    };
+    if table.contains_key("profile") {
+        return Err(err(
+            "`profile` is not a parameter: name the profile with `name`".into(),
+        ));
+    }
+    if let Some(p) = Profile::parse(&name) {
+        return Err(err(format!(
+            "name: `{p}` is a built-in profile's name; choose another so tables cannot mix them"
+        )));
+    }
+    let start = ModelParams {
+        tokens_per_s,
+        profile: name,
+        ..base.params()
+    };
+    let mut merged = toml::Table::try_from(&start).map_err(|e| err(e.to_string()))?;
+    merged.extend(table);
+    let params: ModelParams = toml::Value::Table(merged)
+        .try_into()
+        .map_err(|e: toml::de::Error| err(e.to_string()))?;
+    params.validate().map_err(err)?;
     Ok(params)
 }
 
@@ -456,4 +526,59 @@ pub fn run_with_stop(
         })?;
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_profile_file_overrides_its_base() {
+        let p = profile_file(
+            "dir/more-invalid.toml",
+            "base = \"paper\"\ninvalid_share = 0.5\ndifficulty_sigma = 0.7\n",
+            150.0,
+        )
+        .unwrap();
+        let paper = Profile::Paper.params();
+        assert_eq!(p.profile, "more-invalid");
+        assert_eq!(p.invalid_share, 0.5);
+        assert_eq!(p.difficulty_sigma, Some(0.7));
+        assert_eq!(
+            ModelParams {
+                profile: "paper".into(),
+                invalid_share: paper.invalid_share,
+                difficulty_sigma: paper.difficulty_sigma,
+                ..p.clone()
+            },
+            paper
+        );
+        let demo = profile_file("x.toml", "base = \"demo\"\nname = \"d2\"\n", 99.0).unwrap();
+        assert_eq!(demo.profile, "d2");
+        assert_eq!(demo.tokens_per_s, 99.0);
+        assert_eq!(demo.p_ceil, Profile::Demo.params().p_ceil);
+        let own_rate = profile_file("x.toml", "tokens_per_s = 40.0\n", 99.0).unwrap();
+        assert_eq!(own_rate.tokens_per_s, 40.0);
+    }
+
+    #[test]
+    fn a_bad_profile_file_is_an_error_naming_the_file_and_field() {
+        let bad = |text: &str| profile_file("m.toml", text, 150.0).unwrap_err();
+        let e = bad("invalid_shares = 0.5\n");
+        assert!(e.contains("m.toml") && e.contains("invalid_shares"), "{e}");
+        let e = bad("p_ceil = \"high\"\n");
+        assert!(e.contains("m.toml") && e.contains("p_ceil"), "{e}");
+        let e = bad("p_ceil = 1.5\n");
+        assert!(e.contains("p_ceil must lie in [0, 1]"), "{e}");
+        let e = bad("base = \"gpt\"\n");
+        assert!(e.contains("base") && e.contains("gpt"), "{e}");
+        let e = bad("name = \"paper\"\n");
+        assert!(e.contains("built-in"), "{e}");
+        let e = bad("profile = \"x\"\n");
+        assert!(e.contains("`name`"), "{e}");
+        let e = bad("p_ceil = \n");
+        assert!(e.contains("m.toml"), "{e}");
+        let e = model_params("/nonexistent/m.toml", 150.0).unwrap_err();
+        assert!(e.contains("cannot read"), "{e}");
+    }
 }

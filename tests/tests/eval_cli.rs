@@ -390,3 +390,53 @@ fn every_suite_reports_what_it_cost() {
     assert!(readme.contains("| sweep | 9 | 9 |"), "{readme}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_profile_file_runs_is_recorded_and_keeps_its_folder_to_itself() {
+    let d = tmp("profile-file");
+    std::fs::create_dir_all(&d).unwrap();
+    let (a, b) = (d.join("more-invalid.toml"), d.join("fewer-invalid.toml"));
+    std::fs::write(&a, "base = \"paper\"\ninvalid_share = 0.75\n").unwrap();
+    std::fs::write(&b, "base = \"paper\"\ninvalid_share = 0.1\n").unwrap();
+    let out = d.join("out");
+    let run = |profile: &Path| {
+        pace(&[
+            "eval",
+            "--methods",
+            "pace",
+            "--tasks",
+            "0",
+            "--seeds",
+            "42",
+            "--profile",
+            profile.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+    };
+    assert_eq!(run(&a), 0);
+    let stored = lines(&out);
+    assert_eq!(stored.len(), 1);
+    let model = &stored[0]["run"]["model"];
+    assert_eq!(model["profile"], "more-invalid", "{}", stored[0]);
+    assert_eq!(model["invalid_share"], 0.75, "{}", stored[0]);
+    // Another profile file is another configuration: refused, nothing mixed in.
+    assert_eq!(run(&b), 1);
+    assert_eq!(lines(&out).len(), 1);
+    // A bad file is refused before anything runs.
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, "invalid_shares = 0.5\n").unwrap();
+    let fresh = d.join("fresh");
+    let code = pace(&[
+        "eval",
+        "--profile",
+        bad.to_str().unwrap(),
+        "--out",
+        fresh.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(code, 1);
+    assert!(!fresh.exists());
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -257,8 +257,10 @@ pub struct ServeSyntheticArgs {
     /// Oracle: `robotouille` (the simulator's planner) or `prompt-list` (no planner).
     #[arg(long, default_value = "robotouille")]
     pub oracle: String,
-    /// Model profile: `demo` (a stronger simulated reasoner) or `paper` (fitted to the
-    /// paper's tables); the options below override its values.
+    /// Model profile: `demo` (a stronger simulated reasoner), `paper` (fitted to the
+    /// paper's tables) or a TOML file of parameters on top of one (`base`, `name` and
+    /// any model parameter: llm-bridge/SYNTHETIC.md); the options below override its
+    /// values.
     #[arg(long, default_value = "demo")]
     pub profile: String,
     /// Decode rate in tokens/s (0: as fast as possible).

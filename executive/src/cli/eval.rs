@@ -55,7 +55,7 @@ pub struct CalibrateArgs {
     /// Worker threads (default: every core).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Start from this profile's parameters.
+    /// Start from this profile's parameters (`paper`, `demo` or a TOML profile file).
     #[arg(long, default_value = "paper")]
     pub profile: String,
     /// `--only success`: the hardness values the surrogate fit is held at (each
@@ -69,7 +69,8 @@ pub struct CalibrateArgs {
     #[arg(long, default_value = "off")]
     pub sweep_margin: String,
     /// Fit one stage only, on top of the starting profile: `plans` (plan_line_p),
-    /// `react` (thought_median_tokens), about a minute each, or `success` (the success
+    /// `react` (thought_median_tokens), about a minute each, `invalid` (invalid_share,
+    /// from the budget sweep's steps, about 5 minutes), or `success` (the success
     /// curve with hard states and overthinking, checked on the adaptive methods) or
     /// `variants` (the alpha scale of PACE-A, -B, -C, fitted to their thinking), or
     /// `check` (no fit: every published row's rate under the profile with
@@ -128,7 +129,8 @@ pub struct EvalArgs {
     /// at the running action's deadline, the overhead is measured live).
     #[arg(long, default_value = "paper")]
     pub budgets: String,
-    /// Synthetic model profile: paper (fitted to the paper's tables) or demo.
+    /// Synthetic model profile: paper (fitted to the paper's tables), demo, or a TOML file
+    /// of parameters on top of one (`base = "paper"`, `name`, any model parameter).
     #[arg(long, default_value = "paper")]
     pub profile: String,
     /// Base URL of a real server (instead of the synthetic model; real time).
@@ -404,6 +406,15 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
                     serde_json::to_string_pretty(&f),
                 )
             }
+            "invalid" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let f = crate::eval::calibrate::fit_invalid(&start, workers, progress)
+                    .map_err(|e| e.to_string())?;
+                (
+                    crate::eval::calibrate::invalid_md(&f),
+                    serde_json::to_string_pretty(&f),
+                )
+            }
             "variants" => {
                 std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
                 let f = crate::eval::variant_fit::fit_variants(&start, workers, progress)
@@ -429,7 +440,7 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
             }
             other => {
                 return Err(format!(
-                    "--only {other}: the stages that run alone are `plans`, `react`, `success`, `variants` and `check`"
+                    "--only {other}: the stages that run alone are `plans`, `react`, `invalid`, `success`, `variants` and `check`"
                 ));
             }
         };

@@ -35,7 +35,7 @@ pub struct SoakArgs {
     /// completions or chat.
     #[arg(long)]
     pub endpoint: Option<String>,
-    /// Synthetic model profile: demo or paper.
+    /// Synthetic model profile: demo, paper, or a TOML profile file.
     #[arg(long)]
     pub profile: Option<String>,
     /// Method preset of the goals.

@@ -915,6 +915,116 @@ pub fn fit_plans(
     })
 }
 
+/// The invalid-answer fit ([`fit_invalid`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct InvalidFit {
+    /// The fitted share of wrong answers that are invalid strings.
+    pub invalid_share: f64,
+    /// The bisection's evaluations: (invalid_share, the sweep's mean steps).
+    pub evaluations: Vec<(f64, f64)>,
+    /// Every sweep level under the fitted value, every instance, against the paper:
+    /// steps, success rate, thinking seconds per step.
+    pub checks: Vec<DirectCheck>,
+    /// Episodes run.
+    pub episodes: usize,
+}
+
+/// Fits `invalid_share` on top of `params`: the nine sweep levels on every instance,
+/// bisection until their mean steps are the paper's (32.45).
+///
+/// Why the steps identify it: an invalid answer is retried in the same state and costs
+/// no step (Robotouille's 5 tries per step, 3 exhausted steps end the episode), a wrong
+/// but valid one is executed and costs the steps of its recovery. With few invalid
+/// answers every level runs to its step limit (about 43 steps at every budget); with
+/// many, short thoughts exhaust their tries and end early. The paper's steps rise from
+/// 20.3 at 30 tokens to 41.8 at 2,400.
+pub fn fit_invalid(
+    params: &ModelParams,
+    workers: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<InvalidFit, EvalError> {
+    let all = instances(usize::MAX)?;
+    let n = all.len();
+    let sweep: Vec<Arc<MethodConfig>> = paper::SWEEP
+        .iter()
+        .map(|(b, _)| paper_method(&format!("fixed-{b}")).map(Arc::new))
+        .collect::<Result<_, _>>()
+        .map_err(EvalError::Options)?;
+    let target = paper::SWEEP.iter().map(|(_, r)| r.steps).sum::<f64>() / paper::SWEEP.len() as f64;
+    let with = |share: f64| ModelParams {
+        invalid_share: share,
+        ..params.clone()
+    };
+    let mut episodes = 0usize;
+    let mut evaluations = Vec::new();
+    // Steps fall as the share rises: bisect on 1 - share.
+    let (x, _) = bisect_rising(
+        |x| {
+            let share = 1.0 - x;
+            let sums = run_batch(&jobs_for(&sweep, &all, 0), &with(share), workers)?;
+            episodes += sums.len();
+            let steps = mean_sd_steps(&sums).0;
+            progress(&format!(
+                "invalid fit: invalid_share {share:.4}: sweep steps {steps:.2} (paper {target:.2})"
+            ));
+            evaluations.push((share, steps));
+            Ok(steps)
+        },
+        (0.0, 1.0),
+        target,
+        7,
+    )?;
+    let invalid_share = 1.0 - x;
+    let sums = run_batch(&jobs_for(&sweep, &all, 0), &with(invalid_share), workers)?;
+    episodes += sums.len();
+    let check = |what: String, paper: f64, simulated: f64| DirectCheck {
+        what,
+        paper,
+        simulated,
+    };
+    let mut checks = vec![check(
+        "sweep steps (mean of the levels)".into(),
+        target,
+        mean_sd_steps(&sums).0,
+    )];
+    for (i, (b, row)) in paper::SWEEP.iter().enumerate() {
+        let level = &sums[i * n..(i + 1) * n];
+        checks.push(check(
+            format!("{b}: steps"),
+            row.steps,
+            mean_sd_steps(level).0,
+        ));
+        checks.push(check(format!("{b}: SR %"), row.sr, success_pct(level)));
+        checks.push(check(
+            format!("{b}: think s per step"),
+            row.think_s / row.steps,
+            per_step(level).0,
+        ));
+    }
+    Ok(InvalidFit {
+        invalid_share,
+        evaluations,
+        checks,
+        episodes,
+    })
+}
+
+/// The invalid-answer fit's report (`--only invalid`).
+pub fn invalid_md(f: &InvalidFit) -> String {
+    format!(
+        "## Invalid answers (invalid_share)\n\nBisection on the share of wrong answers that are invalid strings (retried in the same state, no step) rather than another valid action (executed), until the budget sweep's mean steps over its nine levels on every instance are the paper's: invalid_share = {:.4} ({} evaluations, {} episodes). Checked on every sweep level:\n\n{}",
+        f.invalid_share,
+        f.evaluations.len(),
+        f.episodes,
+        stage_tables(
+            &f.checks,
+            &f.evaluations,
+            "| invalid_share | sweep steps |",
+            4
+        )
+    )
+}
+
 /// Fits `thought_median_tokens` on top of `params`: ReAct on every instance, bisection
 /// (on the logarithm, 1 to 4096 tokens) until its thinking seconds per step are the
 /// paper's 109.24 / 32.74 = 3.34 s. ReAct's thinking is its whole request: no thinking
@@ -1144,6 +1254,30 @@ mod tests {
             (x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3,
             "{x:?}"
         );
+    }
+
+    #[test]
+    fn invalid_answers_cost_no_steps_so_the_share_sets_the_sweeps_steps() {
+        // What `fit_invalid` stands on: at 30 tokens most answers are wrong; invalid
+        // ones exhaust the tries without a step, valid ones are executed and run the
+        // episode towards its step limit.
+        let problems = instances(2).unwrap();
+        let fixed = Arc::new(paper_method("fixed-30").unwrap());
+        let steps = |share: f64| {
+            let params = ModelParams {
+                invalid_share: share,
+                ..pace_llm_bridge::synthetic::Profile::Paper.params()
+            };
+            let sums = run_batch(
+                &jobs_for(std::slice::from_ref(&fixed), &problems, 0),
+                &params,
+                2,
+            )
+            .unwrap();
+            mean_sd_steps(&sums).0
+        };
+        let (none, half, all) = (steps(0.0), steps(0.5), steps(1.0));
+        assert!(all < half && half < none, "{all} {half} {none}");
     }
 
     #[test]
