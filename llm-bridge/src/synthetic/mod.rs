@@ -128,8 +128,13 @@ pub struct SyntheticConfig {
     /// answer's own probability, p(t) or `p_direct`). A plan written in one go is not a
     /// closed-loop answer repeated: its lines are fitted on their own, to IO's steps.
     pub plan_line_p: Option<f64>,
-    /// Share of wrong answers that are invalid strings (the rest: another valid action).
+    /// Share of wrong answers that are invalid strings (the rest: another valid action),
+    /// in a state of median hardness.
     pub invalid_share: f64,
+    /// How much more often a wrong answer is invalid in a hard state: the log-odds of the
+    /// invalid share rise by this per unit of the state's hardness z (0: the same share
+    /// in every state).
+    pub invalid_hardness: f64,
     /// Model id reported by `/v1/models`.
     pub model_name: String,
     /// Delimiters the model uses.
@@ -218,6 +223,7 @@ impl Default for SyntheticConfig {
             plan_line_p: None,
             thought_median_tokens: 40.0,
             invalid_share: 0.25,
+            invalid_hardness: 0.0,
             model_name: "pace-synthetic".into(),
             delimiters: Delimiters::default(),
             faults: Faults::default(),
@@ -1268,6 +1274,7 @@ fn plan_parts(
         (None, None) => 0.0,
     };
     let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer, hardness);
+    let invalid_share = model::invalid_share_at(cfg, hardness);
     if let Some(texts) = allowed {
         // The answer is one allowed text, then the end of the sequence.
         let best = match (&reply, &oracle_plan) {
@@ -1276,7 +1283,14 @@ fn plan_parts(
             (None, None) => String::new(),
         };
         let actions: Vec<String> = texts.iter().map(|t| text_action(t)).collect();
-        let i = model::choose_allowed(cfg, p, base, g.thinking_for_answer, &best, &actions);
+        let i = model::choose_allowed(
+            invalid_share,
+            p,
+            base,
+            g.thinking_for_answer,
+            &best,
+            &actions,
+        );
         g.right = actions[i] == best;
         g.tail.extend(word_tokens(&texts[i]));
         return Ok(g);
@@ -1284,7 +1298,7 @@ fn plan_parts(
     let mut answer = match (reply, oracle_plan) {
         (Some(reply), _) => {
             let choice = model::choose_with(
-                cfg,
+                invalid_share,
                 p,
                 base,
                 g.thinking_for_answer,

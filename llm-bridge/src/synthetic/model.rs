@@ -240,7 +240,14 @@ pub(crate) fn choose(
     best: &str,
     valid: &[String],
 ) -> Choice {
-    choose_with(cfg, p_correct(cfg, t, 0.0), base, t, best, valid)
+    choose_with(
+        cfg.invalid_share,
+        p_correct(cfg, t, 0.0),
+        base,
+        t,
+        best,
+        valid,
+    )
 }
 
 /// The probability of the right answer: `p_direct` for a request that does not think
@@ -253,9 +260,24 @@ pub(crate) fn p_answer(cfg: &SyntheticConfig, thinking: bool, t: u32, z: f64) ->
     }
 }
 
-/// [`choose`] with the probability of the right answer given.
+/// The share of wrong answers that are invalid strings in a state of hardness `z`:
+/// logit(share) = logit(`invalid_share`) + `invalid_hardness` z, so with a positive
+/// `invalid_hardness` a model lost in a hard state writes an action that does not exist
+/// more often than one that nearly knows the state (which picks another valid one). 0
+/// (the default): the same share everywhere.
+pub(crate) fn invalid_share_at(cfg: &SyntheticConfig, z: f64) -> f64 {
+    let s = cfg.invalid_share;
+    if cfg.invalid_hardness == 0.0 || s <= 0.0 || s >= 1.0 {
+        return s;
+    }
+    let x = (s / (1.0 - s)).ln() + cfg.invalid_hardness * z;
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// [`choose`] with the probability of the right answer given, and the share of wrong
+/// answers that are invalid strings ([`invalid_share_at`]).
 pub(crate) fn choose_with(
-    cfg: &SyntheticConfig,
+    invalid_share: f64,
     p: f64,
     base: u64,
     t: u32,
@@ -267,7 +289,7 @@ pub(crate) fn choose_with(
         return Choice::Right(best.to_string());
     }
     let others: Vec<&String> = valid.iter().filter(|a| a.as_str() != best).collect();
-    if others.is_empty() || r.unit() < cfg.invalid_share {
+    if others.is_empty() || r.unit() < invalid_share {
         // An invalid string: a plausible-looking action that is not in the list.
         let verbs = ["juggle", "teleport", "pick", "place"];
         let v = verbs[r.below(verbs.len())];
@@ -285,14 +307,14 @@ pub(crate) fn choose_with(
 /// outside them (an invalid string, or the right action when it is not allowed) becomes
 /// another allowed action, drawn with its own seed. `allowed` must not be empty.
 pub(crate) fn choose_allowed(
-    cfg: &SyntheticConfig,
+    invalid_share: f64,
     p: f64,
     base: u64,
     t: u32,
     best: &str,
     allowed: &[String],
 ) -> usize {
-    let c = choose_with(cfg, p, base, t, best, allowed);
+    let c = choose_with(invalid_share, p, base, t, best, allowed);
     if let Some(i) = allowed.iter().position(|a| a == c.action()) {
         return i;
     }
@@ -321,7 +343,7 @@ pub(crate) fn choose_plan(
         .enumerate()
         .map(|(i, s)| {
             let seed = base ^ (i as u64 + 1).wrapping_mul(0x9FB2_1C65_1E98_DF25);
-            choose_with(cfg, p, seed, t, &s.action, &s.valid_actions)
+            choose_with(cfg.invalid_share, p, seed, t, &s.action, &s.valid_actions)
         })
         .collect()
 }
@@ -329,6 +351,27 @@ pub(crate) fn choose_plan(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hard_states_answer_invalid_more_often_when_asked_to() {
+        let mut cfg = SyntheticConfig::default();
+        assert_eq!(invalid_share_at(&cfg, 2.0), cfg.invalid_share);
+        cfg.invalid_hardness = 1.5;
+        let (easy, median, hard) = (
+            invalid_share_at(&cfg, -1.0),
+            invalid_share_at(&cfg, 0.0),
+            invalid_share_at(&cfg, 1.0),
+        );
+        assert!((median - cfg.invalid_share).abs() < 1e-12);
+        assert!(easy < median && median < hard, "{easy} {median} {hard}");
+        // sigmoid(logit(0.25) + 1.5) = sigmoid(ln(1/3) + 1.5) = 0.5990.
+        assert!((hard - 0.599_021_026_963_842_6).abs() < 1e-9, "{hard}");
+        // Always answers invalid or never: no hardness changes that.
+        cfg.invalid_share = 1.0;
+        assert_eq!(invalid_share_at(&cfg, -3.0), 1.0);
+        cfg.invalid_share = 0.0;
+        assert_eq!(invalid_share_at(&cfg, 3.0), 0.0);
+    }
 
     #[test]
     fn soft_budget_is_read_from_budget_lines() {

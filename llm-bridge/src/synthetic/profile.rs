@@ -57,8 +57,12 @@ pub struct ModelParams {
     /// (`None`: the server's default, 40).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub thought_median_tokens: Option<f64>,
-    /// Share of wrong answers that are invalid strings.
+    /// Share of wrong answers that are invalid strings (in a state of median hardness).
     pub invalid_share: f64,
+    /// Rise of the invalid share's log-odds per unit of a state's hardness (`None`: 0,
+    /// the same share everywhere). Absent from older stores' identities, which had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub invalid_hardness: Option<f64>,
 }
 
 const DEMO_P_FLOOR: f64 = 0.7;
@@ -185,6 +189,7 @@ impl ModelParams {
                 != SyntheticConfig::default().thought_median_tokens)
                 .then_some(cfg.thought_median_tokens),
             invalid_share: cfg.invalid_share,
+            invalid_hardness: (cfg.invalid_hardness != 0.0).then_some(cfg.invalid_hardness),
         }
     }
 
@@ -211,6 +216,7 @@ impl ModelParams {
                 .thought_median_tokens
                 .unwrap_or(SyntheticConfig::default().thought_median_tokens),
             invalid_share: self.invalid_share,
+            invalid_hardness: self.invalid_hardness.unwrap_or(0.0),
             ..SyntheticConfig::default()
         }
     }
@@ -248,6 +254,13 @@ impl ModelParams {
             {
                 return Err(format!("{name} must lie in [0, 1] (got {p})"));
             }
+        }
+        if let Some(h) = self.invalid_hardness
+            && !h.is_finite()
+        {
+            return Err(format!(
+                "invalid_hardness must be a finite number (got {h})"
+            ));
         }
         if let Some(s) = self.difficulty_sigma
             && !(s.is_finite() && s >= 0.0)
