@@ -957,6 +957,10 @@ pub fn fit_invalid(
     };
     let mut episodes = 0usize;
     let mut evaluations = Vec::new();
+    // The episodes of the evaluation nearest the target so far: the checks below are
+    // those of the chosen share, which the bisection has already run (runs are
+    // deterministic), so they are kept rather than run again.
+    let mut nearest: Option<(f64, f64, Vec<Summary>)> = None;
     // Steps fall as the share rises: bisect on 1 - share.
     let (x, _) = bisect_rising(
         |x| {
@@ -968,6 +972,10 @@ pub fn fit_invalid(
                 "invalid fit: invalid_share {share:.4}: sweep steps {steps:.2} (paper {target:.2})"
             ));
             evaluations.push((share, steps));
+            let miss = (steps - target).abs();
+            if nearest.as_ref().is_none_or(|(_, m, _)| miss < *m) {
+                nearest = Some((share, miss, sums));
+            }
             Ok(steps)
         },
         (0.0, 1.0),
@@ -975,8 +983,14 @@ pub fn fit_invalid(
         7,
     )?;
     let invalid_share = 1.0 - x;
-    let sums = run_batch(&jobs_for(&sweep, &all, 0), &with(invalid_share), workers)?;
-    episodes += sums.len();
+    let sums = match nearest {
+        Some((share, _, sums)) if share == invalid_share => sums,
+        _ => {
+            let sums = run_batch(&jobs_for(&sweep, &all, 0), &with(invalid_share), workers)?;
+            episodes += sums.len();
+            sums
+        }
+    };
     let check = |what: String, paper: f64, simulated: f64| DirectCheck {
         what,
         paper,
