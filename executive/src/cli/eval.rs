@@ -75,7 +75,10 @@ pub struct CalibrateArgs {
     /// `variants` (the alpha scale of PACE-A, -B, -C, fitted to their thinking), or
     /// `check` (no fit: every published row's rate under the profile with
     /// --verify-replicas model seeds, against the paper's intervals, and the main table's
-    /// order in expectation); writes calibration-STAGE.md and .json. Default: every stage.
+    /// order in expectation), or `bound` (no fit: the success rate of a thinker that knows
+    /// every state's hardness, at the sweep's budgets and at each published row's thinking,
+    /// the most any allocation rule can reach); writes calibration-STAGE.md and .json.
+    /// Default: every stage.
     #[arg(long)]
     pub only: Option<String>,
 }
@@ -424,6 +427,15 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
                     serde_json::to_string_pretty(&f),
                 )
             }
+            "bound" => {
+                std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+                let b = crate::eval::bound::bound(&start, a.verify_replicas, workers, progress)
+                    .map_err(|e| e.to_string())?;
+                (
+                    crate::eval::bound::bound_md(&b),
+                    serde_json::to_string_pretty(&b),
+                )
+            }
             "check" => {
                 std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
                 let c = crate::eval::success_fit::check_profile(
@@ -440,7 +452,7 @@ fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
             }
             other => {
                 return Err(format!(
-                    "--only {other}: the stages that run alone are `plans`, `react`, `invalid`, `success`, `variants` and `check`"
+                    "--only {other}: the stages that run alone are `plans`, `react`, `invalid`, `success`, `variants`, `check` and `bound`"
                 ));
             }
         };

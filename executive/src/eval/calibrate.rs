@@ -1240,6 +1240,7 @@ pub fn report_md(c: &Calibration) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pace_llm_bridge::synthetic::ThinkingRule;
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
@@ -1292,6 +1293,36 @@ mod tests {
         };
         let (none, half, all) = (steps(0.0), steps(0.5), steps(1.0));
         assert!(all < half && half < none, "{all} {half} {none}");
+    }
+
+    #[test]
+    fn a_thinking_rule_sets_every_thought_the_executive_receives() {
+        // What `--only bound` stands on: with no control, the rule's length is what each
+        // step thinks, and the hardness-optimal rule varies it by state.
+        let problems = instances(1).unwrap();
+        let free = Arc::new(paper_method("pace-none").unwrap());
+        let tokens = |rule| {
+            let params = ModelParams {
+                thinking_rule: Some(rule),
+                ..pace_llm_bridge::synthetic::Profile::Paper.params()
+            };
+            let sums = run_batch(
+                &jobs_for(std::slice::from_ref(&free), &problems[..3], 0),
+                &params,
+                2,
+            )
+            .unwrap();
+            sums.iter()
+                .flat_map(|s| s.records.iter().map(|r| r.tokens))
+                .collect::<Vec<u32>>()
+        };
+        let uniform = tokens(ThinkingRule::Uniform { tokens: 77.0 });
+        assert!(!uniform.is_empty());
+        // The phase's stream also carries its closing newline and delimiter, 2 tokens.
+        assert!(uniform.iter().all(|&t| t == 77 + 2), "{uniform:?}");
+        let optimal = tokens(ThinkingRule::HardnessOptimal { mean_tokens: 300.0 });
+        let distinct: std::collections::BTreeSet<u32> = optimal.iter().copied().collect();
+        assert!(distinct.len() > 3, "{distinct:?}");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //!   curve fit.
 //! - [`plot`]: the Pareto plot (success vs pipeline time) as SVG and PNG.
 
+pub mod bound;
 pub mod calibrate;
 pub mod paper;
 pub mod plot;

@@ -22,7 +22,7 @@ pub(crate) mod model;
 pub mod profile;
 mod virtual_model;
 
-pub use model::SuccessCurve;
+pub use model::{RuledThinking, SuccessCurve, ThinkingRule};
 pub use profile::{ModelParams, Profile};
 pub use virtual_model::{VirtualModel, VirtualThought, VirtualTimeline};
 
@@ -135,6 +135,10 @@ pub struct SyntheticConfig {
     /// invalid share rise by this per unit of the state's hardness z (0: the same share
     /// in every state).
     pub invalid_hardness: f64,
+    /// How long every thought is when not the model's own wish (`None`: its wish after
+    /// the soft budget). An analysis tool: a thinker that knows each state's hardness
+    /// (`pace eval calibrate --only bound`).
+    pub thinking_rule: Option<RuledThinking>,
     /// Model id reported by `/v1/models`.
     pub model_name: String,
     /// Delimiters the model uses.
@@ -224,6 +228,7 @@ impl Default for SyntheticConfig {
             thought_median_tokens: 40.0,
             invalid_share: 0.25,
             invalid_hardness: 0.0,
+            thinking_rule: None,
             model_name: "pace-synthetic".into(),
             delimiters: Delimiters::default(),
             faults: Faults::default(),
@@ -1232,7 +1237,20 @@ fn plan_parts(
     } else {
         (Some(oracle.consult(user)?), None)
     };
-    let plan = plan_step(cfg, base, user);
+    // A state's hardness is the state's, not the prompt's: the same in every retry.
+    let hardness = match (&reply, &oracle_plan) {
+        (Some(r), _) => model::state_hardness(cfg.seed, &r.best_action, &r.valid_actions),
+        (None, Some(steps)) => steps
+            .first()
+            .map(|s| model::state_hardness(cfg.seed, &s.action, &s.valid_actions))
+            .unwrap_or(0.0),
+        (None, None) => 0.0,
+    };
+    let mut plan = plan_step(cfg, base, user);
+    if let Some(rule) = &cfg.thinking_rule {
+        let t = rule.tokens(&cfg.success_curve(), hardness).round().max(1.0) as u32;
+        (plan.wanted, plan.length) = (t, t);
+    }
     let mut g = Gen {
         mode: "plain",
         base,
@@ -1264,15 +1282,6 @@ fn plan_parts(
         }
         None => {}
     }
-    // A state's hardness is the state's, not the prompt's: the same in every retry.
-    let hardness = match (&reply, &oracle_plan) {
-        (Some(r), _) => model::state_hardness(cfg.seed, &r.best_action, &r.valid_actions),
-        (None, Some(steps)) => steps
-            .first()
-            .map(|s| model::state_hardness(cfg.seed, &s.action, &s.valid_actions))
-            .unwrap_or(0.0),
-        (None, None) => 0.0,
-    };
     let p = model::p_answer(cfg, g.mode != "plain", g.thinking_for_answer, hardness);
     let invalid_share = model::invalid_share_at(cfg, hardness);
     if let Some(texts) = allowed {

@@ -191,6 +191,144 @@ impl SuccessCurve {
     }
 }
 
+impl SuccessCurve {
+    /// dp/dt at `t` tokens in a state of hardness `z`.
+    fn slope(&self, t: f64, z: f64) -> f64 {
+        let tau = (self.tau_tokens * (self.difficulty_sigma * z).exp()).max(1e-9);
+        let rise_slope = (self.p_ceil - self.p_floor) / tau * (-t / tau).exp();
+        match self.overthink_tokens {
+            Some(o) if o > 0.0 => {
+                let rise = self.p_floor + (self.p_ceil - self.p_floor) * (1.0 - (-t / tau).exp());
+                (-t / o).exp() * (rise_slope - rise / o)
+            }
+            _ => rise_slope,
+        }
+    }
+
+    /// The thinking length that maximises p(t, z) - `price` t, at most `max_tokens`:
+    /// where the slope falls to the price (the slope only falls up to p's peak, so
+    /// bisection finds it), 0 where even the first token is worth less.
+    pub fn optimal_tokens(&self, price: f64, z: f64, max_tokens: f64) -> f64 {
+        if self.slope(0.0, z) <= price {
+            return 0.0;
+        }
+        if self.slope(max_tokens, z) >= price.max(0.0) {
+            return max_tokens;
+        }
+        // The slope at `hi` is below the price or p has passed its peak there.
+        let (mut lo, mut hi) = (0.0, max_tokens);
+        for _ in 0..80 {
+            let mid = 0.5 * (lo + hi);
+            if self.slope(mid, z) > price.max(0.0) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+}
+
+/// How the model decides how long to think, when not by its own wish and the prompt's
+/// soft budget: an analysis tool (`pace eval calibrate --only bound`), never a fitted
+/// behaviour. The hard budget still cuts.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ThinkingRule {
+    /// The same length in every state.
+    Uniform {
+        /// Tokens per thought.
+        tokens: f64,
+    },
+    /// The length that spends `mean_tokens` (over the hardness of states) where it raises
+    /// p most: every state thinks until p's slope falls to one price, so an allocator that
+    /// knew each state's hardness could not do better with the same mean.
+    HardnessOptimal {
+        /// Mean tokens per thought over states (at most: a curve that saturates sooner
+        /// spends less).
+        mean_tokens: f64,
+    },
+}
+
+impl ThinkingRule {
+    /// Why the rule cannot be followed, if it cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        let (name, v) = match *self {
+            Self::Uniform { tokens } => ("tokens", tokens),
+            Self::HardnessOptimal { mean_tokens } => ("mean_tokens", mean_tokens),
+        };
+        // An infinite mean: every state thinks to p's peak (the ceiling).
+        if v >= 0.0 && (v.is_finite() || matches!(self, Self::HardnessOptimal { .. })) {
+            Ok(())
+        } else {
+            Err(format!("thinking_rule.{name} must be >= 0 (got {v})"))
+        }
+    }
+}
+
+/// A [`ThinkingRule`] resolved against a success curve: the hardness-optimal rule's
+/// price, found once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RuledThinking {
+    /// The rule.
+    pub rule: ThinkingRule,
+    /// The marginal value of a token at which every state stops (hardness-optimal).
+    pub price: f64,
+    /// Upper clamp of a thought.
+    pub max_tokens: f64,
+}
+
+impl RuledThinking {
+    /// Resolves `rule` on `curve`: bisection on the log of the price until the mean
+    /// length over the hardness nodes is the rule's mean (price 0, every state at its
+    /// peak, when the mean asks for more than that).
+    pub fn new(rule: ThinkingRule, curve: &SuccessCurve, max_tokens: f64) -> Self {
+        let mut r = Self {
+            rule,
+            price: 0.0,
+            max_tokens,
+        };
+        if let ThinkingRule::HardnessOptimal { mean_tokens } = rule {
+            let mean_at = |price: f64| {
+                let nodes: &[f64] = if curve.difficulty_sigma == 0.0 {
+                    &[0.0]
+                } else {
+                    hardness_nodes()
+                };
+                nodes
+                    .iter()
+                    .map(|&z| curve.optimal_tokens(price, z, max_tokens))
+                    .sum::<f64>()
+                    / nodes.len() as f64
+            };
+            if mean_at(0.0) > mean_tokens {
+                // The mean length falls as the price rises.
+                let (mut lo, mut hi) = (-40.0_f64, 2.0_f64);
+                for _ in 0..100 {
+                    let mid = 0.5 * (lo + hi);
+                    if mean_at(mid.exp()) > mean_tokens {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                r.price = (0.5 * (lo + hi)).exp();
+            }
+        }
+        r
+    }
+
+    /// The thought's length in a state of hardness `z`.
+    pub fn tokens(&self, curve: &SuccessCurve, z: f64) -> f64 {
+        match self.rule {
+            ThinkingRule::Uniform { tokens } => tokens.min(self.max_tokens),
+            ThinkingRule::HardnessOptimal { .. } => {
+                curve.optimal_tokens(self.price, z, self.max_tokens)
+            }
+        }
+    }
+}
+
 fn hardness_nodes() -> &'static [f64; HARDNESS_NODES] {
     use statrs::distribution::{ContinuousCDF, Normal};
     static NODES: std::sync::OnceLock<[f64; HARDNESS_NODES]> = std::sync::OnceLock::new();
@@ -371,6 +509,95 @@ mod tests {
         assert_eq!(invalid_share_at(&cfg, -3.0), 1.0);
         cfg.invalid_share = 0.0;
         assert_eq!(invalid_share_at(&cfg, 3.0), 0.0);
+    }
+
+    fn hard_curve() -> SuccessCurve {
+        // The `paper` profile's curve, rounded.
+        SuccessCurve {
+            p_floor: 0.0002,
+            p_ceil: 0.528,
+            tau_tokens: 42.5,
+            difficulty_sigma: 1.5,
+            overthink_tokens: Some(76_836.0),
+        }
+    }
+
+    #[test]
+    fn the_hardness_optimal_rule_spends_its_mean_where_p_rises_most() {
+        let c = hard_curve();
+        let nodes = hardness_nodes();
+        let mean_p = |lengths: &dyn Fn(f64) -> f64| {
+            nodes
+                .iter()
+                .map(|&z| c.p(lengths(z).round() as u32, z))
+                .sum::<f64>()
+                / nodes.len() as f64
+        };
+        let spent_by = |r: &RuledThinking| {
+            nodes.iter().map(|&z| r.tokens(&c, z)).sum::<f64>() / nodes.len() as f64
+        };
+        let peak = RuledThinking::new(
+            ThinkingRule::HardnessOptimal {
+                mean_tokens: f64::INFINITY,
+            },
+            &c,
+            32_768.0,
+        );
+        let peak_mean = spent_by(&peak);
+        for mean in [30.0, 100.0, 360.0, 1440.0] {
+            let r = RuledThinking::new(
+                ThinkingRule::HardnessOptimal { mean_tokens: mean },
+                &c,
+                32_768.0,
+            );
+            // A mean past every state's peak is not spent: more would lower p.
+            let expected = mean.min(peak_mean);
+            let spent = spent_by(&r);
+            assert!(
+                (spent - expected).abs() < 1e-3 * expected,
+                "{mean}: {spent}"
+            );
+            assert_eq!(r.price == 0.0, mean >= peak_mean, "{mean}");
+            // Every state that thinks stops where the slope is the price.
+            for &z in nodes.iter() {
+                let t = r.tokens(&c, z);
+                if t > 0.0 {
+                    assert!(
+                        (c.slope(t, z) - r.price).abs() < 1e-6 * r.price.max(1e-6),
+                        "{z}"
+                    );
+                } else {
+                    assert!(c.slope(0.0, z) <= r.price);
+                }
+            }
+            // Knowing the hardness beats thinking the same everywhere.
+            let uniform = RuledThinking::new(ThinkingRule::Uniform { tokens: mean }, &c, 32_768.0);
+            assert_eq!(uniform.tokens(&c, 2.0), mean);
+            let (opt, uni) = (
+                mean_p(&|z| r.tokens(&c, z)),
+                mean_p(&|z| uniform.tokens(&c, z)),
+            );
+            assert!(opt > uni, "{mean}: {opt} <= {uni}");
+        }
+        // An unbounded mean: every state thinks to p's peak, where the slope is 0.
+        assert_eq!(peak.price, 0.0);
+        for z in [-2.0, 0.0, 2.0] {
+            let t = peak.tokens(&c, z);
+            assert!(c.p(t as u32, z) >= c.p((t * 0.9) as u32, z), "{z}");
+            assert!(c.p(t as u32, z) >= c.p((t * 1.1) as u32, z), "{z}");
+        }
+        assert!(
+            ThinkingRule::Uniform {
+                tokens: f64::INFINITY
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            ThinkingRule::HardnessOptimal { mean_tokens: -1.0 }
+                .validate()
+                .is_err()
+        );
     }
 
     #[test]

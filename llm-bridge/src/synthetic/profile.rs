@@ -63,6 +63,11 @@ pub struct ModelParams {
     /// the same share everywhere). Absent from older stores' identities, which had none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub invalid_hardness: Option<f64>,
+    /// How long every thought is when not the model's own wish (`None`: its wish after
+    /// the soft budget). An analysis tool (`pace eval calibrate --only bound`), never part
+    /// of a fitted profile.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thinking_rule: Option<super::ThinkingRule>,
 }
 
 const DEMO_P_FLOOR: f64 = 0.7;
@@ -190,6 +195,7 @@ impl ModelParams {
                 .then_some(cfg.thought_median_tokens),
             invalid_share: cfg.invalid_share,
             invalid_hardness: (cfg.invalid_hardness != 0.0).then_some(cfg.invalid_hardness),
+            thinking_rule: cfg.thinking_rule.map(|r| r.rule),
         }
     }
 
@@ -217,6 +223,13 @@ impl ModelParams {
                 .unwrap_or(SyntheticConfig::default().thought_median_tokens),
             invalid_share: self.invalid_share,
             invalid_hardness: self.invalid_hardness.unwrap_or(0.0),
+            thinking_rule: self.thinking_rule.map(|rule| {
+                super::RuledThinking::new(
+                    rule,
+                    &self.success_curve(),
+                    SyntheticConfig::default().think_max_tokens,
+                )
+            }),
             ..SyntheticConfig::default()
         }
     }
@@ -261,6 +274,9 @@ impl ModelParams {
             return Err(format!(
                 "invalid_hardness must be a finite number (got {h})"
             ));
+        }
+        if let Some(r) = &self.thinking_rule {
+            r.validate()?;
         }
         if let Some(s) = self.difficulty_sigma
             && !(s.is_finite() && s >= 0.0)
