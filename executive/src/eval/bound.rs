@@ -29,7 +29,7 @@
 use super::calibrate::{instances, jobs_for, paper_method, run_batch};
 use super::paper;
 use super::runner::EvalError;
-use super::stats;
+use super::success_fit::wilson_pct;
 use crate::config::MethodConfig;
 use crate::run::Summary;
 use pace_llm_bridge::synthetic::{ModelParams, ThinkingRule};
@@ -175,9 +175,7 @@ fn measure(sums: &[Summary]) -> Measured {
         .iter()
         .flat_map(|s| s.records.iter().map(|r| u64::from(r.tokens)))
         .sum();
-    let ci = stats::wilson(wins as u64, n as u64, 0.95)
-        .map(|c| (100.0 * c.lo, 100.0 * c.hi))
-        .unwrap_or((0.0, 100.0));
+    let ci = wilson_pct(wins as u64, n as u64);
     Measured {
         sr: 100.0 * wins as f64 / n.max(1) as f64,
         n,
@@ -284,9 +282,7 @@ pub fn bound(
             equivalent_budget: equivalent,
             p_draw_reaches: binomial_at_least(100, bound.sr / 100.0, k),
             paper_sr: r.sr,
-            paper_ci: stats::wilson(k, 100, 0.95)
-                .map(|c| (100.0 * c.lo, 100.0 * c.hi))
-                .unwrap_or((0.0, 100.0)),
+            paper_ci: wilson_pct(k, 100),
             method,
             bound,
         });

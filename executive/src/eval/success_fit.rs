@@ -505,7 +505,7 @@ pub fn fit_success(
     })
 }
 
-fn wilson_pct(k: u64, n: u64) -> (f64, f64) {
+pub(super) fn wilson_pct(k: u64, n: u64) -> (f64, f64) {
     stats::wilson(k, n, 0.95)
         .map(|c| (100.0 * c.lo, 100.0 * c.hi))
         .unwrap_or((0.0, 100.0))
