@@ -559,6 +559,17 @@ mod tests {
         assert_eq!(demo.p_ceil, Profile::Demo.params().p_ceil);
         let own_rate = profile_file("x.toml", "tokens_per_s = 40.0\n", 99.0).unwrap();
         assert_eq!(own_rate.tokens_per_s, 40.0);
+        // The analysis rule of `--only bound`, as a file sets it.
+        let ruled = profile_file(
+            "x.toml",
+            "thinking_rule = { rule = \"hardness-optimal\", mean_tokens = 360 }\n",
+            150.0,
+        )
+        .unwrap();
+        assert_eq!(
+            ruled.thinking_rule,
+            Some(pace_llm_bridge::synthetic::ThinkingRule::HardnessOptimal { mean_tokens: 360.0 })
+        );
     }
 
     #[test]
@@ -576,6 +587,10 @@ mod tests {
         assert!(e.contains("built-in"), "{e}");
         let e = bad("profile = \"x\"\n");
         assert!(e.contains("`name`"), "{e}");
+        let e = bad("thinking_rule = { rule = \"clairvoyant\" }\n");
+        assert!(e.contains("m.toml") && e.contains("clairvoyant"), "{e}");
+        let e = bad("thinking_rule = { rule = \"uniform\", tokens = -1 }\n");
+        assert!(e.contains("thinking_rule.tokens must be >= 0"), "{e}");
         let e = bad("p_ceil = \n");
         assert!(e.contains("m.toml"), "{e}");
         let e = model_params("/nonexistent/m.toml", 150.0).unwrap_err();
