@@ -220,13 +220,32 @@ pub fn bound(
         }
         Ok(per.iter().map(|s| measure(s)).collect())
     };
+    let with_rule = |rule: ThinkingRule| ModelParams {
+        thinking_rule: Some(rule),
+        ..params.clone()
+    };
+    let ceiling_rule = ThinkingRule::HardnessOptimal {
+        mean_tokens: f64::INFINITY,
+    };
+    let ceiling = run(
+        std::slice::from_ref(&free),
+        &with_rule(ceiling_rule),
+        &mut episodes,
+    )?
+    .remove(0);
+    progress(&format!("bound: ceiling {:.2} %", ceiling.sr));
+    // A mean past what every state's peak spends resolves to the ceiling's rule: its
+    // episodes are the ceiling's, so they are not run again.
     let ruled = |rule: ThinkingRule, episodes: &mut usize| -> Result<Measured, EvalError> {
-        let p = ModelParams {
-            thinking_rule: Some(rule),
-            ..params.clone()
-        };
-        let m = run(std::slice::from_ref(&free), &p, episodes)?;
-        Ok(m.into_iter().next().expect("one method"))
+        let p = with_rule(rule);
+        let at_peak = matches!(rule, ThinkingRule::HardnessOptimal { .. })
+            && p.config(0, 1.0)
+                .thinking_rule
+                .is_some_and(|r| r.price == 0.0);
+        if at_peak {
+            return Ok(ceiling.clone());
+        }
+        Ok(run(std::slice::from_ref(&free), &p, episodes)?.remove(0))
     };
 
     let mut levels = Vec::new();
@@ -250,14 +269,6 @@ pub fn bound(
             optimal,
         });
     }
-    let ceiling = ruled(
-        ThinkingRule::HardnessOptimal {
-            mean_tokens: f64::INFINITY,
-        },
-        &mut episodes,
-    )?;
-    progress(&format!("bound: ceiling {:.2} %", ceiling.sr));
-
     let mut rows = Vec::new();
     for (method, r) in thinking_rows() {
         let per_step = r.think_s / r.steps;

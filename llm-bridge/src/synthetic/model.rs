@@ -289,31 +289,7 @@ impl RuledThinking {
             max_tokens,
         };
         if let ThinkingRule::HardnessOptimal { mean_tokens } = rule {
-            let mean_at = |price: f64| {
-                let nodes: &[f64] = if curve.difficulty_sigma == 0.0 {
-                    &[0.0]
-                } else {
-                    hardness_nodes()
-                };
-                nodes
-                    .iter()
-                    .map(|&z| curve.optimal_tokens(price, z, max_tokens))
-                    .sum::<f64>()
-                    / nodes.len() as f64
-            };
-            if mean_at(0.0) > mean_tokens {
-                // The mean length falls as the price rises.
-                let (mut lo, mut hi) = (-40.0_f64, 2.0_f64);
-                for _ in 0..100 {
-                    let mid = 0.5 * (lo + hi);
-                    if mean_at(mid.exp()) > mean_tokens {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                r.price = (0.5 * (lo + hi)).exp();
-            }
+            r.price = optimal_price(curve, mean_tokens, max_tokens);
         }
         r
     }
@@ -327,6 +303,64 @@ impl RuledThinking {
             }
         }
     }
+}
+
+/// The hardness-optimal rule's price, remembered: every episode's config resolves the
+/// rule again, and one resolution costs tens of milliseconds.
+fn optimal_price(curve: &SuccessCurve, mean_tokens: f64, max_tokens: f64) -> f64 {
+    type Key = [u64; 7];
+    static RESOLVED: std::sync::Mutex<Vec<(Key, f64)>> = std::sync::Mutex::new(Vec::new());
+    let key: Key = [
+        curve.p_floor.to_bits(),
+        curve.p_ceil.to_bits(),
+        curve.tau_tokens.to_bits(),
+        curve.difficulty_sigma.to_bits(),
+        curve.overthink_tokens.unwrap_or(f64::NAN).to_bits(),
+        mean_tokens.to_bits(),
+        max_tokens.to_bits(),
+    ];
+    let seen = |v: &Vec<(Key, f64)>| v.iter().find(|(k, _)| *k == key).map(|(_, p)| *p);
+    if let Some(p) = seen(&RESOLVED.lock().unwrap_or_else(|e| e.into_inner())) {
+        return p;
+    }
+    let price = resolve_price(curve, mean_tokens, max_tokens);
+    let mut v = RESOLVED.lock().unwrap_or_else(|e| e.into_inner());
+    if v.len() >= 64 {
+        v.clear();
+    }
+    v.push((key, price));
+    price
+}
+
+/// Bisection on the log of the price until the mean length over the hardness nodes is
+/// `mean_tokens`; 0 (every state at its peak) when the mean asks for more than that.
+fn resolve_price(curve: &SuccessCurve, mean_tokens: f64, max_tokens: f64) -> f64 {
+    let nodes: &[f64] = if curve.difficulty_sigma == 0.0 {
+        &[0.0]
+    } else {
+        hardness_nodes()
+    };
+    let mean_at = |price: f64| {
+        nodes
+            .iter()
+            .map(|&z| curve.optimal_tokens(price, z, max_tokens))
+            .sum::<f64>()
+            / nodes.len() as f64
+    };
+    if mean_at(0.0) <= mean_tokens {
+        return 0.0;
+    }
+    // The mean length falls as the price rises.
+    let (mut lo, mut hi) = (-40.0_f64, 2.0_f64);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if mean_at(mid.exp()) > mean_tokens {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
 }
 
 fn hardness_nodes() -> &'static [f64; HARDNESS_NODES] {
